@@ -1,0 +1,62 @@
+"""orbit-env: a Gymnasium benchmark for thrust-bounded planar orbital maneuvers.
+
+Built on Lee & Cochran, "Orbital Maneuvers via Feedback Linearization and Bang-Bang Control",
+J. Guidance, Control, and Dynamics 20(1), 1997. Units in the physics: km, s, rad, km/s, km/s^2.
+
+Importing the package registers the Gymnasium ids (``gym.make("orbit_env/PaperLEO-v0")``):
+
+* ``orbit_env/OrbitTransfer-v0``: takes ``scenario=`` (an id of ``SCENARIOS``, a Scenario or a
+  ScenarioFamily), default ``"paper-leo"``;
+* one id per registered scenario: ``orbit_env/PaperLEO-v0``, ``orbit_env/PaperGEO-v0``,
+  ``orbit_env/RandomLEO-v0``.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from orbit_env.constants import G0, MU_EARTH, OMEGA_EARTH, R_EARTH
+from orbit_env.dynamics import control_matrix, gravity_terms, propagate, state_derivative
+from orbit_env.env import (
+    OBSERVATION_NAMES,
+    DecodedObservation,
+    ObservationScale,
+    OrbitTransferEnv,
+    decode_observation,
+    encode_observation,
+)
+from orbit_env.kepler import (
+    OrbitalElements,
+    cartesian_to_polar,
+    circular_state,
+    elements_from_polar,
+    kepler_propagate,
+    polar_from_elements,
+    polar_to_cartesian,
+)
+from orbit_env.lambert import LambertError, LambertSolution, lambert
+from orbit_env.reference import ReferenceTrajectory, reference_for_scenario
+from orbit_env.scenarios import SCENARIOS, Scenario, ScenarioFamily, TerminalError, get_scenario
+
+__version__ = "0.1.0"
+
+#: Gymnasium id of each registered scenario.
+ENV_IDS: dict[str, str] = {
+    "paper-leo": "orbit_env/PaperLEO-v0",
+    "paper-geo": "orbit_env/PaperGEO-v0",
+    "random-leo": "orbit_env/RandomLEO-v0",
+}
+
+_ENTRY_POINT = "orbit_env.env:OrbitTransferEnv"
+if "orbit_env/OrbitTransfer-v0" not in registry:
+    register(id="orbit_env/OrbitTransfer-v0", entry_point=_ENTRY_POINT)
+    for _scenario_id, _env_id in ENV_IDS.items():
+        register(id=_env_id, entry_point=_ENTRY_POINT, kwargs={"scenario": _scenario_id})
+
+__all__ = [
+    "ENV_IDS", "G0", "MU_EARTH", "OMEGA_EARTH", "R_EARTH", "SCENARIOS", "OBSERVATION_NAMES",
+    "DecodedObservation", "LambertError", "LambertSolution", "ObservationScale", "OrbitTransferEnv",
+    "OrbitalElements", "ReferenceTrajectory", "Scenario", "ScenarioFamily", "TerminalError",
+    "cartesian_to_polar", "circular_state", "control_matrix", "decode_observation",
+    "elements_from_polar", "encode_observation", "get_scenario", "gravity_terms",
+    "kepler_propagate", "lambert", "polar_from_elements", "polar_to_cartesian", "propagate", "reference_for_scenario",
+    "state_derivative",
+]

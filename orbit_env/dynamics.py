@@ -1,0 +1,119 @@
+"""The paper's planar equations of motion and the fixed-step integrator.
+
+Lee & Cochran (1997), Eqs. (1)-(2), written as Eq. (43):
+
+    x_ddot = f(X) + B(X) u,   x = [r, theta],  X = [r, theta, r_dot, theta_dot],
+    f(X) = [r theta_dot^2 - mu / r^2,  -2 r_dot theta_dot / r],   B(X) = diag(1, 1/r),
+
+with the thrust acceleration ``u = [u_r, u_theta]`` in the local polar frame (km/s^2). Units: km,
+s, rad, km/s, rad/s, km/s^2 throughout.
+
+The integrator is classical fourth-order Runge-Kutta with the thrust held constant in the polar
+frame over each control step (zero-order hold), split into equal sub-steps no longer than a given
+bound. The scalar path works on plain Python floats: for a 4-state system NumPy's per-call
+overhead costs more than the arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from orbit_env.constants import MU_EARTH
+
+
+def gravity_terms(state, mu: float = MU_EARTH) -> np.ndarray:
+    """f(X) of Eq. (43): the uncontrolled [r_ddot, theta_ddot] (km/s^2, rad/s^2) at polar state X."""
+    r, _, r_dot, theta_dot = (float(v) for v in state)
+    return np.array([r * theta_dot * theta_dot - mu / (r * r), -2.0 * r_dot * theta_dot / r])
+
+
+def control_matrix(state) -> np.ndarray:
+    """B(X) of Eq. (43): maps thrust [u_r, u_theta] (km/s^2) to [r_ddot, theta_ddot]; 1/r in 1/km."""
+    r = float(state[0])
+    return np.array([[1.0, 0.0], [0.0, 1.0 / r]])
+
+
+def state_derivative(state, thrust, mu: float = MU_EARTH) -> np.ndarray:
+    """X_dot = [r_dot, theta_dot, r_ddot, theta_ddot] of Eqs. (1)-(2) for thrust [u_r, u_theta] (km/s^2)."""
+    r, theta, r_dot, theta_dot = (float(v) for v in state)
+    u_r, u_theta = (float(v) for v in thrust)
+    return np.array(_derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu))
+
+
+def _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu):
+    return (
+        r_dot,
+        theta_dot,
+        r * theta_dot * theta_dot - mu / (r * r) + u_r,
+        (u_theta - 2.0 * r_dot * theta_dot) / r,
+    )
+
+
+def rk4_zoh(r, theta, r_dot, theta_dot, u_r, u_theta, duration, n_substeps, mu):
+    """Advance a polar state by ``duration`` s under constant polar thrust, with RK4.
+
+    Plain floats in and out (km, rad, km/s, rad/s; thrust km/s^2); ``n_substeps`` equal RK4 steps.
+    Returns the new ``(r, theta, r_dot, theta_dot)``.
+    """
+    h = duration / n_substeps
+    half = 0.5 * h
+    sixth = h / 6.0
+    for _ in range(n_substeps):
+        a1, b1, c1, d1 = _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
+        a2, b2, c2, d2 = _derivative(
+            r + half * a1, theta + half * b1, r_dot + half * c1, theta_dot + half * d1, u_r, u_theta, mu
+        )
+        a3, b3, c3, d3 = _derivative(
+            r + half * a2, theta + half * b2, r_dot + half * c2, theta_dot + half * d2, u_r, u_theta, mu
+        )
+        a4, b4, c4, d4 = _derivative(
+            r + h * a3, theta + h * b3, r_dot + h * c3, theta_dot + h * d3, u_r, u_theta, mu
+        )
+        r += sixth * (a1 + 2.0 * (a2 + a3) + a4)
+        theta += sixth * (b1 + 2.0 * (b2 + b3) + b4)
+        r_dot += sixth * (c1 + 2.0 * (c2 + c3) + c4)
+        theta_dot += sixth * (d1 + 2.0 * (d2 + d3) + d4)
+    return r, theta, r_dot, theta_dot
+
+
+def substeps_for(duration: float, max_step: float) -> int:
+    """Number of equal RK4 sub-steps so that none is longer than ``max_step`` s."""
+    return max(1, math.ceil(duration / max_step - 1e-9))
+
+
+def propagate(state, thrust, duration: float, max_step: float, mu: float = MU_EARTH) -> np.ndarray:
+    """The polar state after ``duration`` s of constant polar thrust [u_r, u_theta] (km/s^2).
+
+    RK4 with sub-steps of at most ``max_step`` s: the same integration the environment performs.
+    """
+    r, theta, r_dot, theta_dot = (float(v) for v in state)
+    u_r, u_theta = (float(v) for v in thrust)
+    out = rk4_zoh(r, theta, r_dot, theta_dot, u_r, u_theta, float(duration), substeps_for(duration, max_step), mu)
+    return np.array(out)
+
+
+def limit_thrust(u_r: float, u_theta: float, thrust_limit: float) -> tuple[float, float]:
+    """Scale a thrust vector (km/s^2) down to magnitude ``thrust_limit`` when it exceeds it.
+
+    The paper bounds the thrust *magnitude*, not each component. ``math.hypot`` does not overflow
+    for huge finite inputs, so any finite request yields a bounded thrust.
+    """
+    magnitude = math.hypot(u_r, u_theta)
+    if magnitude > thrust_limit:
+        # Unit direction first: thrust_limit / magnitude can be subnormal for huge requests.
+        return (u_r / magnitude) * thrust_limit, (u_theta / magnitude) * thrust_limit
+    return u_r, u_theta
+
+
+def specific_energy(state, mu: float = MU_EARTH) -> float:
+    """Specific orbital energy v^2/2 - mu/r, km^2/s^2."""
+    r, _, r_dot, theta_dot = (float(v) for v in state)
+    return 0.5 * (r_dot * r_dot + (r * theta_dot) ** 2) - mu / r
+
+
+def angular_momentum(state) -> float:
+    """Specific angular momentum r^2 theta_dot, km^2/s."""
+    r, _, _, theta_dot = (float(v) for v in state)
+    return r * r * theta_dot

@@ -1,0 +1,412 @@
+"""The Gymnasium environment for thrust-bounded planar orbital maneuvers, and its observation codec."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from orbit_env.constants import R_EARTH
+from orbit_env.dynamics import limit_thrust, rk4_zoh, substeps_for
+from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike, get_scenario
+
+#: Names of the observation entries, in order (see OrbitTransferEnv's docstring for the units).
+OBSERVATION_NAMES = (
+    "r", "theta", "r_dot", "theta_dot",
+    "r_error", "theta_error", "r_dot_error", "theta_dot_error",
+    "cos_theta_error", "sin_theta_error",
+    "time", "time_to_go",
+)
+OBS_SIZE = len(OBSERVATION_NAMES)
+
+
+@dataclass(frozen=True)
+class ObservationScale:
+    """Units of the normalized observation.
+
+    Attributes:
+        length: km; radii are divided by it.
+        time: s; sqrt(length^3 / mu), the inverse mean motion at ``length``.
+        horizon: s; times are divided by it (the longest episode of the scenario or family).
+    """
+
+    length: float
+    time: float
+    horizon: float
+
+    @property
+    def speed(self) -> float:
+        """km/s; radial velocities are divided by it (the circular speed at ``length``)."""
+        return self.length / self.time
+
+    @classmethod
+    def for_scenario(cls, scenario: ScenarioLike | str) -> "ObservationScale":
+        """The scale an environment built on ``scenario`` (or a family, or an id) uses."""
+        scenario = get_scenario(scenario)
+        length = scenario.length_scale
+        horizon = scenario.t_end if isinstance(scenario, Scenario) else scenario.max_t_end
+        return cls(length=length, time=math.sqrt(length**3 / scenario.mu), horizon=horizon)
+
+
+@dataclass(frozen=True)
+class DecodedObservation:
+    """The physical content of observation(s): arrays with the observation's leading shape.
+
+    Attributes:
+        state: polar state [r, theta, r_dot, theta_dot], km, rad, km/s, rad/s; shape (..., 4).
+        target: target polar state, same units; shape (..., 4).
+        t: time since the start of the episode, s.
+        t_f: the scenario's transfer time, s.
+    """
+
+    state: np.ndarray
+    target: np.ndarray
+    t: np.ndarray
+    t_f: np.ndarray
+
+
+def encode_observation(state, target, t: float, t_f: float, scale: ObservationScale) -> np.ndarray:
+    """Normalized float32 observation of a polar state and target (km, rad, km/s, rad/s) at t (s)."""
+    r, theta, r_dot, theta_dot = state
+    rt, thetat, r_dott, theta_dott = target
+    length, speed, time = scale.length, scale.speed, scale.time
+    d_theta = theta - thetat
+    return np.array(
+        (
+            r / length, theta, r_dot / speed, theta_dot * time,
+            (r - rt) / length, d_theta, (r_dot - r_dott) / speed, (theta_dot - theta_dott) * time,
+            math.cos(d_theta), math.sin(d_theta),
+            t / scale.horizon, (t_f - t) / scale.horizon,
+        ),
+        dtype=np.float32,
+    )
+
+
+def decode_observation(observation, scale: ObservationScale) -> DecodedObservation:
+    """The physical state, target and times in observation(s) of shape (..., 12).
+
+    This is the one way a classical controller reads the environment; the inverse of
+    :func:`encode_observation` up to float32 rounding.
+    """
+    obs = np.asarray(observation, dtype=np.float64)
+    if obs.shape[-1:] != (OBS_SIZE,):
+        raise ValueError(f"an observation has {OBS_SIZE} entries, got shape {obs.shape}")
+    length, speed, time = scale.length, scale.speed, scale.time
+    state = np.stack(
+        [obs[..., 0] * length, obs[..., 1], obs[..., 2] * speed, obs[..., 3] / time], axis=-1
+    )
+    error = np.stack(
+        [obs[..., 4] * length, obs[..., 5], obs[..., 6] * speed, obs[..., 7] / time], axis=-1
+    )
+    t = obs[..., 10] * scale.horizon
+    return DecodedObservation(state=state, target=state - error, t=t, t_f=t + obs[..., 11] * scale.horizon)
+
+
+class OrbitTransferEnv(gym.Env):
+    """Planar thrust-bounded orbital transfer after Lee & Cochran (1997).
+
+    ## Description
+    A spacecraft, a point mass in the inverse-square field of a point Earth, moves in a plane under
+    the paper's equations of motion (1)-(2) in polar coordinates ``[r, theta, r_dot, theta_dot]``.
+    Each step the agent commands a thrust acceleration in the local polar frame, held constant for
+    one control step (zero-order hold) while RK4 integrates the motion. The task is a
+    :class:`~orbit_env.scenarios.Scenario`: reach the target state at ``t_f`` (only the enforced
+    components count) while spending as little delta-V = integral of |u| dt as possible. Units in
+    the physics: km, s, rad, km/s, rad/s, km/s^2.
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``; the thrust is ``u = thrust_limit * action`` and then scaled
+    down to magnitude ``thrust_limit`` if longer: the paper bounds |u|, not each component.
+
+    | Num | Action | Min | Max | Unit of the physical value |
+    |-----|--------|-----|-----|----------------------------|
+    | 0   | radial thrust u_r / thrust_limit | -1 | 1 | km/s^2 |
+    | 1   | circumferential thrust u_theta / thrust_limit | -1 | 1 | km/s^2 |
+
+    Actions with NaN or infinite entries, or of a shape other than (2,), raise ``ValueError``.
+
+    ## Observation Space
+    ``Box(low, high, (12,), float32)`` with finite bounds derived from the scenario. With
+    L = ``observation_scale.length`` (km), T = ``observation_scale.time`` (s), V = L/T (km/s) and
+    H = ``observation_scale.horizon`` (s); ``*_error`` is state minus target:
+
+    | Num | Observation | Unit |
+    |-----|-------------|------|
+    | 0   | r / L | - |
+    | 1   | theta (unwrapped) | rad |
+    | 2   | r_dot / V | - |
+    | 3   | theta_dot * T | - |
+    | 4   | (r - r_f) / L | - |
+    | 5   | theta - theta_f | rad |
+    | 6   | (r_dot - r_dot_f) / V | - |
+    | 7   | (theta_dot - theta_dot_f) * T | - |
+    | 8   | cos(theta - theta_f) | - |
+    | 9   | sin(theta - theta_f) | - |
+    | 10  | t / H | - |
+    | 11  | (t_f - t) / H, the time to go | - |
+
+    :func:`decode_observation` turns an observation back into the physical state, target and
+    times; it is how the reference controllers read the environment.
+
+    ## Rewards
+    Each step: ``reward_fuel = -|u| dt / dv_ref``, the delta-V spent as a fraction of ``dv_ref``,
+    the impulsive delta-V of the scenario's reference (so an episode's fuel terms add up to minus
+    the delta-V in units of the impulsive solution). On the last step also
+    ``reward_terminal = -terminal_weight * (position_error / position_tolerance +
+    velocity_error / velocity_tolerance)``. Both terms are in ``info``.
+
+    ## Starting State
+    The scenario's ``initial_state`` (a family draws a new scenario each reset from the seeded
+    ``np_random``); ``reset(options={"initial_state": [r, theta, r_dot, theta_dot]})`` starts from
+    another state, with the reference trajectory solved anew.
+
+    ## Episode End
+    Termination: at the scenario's end time ``t_f + overrun`` (the observation holds the time to
+    go, so this is part of the task, not a truncation); on a crash (r <= R_EARTH); on escape
+    (r > escape_radius); or, as a guard, when the state leaves the observation bounds.
+    ``info["end_reason"]`` says which ("final_time", "crash", "escape", "out_of_bounds"), and the
+    last ``info`` holds ``terminal_error`` (dict, km and km/s) and ``success``. There is no
+    truncation.
+
+    ## Info
+    Every step: ``state`` (physical polar state, float64), ``t`` (s), ``delta_v`` (km/s spent so
+    far), ``thrust`` (the applied [u_r, u_theta], km/s^2), ``reward_fuel``, ``reward_terminal``.
+
+    ## Arguments
+    ``gym.make("orbit_env/OrbitTransfer-v0", scenario="paper-leo", control_step=None,
+    terminal_weight=0.1, render_mode=None)``: ``scenario`` is a registered id, a Scenario or a
+    ScenarioFamily; ``control_step`` (s) overrides the scenario's; ``render_mode`` is
+    ``"rgb_array"`` or ``"human"``.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        scenario: ScenarioLike | str = "paper-leo",
+        *,
+        control_step: float | None = None,
+        terminal_weight: float = 0.1,
+        render_mode: str | None = None,
+    ) -> None:
+        base = get_scenario(scenario)
+        if control_step is not None:
+            base = base.replace(control_step=control_step) if isinstance(base, Scenario) else _replace_family(base, control_step)
+        if not (math.isfinite(terminal_weight) and terminal_weight >= 0.0):
+            raise ValueError(f"terminal_weight must be finite and >= 0, got {terminal_weight!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.base_scenario = base
+        self.terminal_weight = float(terminal_weight)
+        self.render_mode = render_mode
+        self.observation_scale = ObservationScale.for_scenario(base)
+        self._bounds = _StateBounds.for_scenario(base, self.observation_scale)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = spaces.Box(self._bounds.obs_low, self._bounds.obs_high, dtype=np.float32)
+        self.scenario: Scenario | None = None
+        self._renderer = None
+
+    # -- episode ---------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"initial_state"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: ['initial_state']")
+        if isinstance(self.base_scenario, ScenarioFamily):
+            scenario = self.base_scenario.sample(self.np_random)
+        else:
+            scenario = self.base_scenario
+        if "initial_state" in options:
+            scenario = scenario.with_initial_state(options["initial_state"])
+        self.scenario = scenario
+        self.reference = scenario.reference_trajectory
+        self._target = scenario.target_state
+        self._mu = scenario.mu
+        self._thrust_limit = scenario.thrust_limit
+        self._max_step = scenario.max_integration_step
+        dv_ref = self.reference.impulsive_delta_v
+        # A reference needing (almost) no impulse would make the fuel term blow up: fall back to
+        # the most delta-V the thrust bound allows over t_f.
+        self._dv_ref = dv_ref if dv_ref > 1e-9 else scenario.thrust_limit * scenario.t_f
+        self._times = _time_grid(scenario)
+        self._step_index = 0
+        self._x = scenario.initial_state
+        self._t = 0.0
+        self._delta_v = 0.0
+        self._last_thrust = (0.0, 0.0)
+        self._path = [scenario.initial_state]
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), self._info(0.0, 0.0)
+
+    def step(self, action):
+        if self.scenario is None:
+            raise RuntimeError("call reset() before step()")
+        if self._step_index >= len(self._times):
+            raise RuntimeError("the episode has ended; call reset()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got {a.shape}")
+        a_r, a_theta = float(a[0]), float(a[1])
+        if not (math.isfinite(a_r) and math.isfinite(a_theta)):
+            raise ValueError(f"action must be finite, got {action!r}")
+        # Bound the normalized command first: a huge finite action cannot overflow that way.
+        a_r, a_theta = limit_thrust(a_r, a_theta, 1.0)
+        u_r, u_theta = a_r * self._thrust_limit, a_theta * self._thrust_limit
+        t_next = self._times[self._step_index]
+        duration = t_next - self._t
+        self._x = rk4_zoh(*self._x, u_r, u_theta, duration, substeps_for(duration, self._max_step), self._mu)
+        self._t = t_next
+        self._step_index += 1
+        spent = math.hypot(u_r, u_theta) * duration
+        self._delta_v += spent
+        self._last_thrust = (u_r, u_theta)
+        if self.render_mode is not None:
+            self._path.append(self._x)
+
+        reason = self._end_reason()
+        terminated = reason is not None
+        reward_fuel = -spent / self._dv_ref
+        reward_terminal = 0.0
+        info_extra = None
+        if terminated:
+            error = self.scenario.terminal_error(self._x)
+            reward_terminal = -self.terminal_weight * (
+                error.position_km / self.scenario.position_tolerance
+                + error.velocity_km_s / self.scenario.velocity_tolerance
+            )
+            info_extra = {"end_reason": reason, "terminal_error": error.as_dict(), "success": error.success}
+        observation = self._observation()
+        if terminated and reason != "final_time":
+            observation = np.clip(observation, self.observation_space.low, self.observation_space.high)
+        info = self._info(reward_fuel, reward_terminal)
+        if info_extra:
+            info.update(info_extra)
+        if self.render_mode == "human":
+            self.render()
+        return observation, reward_fuel + reward_terminal, terminated, False, info
+
+    def _end_reason(self) -> str | None:
+        r, theta, r_dot, theta_dot = self._x
+        if not r > R_EARTH:  # also catches a NaN radius
+            return "crash"
+        if r > self.scenario.escape_radius:
+            return "escape"
+        if (r_dot * r_dot + (r * theta_dot) ** 2 > self._bounds.speed_sq
+                or not self._bounds.theta_low <= theta <= self._bounds.theta_high):
+            return "out_of_bounds"
+        if self._step_index >= len(self._times):
+            return "final_time"
+        return None
+
+    def _observation(self) -> np.ndarray:
+        return encode_observation(self._x, self._target, self._t, self.scenario.t_f, self.observation_scale)
+
+    def _info(self, reward_fuel: float, reward_terminal: float) -> dict[str, Any]:
+        return {
+            "state": np.array(self._x),
+            "t": self._t,
+            "delta_v": self._delta_v,
+            "thrust": np.array(self._last_thrust),
+            "reward_fuel": reward_fuel,
+            "reward_terminal": reward_terminal,
+        }
+
+    # -- rendering -------------------------------------------------------------------------------
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self.scenario is None:
+            raise RuntimeError("call reset() before render()")
+        from orbit_env.rendering import OrbitRenderer
+
+        if self._renderer is None or self._renderer.scenario is not self.scenario:
+            self._renderer = OrbitRenderer(self.scenario, self.reference, human=self.render_mode == "human")
+        frame = self._renderer.draw(self._path, self._x, self._last_thrust)
+        if self.render_mode == "human":
+            self._renderer.show(frame, fps=self.metadata["render_fps"])
+            return None
+        return frame
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _replace_family(family: ScenarioFamily, control_step: float) -> ScenarioFamily:
+    import dataclasses
+
+    return dataclasses.replace(family, control_step=control_step)
+
+
+def _time_grid(scenario: Scenario) -> list[float]:
+    """End times of the control steps (s): every control_step, with a step ending exactly at t_f
+    (the last one before it shortened) and at t_f + overrun."""
+    dt = scenario.control_step
+    times: list[float] = []
+    for start, stop in ((0.0, scenario.t_f), (scenario.t_f, scenario.t_end)):
+        n_steps = math.ceil((stop - start) / dt - 1e-9)
+        times.extend(start + k * dt for k in range(1, n_steps))
+        if n_steps >= 1:
+            times.append(stop)
+    return times
+
+
+@dataclass(frozen=True)
+class _StateBounds:
+    """Bounds on the state that hold for any bounded-thrust episode, and the observation box.
+
+    Speed: |dv/dt| <= |u| + |g| <= thrust_limit + mu / R_EARTH^2 while above the surface, so
+    |v| <= v0 + (thrust_limit + mu / R_EARTH^2) * horizon; a crash step may end at most one control
+    step below the surface. The polar angle moves at most |v| / r per second.
+    """
+
+    speed_sq: float
+    theta_low: float
+    theta_high: float
+    obs_low: np.ndarray
+    obs_high: np.ndarray
+
+    @classmethod
+    def for_scenario(cls, scenario: ScenarioLike, scale: ObservationScale) -> "_StateBounds":
+        if isinstance(scenario, Scenario):
+            r0, theta0, r_dot0, theta_dot0 = scenario.initial_state
+            v0 = math.hypot(r_dot0, r0 * theta_dot0)
+            theta_targets = (scenario.target_state[1],)
+            thrust_limit = scenario.thrust_limit
+            r_escape = scenario.escape_radius
+            dt = scenario.control_step
+        else:
+            theta0 = 0.0
+            v0 = math.sqrt(scenario.mu / scenario.radius_range[0])
+            theta_targets = tuple(scenario.angle_range)
+            thrust_limit = scenario.thrust_limit
+            r_escape = scenario.escape_radius
+            dt = scenario.control_step
+        mu, horizon = scenario.mu, scale.horizon
+        v_max = v0 + (thrust_limit + mu / R_EARTH**2) * horizon
+        r_min = max(R_EARTH - v_max * dt, 0.1 * R_EARTH)
+        theta_span = v_max / r_min * horizon + 2.0 * math.pi
+        theta_low, theta_high = theta0 - theta_span, theta0 + theta_span
+        d_theta = theta_span + max(abs(theta0 - t) for t in theta_targets) + 2.0 * math.pi
+        L, V, T = scale.length, scale.speed, scale.time
+        r_hi = (r_escape + v_max * dt) / L
+        vr = v_max / V
+        rate = v_max / r_min * T
+        high = np.array(
+            [r_hi, theta_high, vr, rate, r_hi, d_theta, 2 * vr, 2 * rate, 1.0, 1.0, 1.0, 1.0], dtype=np.float32
+        )
+        low = np.array(
+            [0.0, theta_low, -vr, -rate, -r_hi, -d_theta, -2 * vr, -2 * rate, -1.0, -1.0, 0.0, -1.0], dtype=np.float32
+        )
+        return cls(speed_sq=v_max * v_max, theta_low=theta_low, theta_high=theta_high, obs_low=low, obs_high=high)

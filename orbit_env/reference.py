@@ -1,0 +1,119 @@
+"""Reference (desired) trajectories: x_d(t), its rates and accelerations, exact from Kepler.
+
+The paper's controllers track a two-body orbit: the Lambert orbit that joins the initial and target
+positions in t_f (Example 1), or the target orbit itself (Example 2, the apogee kick). After t_f the
+desired trajectory is the final orbit. Both are coasting arcs, so the reference is piecewise Kepler:
+no numerical differentiation anywhere. The impulsive burns that put a spacecraft on each arc are
+the comparison point "LO" of the paper's Table 3.
+
+Units: km, s, rad, km/s, rad/s, km/s^2, rad/s^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from orbit_env.kepler import cartesian_to_polar, kepler_propagate, polar_to_cartesian
+from orbit_env.lambert import lambert
+
+if TYPE_CHECKING:
+    from orbit_env.scenarios import Scenario
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceTrajectory:
+    """A piecewise-Kepler desired trajectory.
+
+    Attributes:
+        arc_starts: start time of each coasting arc, s (increasing, the first is 0).
+        arc_states: polar state [r, theta, r_dot, theta_dot] at the start of each arc.
+        burn_times: times of the impulsive burns that join the arcs to the end states, s.
+        burn_delta_v: the velocity change of each burn, Cartesian, km/s (shape (n, 2)).
+        mu: gravitational parameter, km^3/s^2.
+    """
+
+    arc_starts: tuple[float, ...]
+    arc_states: tuple[tuple[float, float, float, float], ...]
+    burn_times: tuple[float, ...]
+    burn_delta_v: np.ndarray
+    mu: float
+
+    @property
+    def impulsive_delta_v(self) -> float:
+        """Total delta-V of the impulsive transfer along this reference, km/s."""
+        return float(np.sum(np.linalg.norm(self.burn_delta_v, axis=-1)))
+
+    def state(self, t) -> np.ndarray:
+        """x_d(t) = [r, theta, r_dot, theta_dot] at time(s) ``t`` (s); shape ``np.shape(t) + (4,)``."""
+        t = np.asarray(t, dtype=float)
+        out = np.empty(t.shape + (4,))
+        arc = np.searchsorted(np.asarray(self.arc_starts), t, side="right") - 1
+        arc = np.clip(arc, 0, len(self.arc_starts) - 1)
+        for index, (start, state) in enumerate(zip(self.arc_starts, self.arc_states)):
+            mask = arc == index
+            if np.any(mask):
+                out[mask] = kepler_propagate(state, t[mask] - start, self.mu)
+        return out
+
+    def acceleration(self, t) -> np.ndarray:
+        """[r_ddot, theta_ddot] of x_d at time(s) ``t`` (km/s^2, rad/s^2): coasting, f(X_d) exactly."""
+        return coasting_acceleration(self.state(t), self.mu)
+
+    def __call__(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """(x_d(t), [r_ddot_d, theta_ddot_d](t)) in one Kepler solve."""
+        x_d = self.state(t)
+        return x_d, coasting_acceleration(x_d, self.mu)
+
+
+def coasting_acceleration(states: np.ndarray, mu: float) -> np.ndarray:
+    """[r_ddot, theta_ddot] with zero thrust (Eq. 43's f(X)) for polar states of shape (..., 4)."""
+    r, r_dot, theta_dot = states[..., 0], states[..., 2], states[..., 3]
+    return np.stack([r * theta_dot**2 - mu / r**2, -2.0 * r_dot * theta_dot / r], axis=-1)
+
+
+def reference_for_scenario(scenario: "Scenario") -> ReferenceTrajectory:
+    """The desired trajectory of ``scenario``: its reference arc on [0, t_f], the final orbit after.
+
+    Raises:
+        orbit_env.lambert.LambertError: when the Lambert geometry has no solution.
+        ValueError: when a "final_orbit" reference is asked for radii that differ.
+    """
+    mu = scenario.mu
+    x0 = np.asarray(scenario.initial_state)
+    xf = np.asarray(scenario.target_state)
+    _, v0 = polar_to_cartesian(x0)
+    if scenario.reference == "lambert":
+        r1, _ = polar_to_cartesian(x0)
+        r2, vf = polar_to_cartesian(xf)
+        solution = lambert(r1, r2, scenario.t_f, mu, prograde=x0[3] > 0.0)
+        arc_start = cartesian_to_polar(r1, solution.v1, theta_near=x0[1])
+        # The Lambert arc sweeps less than one revolution; the final orbit continues from where
+        # it ends, so theta_d stays continuous even when the target's theta is given modulo 2 pi.
+        theta_end = x0[1] + math.copysign(solution.transfer_angle, x0[3])
+        final_start = np.array([xf[0], theta_end, xf[2], xf[3]])
+        return ReferenceTrajectory(
+            arc_starts=(0.0, scenario.t_f),
+            arc_states=(tuple(arc_start), tuple(final_start)),
+            burn_times=(0.0, scenario.t_f),
+            burn_delta_v=np.array([solution.v1 - v0, vf - solution.v2]),
+            mu=mu,
+        )
+    # "final_orbit": the target orbit through the initial point (the apogee kick): one burn at t=0.
+    if not math.isclose(x0[0], xf[0], rel_tol=1e-9):
+        raise ValueError(
+            "a 'final_orbit' reference needs equal initial and target radii "
+            f"(got {x0[0]} km and {xf[0]} km); use reference='lambert'"
+        )
+    arc_start = np.array([xf[0], x0[1], xf[2], xf[3]])
+    _, v_target = polar_to_cartesian(arc_start)
+    return ReferenceTrajectory(
+        arc_starts=(0.0,),
+        arc_states=(tuple(arc_start),),
+        burn_times=(0.0,),
+        burn_delta_v=np.array([v_target - v0]),
+        mu=mu,
+    )

@@ -1,0 +1,370 @@
+"""Scenarios: what varies between maneuvers is data, not code.
+
+A :class:`Scenario` is a frozen, validated description of one planar transfer: initial and target
+polar states, transfer time, thrust bound, which final components are enforced, the reference
+trajectory the classical controllers track, the success tolerances and the time grid. A
+:class:`ScenarioFamily` draws scenarios from ranges with a seeded generator, for learning.
+``SCENARIOS`` is the registry that the Gymnasium ids and the tests both iterate.
+
+Units: km, s, rad, km/s, rad/s, km/s^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import TYPE_CHECKING, Union
+
+import numpy as np
+
+from orbit_env.constants import G0, MU_EARTH, R_EARTH
+from orbit_env.kepler import circular_state
+
+if TYPE_CHECKING:
+    from orbit_env.reference import ReferenceTrajectory
+
+#: Names of the polar state components, in order.
+STATE_NAMES = ("r", "theta", "r_dot", "theta_dot")
+#: Reference trajectories a scenario can ask for: the Lambert coast arc between the end points
+#: (the paper's Example 1), or the target orbit itself through the initial point (Example 2).
+REFERENCE_KINDS = ("lambert", "final_orbit")
+#: An episode ends with "escape" once r exceeds this multiple of the scenario's length scale.
+ESCAPE_RADIUS_FACTOR = 5.0
+
+
+def _finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return value
+
+
+def _polar_state(name: str, values) -> tuple[float, float, float, float]:
+    try:
+        state = tuple(float(v) for v in values)
+    except TypeError as exc:
+        raise ValueError(f"{name} must be 4 numbers [r, theta, r_dot, theta_dot], got {values!r}") from exc
+    if len(state) != 4:
+        raise ValueError(f"{name} must be 4 numbers [r, theta, r_dot, theta_dot], got {values!r}")
+    for component, value in zip(STATE_NAMES, state):
+        _finite(f"{name}.{component}", value)
+    if state[0] <= R_EARTH:
+        raise ValueError(
+            f"{name}: radius {state[0]} km is at or below the Earth's surface ({R_EARTH} km)"
+        )
+    return state
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One planar thrust-bounded transfer (units km, s, rad, km/s, rad/s, km/s^2).
+
+    Attributes:
+        name: identifier used in the registry and in reports.
+        initial_state: polar state [r, theta, r_dot, theta_dot] at t = 0.
+        target_state: the polar state to reach at ``t_f``.
+        t_f: transfer time, s.
+        thrust_limit: bound on the thrust acceleration magnitude |u|, km/s^2.
+        enforced: which of [r, theta, r_dot, theta_dot] the final conditions enforce
+            (the paper's Example 2 leaves the polar angle free).
+        reference: the desired trajectory of the tracking controllers, one of REFERENCE_KINDS.
+        overrun: seconds the episode may continue past ``t_f`` (0 in the strict protocol; the
+            paper's sliding-mode runs keep controlling onto the final orbit after ``t_f``).
+        control_step: duration of one environment step (zero-order-hold thrust), s.
+        max_integration_step: longest RK4 sub-step inside a control step, s.
+        position_tolerance: success needs the final position error at most this, km.
+        velocity_tolerance: success needs the final velocity error at most this, km/s.
+        mu: gravitational parameter, km^3/s^2.
+        description: one line for people.
+    """
+
+    name: str
+    initial_state: tuple[float, float, float, float]
+    target_state: tuple[float, float, float, float]
+    t_f: float
+    thrust_limit: float
+    enforced: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    reference: str = "lambert"
+    overrun: float = 0.0
+    control_step: float = 1.0
+    max_integration_step: float = 10.0
+    position_tolerance: float = 1.0
+    velocity_tolerance: float = 1e-3
+    mu: float = MU_EARTH
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        # Normalize containers to tuples of floats so the frozen dataclass hashes and compares.
+        set_ = object.__setattr__
+        set_(self, "initial_state", _polar_state("initial_state", self.initial_state))
+        set_(self, "target_state", _polar_state("target_state", self.target_state))
+        enforced = tuple(bool(v) for v in self.enforced)
+        if len(enforced) != 4 or not any(enforced):
+            raise ValueError(f"enforced must be 4 booleans, at least one True, got {self.enforced!r}")
+        set_(self, "enforced", enforced)
+        for name in ("t_f", "thrust_limit", "control_step", "max_integration_step",
+                     "position_tolerance", "velocity_tolerance", "mu"):
+            if not _finite(name, getattr(self, name)) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+            set_(self, name, float(getattr(self, name)))
+        if not _finite("overrun", self.overrun) >= 0.0:
+            raise ValueError(f"overrun must be >= 0, got {self.overrun!r}")
+        set_(self, "overrun", float(self.overrun))
+        if self.control_step > self.t_f:
+            raise ValueError(f"control_step ({self.control_step} s) exceeds t_f ({self.t_f} s)")
+        if self.reference not in REFERENCE_KINDS:
+            raise ValueError(f"reference must be one of {REFERENCE_KINDS}, got {self.reference!r}")
+        if self.initial_state[3] == 0.0:
+            raise ValueError("initial_state: theta_dot = 0 is rectilinear motion, not an orbit")
+        # Build the reference now, so an impossible geometry (say, a Lambert problem with no
+        # solution) is reported when the scenario is defined rather than at the first reset.
+        self.reference_trajectory  # noqa: B018
+
+    @property
+    def t_end(self) -> float:
+        """End time of an episode, t_f + overrun, s."""
+        return self.t_f + self.overrun
+
+    @property
+    def length_scale(self) -> float:
+        """The larger of the initial and target radii, km: the unit of the normalized observation."""
+        return max(self.initial_state[0], self.target_state[0])
+
+    @property
+    def escape_radius(self) -> float:
+        """Radius beyond which the episode ends with "escape", km."""
+        return ESCAPE_RADIUS_FACTOR * self.length_scale
+
+    @cached_property
+    def reference_trajectory(self) -> "ReferenceTrajectory":
+        """The desired trajectory x_d(t) of this scenario (built once)."""
+        from orbit_env.reference import reference_for_scenario
+
+        return reference_for_scenario(self)
+
+    def terminal_error(self, state) -> "TerminalError":
+        """How far polar ``state`` is from the target, over the enforced components only.
+
+        Free components are replaced by the state's own values before comparing, so the position
+        error is the Cartesian distance to the target point (to the target radius when the polar
+        angle is free) and the velocity error the Cartesian velocity difference there.
+        """
+        x = [float(v) for v in state]
+        goal = [t if keep else s for t, s, keep in zip(self.target_state, x, self.enforced)]
+        r, theta, r_dot, theta_dot = x
+        rg, thetag, r_dotg, theta_dotg = goal
+        position = math.sqrt(max(0.0, r * r + rg * rg - 2.0 * r * rg * math.cos(theta - thetag)))
+        # Velocities in Cartesian axes: (r_dot, r theta_dot) rotated by each point's polar angle.
+        vx = r_dot * math.cos(theta) - r * theta_dot * math.sin(theta)
+        vy = r_dot * math.sin(theta) + r * theta_dot * math.cos(theta)
+        vgx = r_dotg * math.cos(thetag) - rg * theta_dotg * math.sin(thetag)
+        vgy = r_dotg * math.sin(thetag) + rg * theta_dotg * math.cos(thetag)
+        velocity = math.hypot(vx - vgx, vy - vgy)
+        components = tuple(s - t if keep else 0.0 for s, t, keep in zip(x, self.target_state, self.enforced))
+        return TerminalError(
+            position_km=position,
+            velocity_km_s=velocity,
+            components=components,
+            success=position <= self.position_tolerance and velocity <= self.velocity_tolerance,
+        )
+
+    def with_initial_state(self, initial_state) -> "Scenario":
+        """A copy that starts from another polar state (validated, with its own reference)."""
+        return _replace(self, initial_state=tuple(initial_state))
+
+    def replace(self, **changes) -> "Scenario":
+        """A validated copy with some fields changed (``dataclasses.replace``)."""
+        return _replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class TerminalError:
+    """Final-state error against a scenario's target (enforced components only).
+
+    Attributes:
+        position_km: distance to the target point, km (radius difference when theta is free).
+        velocity_km_s: magnitude of the velocity difference, km/s.
+        components: state minus target for [r, theta, r_dot, theta_dot] (km, rad, km/s, rad/s),
+            0 where a component is free.
+        success: both errors within the scenario's tolerances.
+    """
+
+    position_km: float
+    velocity_km_s: float
+    components: tuple[float, float, float, float]
+    success: bool
+
+    def as_dict(self) -> dict:
+        """Plain-float mapping for ``info`` and JSON."""
+        out = {"position_km": self.position_km, "velocity_km_s": self.velocity_km_s}
+        out.update({f"{name}": value for name, value in zip(("r_km", "theta_rad", "r_dot_km_s", "theta_dot_rad_s"), self.components)})
+        return out
+
+
+def _replace(scenario: Scenario, **changes) -> Scenario:
+    import dataclasses
+
+    return dataclasses.replace(scenario, **changes)
+
+
+def circle_to_circle_time(r_initial: float, angle: float, mu: float = MU_EARTH, r_final: float | None = None) -> float:
+    """The paper's transfer time: coasting ``angle`` rad on the intermediate circular orbit, s.
+
+    Lee & Cochran: "The maneuver time is the same as the coasting time required to reach the final
+    polar angle in an intermediate orbit", the average of the initial and final circular orbits.
+    """
+    radius = r_initial if r_final is None else 0.5 * (r_initial + r_final)
+    return angle / math.sqrt(mu / radius**3)
+
+
+def paper_leo() -> Scenario:
+    """Example 1 (Table 1): coplanar LEO circle-to-circle, 6778 -> 7378 km, |u| <= 0.1 g.
+
+    The paper prints t_f = 2782.0 s; its own rule (coast 2.9496 rad on the 7078 km intermediate
+    circle) gives 2782.019 s, which we use. The printed angular rates are the circular rates at
+    the two radii rounded to 5 digits; we compute them from MU_EARTH.
+    """
+    r0, rf, theta_f = 6778.0, 7378.0, 2.9496
+    return Scenario(
+        name="paper-leo",
+        initial_state=circular_state(r0, 0.0),
+        target_state=circular_state(rf, theta_f),
+        t_f=circle_to_circle_time(r0, theta_f, r_final=rf),
+        thrust_limit=0.1 * G0,
+        control_step=1.0,
+        max_integration_step=1.0,
+        description="Lee & Cochran Example 1: LEO 6778 -> 7378 km in 2782 s, |u| <= 0.1 g",
+    )
+
+
+def paper_geo() -> Scenario:
+    """Example 2 (Table 4): GEO apogee kick at r = 42164 km, |u| <= 1 g, polar angle free.
+
+    Initial angular rate 4.04763e-5 rad/s (the transfer orbit's apogee, as printed); the target is
+    the circular orbit at 42164 km, whose rate from MU_EARTH is 7.29216e-5 rad/s (printed:
+    7.29212e-5, the Earth's rotation rate). Table 4's final polar angle, 181.253 deg, is kept as
+    the nominal target but is not enforced: it matches 300 s of coasting on GEO, not 200 s.
+    The time grid is 0.1 s because the paper's sliding surface has lambda_1 = 2 /s.
+    """
+    radius = 42164.0
+    return Scenario(
+        name="paper-geo",
+        initial_state=(radius, math.pi, 0.0, 4.04763e-5),
+        target_state=circular_state(radius, math.radians(181.253)),
+        t_f=200.0,
+        thrust_limit=1.0 * G0,
+        enforced=(True, False, True, True),
+        reference="final_orbit",
+        control_step=0.1,
+        max_integration_step=0.1,
+        description="Lee & Cochran Example 2: GEO apogee kick in 200 s, |u| <= 1 g, angle free",
+    )
+
+
+@dataclass(frozen=True)
+class ScenarioFamily:
+    """A seeded random family of coplanar circle-to-circle transfers (for learning).
+
+    Each draw takes an initial and a final radius uniformly from ``radius_range`` (km), a transfer
+    angle uniformly from ``angle_range`` (rad; kept away from 0 and pi, where Lambert's problem is
+    degenerate), and sets t_f by the paper's rule (coasting the angle on the intermediate circle),
+    scaled by a factor drawn from ``time_factor_range``.
+
+    Attributes mirror :class:`Scenario` where they carry over to every draw.
+    """
+
+    name: str
+    radius_range: tuple[float, float]
+    angle_range: tuple[float, float]
+    time_factor_range: tuple[float, float] = (1.0, 1.0)
+    thrust_limit: float = 0.1 * G0
+    control_step: float = 1.0
+    max_integration_step: float = 10.0
+    position_tolerance: float = 1.0
+    velocity_tolerance: float = 1e-3
+    mu: float = MU_EARTH
+    description: str = ""
+    _example: Scenario = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        lo, hi = (float(v) for v in self.radius_range)
+        if not (R_EARTH < lo <= hi and math.isfinite(hi)):
+            raise ValueError(f"radius_range must satisfy {R_EARTH} < low <= high, got {self.radius_range!r}")
+        a_lo, a_hi = (float(v) for v in self.angle_range)
+        if not (0.0 < a_lo <= a_hi < 2.0 * math.pi) or (a_lo <= math.pi <= a_hi):
+            raise ValueError(
+                f"angle_range must lie inside (0, pi) or (pi, 2 pi), got {self.angle_range!r}"
+            )
+        f_lo, f_hi = (float(v) for v in self.time_factor_range)
+        if not (0.0 < f_lo <= f_hi and math.isfinite(f_hi)):
+            raise ValueError(f"time_factor_range must satisfy 0 < low <= high, got {self.time_factor_range!r}")
+        # A corner draw validates the rest of the parameters once, with Scenario's own checks.
+        object.__setattr__(self, "_example", self._build(hi, lo, a_hi, f_lo))
+
+    def _build(self, r0: float, rf: float, angle: float, factor: float) -> Scenario:
+        return Scenario(
+            name=self.name,
+            initial_state=circular_state(r0, 0.0, self.mu),
+            target_state=circular_state(rf, angle, self.mu),
+            t_f=factor * circle_to_circle_time(r0, angle, self.mu, r_final=rf),
+            thrust_limit=self.thrust_limit,
+            control_step=self.control_step,
+            max_integration_step=self.max_integration_step,
+            position_tolerance=self.position_tolerance,
+            velocity_tolerance=self.velocity_tolerance,
+            mu=self.mu,
+        )
+
+    def sample(self, rng: np.random.Generator) -> Scenario:
+        """Draw one scenario with ``rng`` (a NumPy Generator)."""
+        r0, rf = rng.uniform(*self.radius_range, size=2)
+        angle = rng.uniform(*self.angle_range)
+        factor = rng.uniform(*self.time_factor_range)
+        return self._build(float(r0), float(rf), float(angle), float(factor))
+
+    @property
+    def length_scale(self) -> float:
+        """Largest radius of the family, km."""
+        return float(self.radius_range[1])
+
+    @property
+    def escape_radius(self) -> float:
+        """Radius beyond which an episode ends with "escape", km."""
+        return ESCAPE_RADIUS_FACTOR * self.length_scale
+
+    @property
+    def max_t_end(self) -> float:
+        """Longest episode of the family, s."""
+        a_hi = float(self.angle_range[1])
+        r_hi = float(self.radius_range[1])
+        return float(self.time_factor_range[1]) * circle_to_circle_time(r_hi, a_hi, self.mu)
+
+
+ScenarioLike = Union[Scenario, ScenarioFamily]
+
+
+def random_leo() -> ScenarioFamily:
+    """LEO circle-to-circle transfers like Example 1, with radii and angles drawn from ranges."""
+    return ScenarioFamily(
+        name="random-leo",
+        radius_range=(6700.0, 7500.0),
+        angle_range=(2.0, 3.0),
+        time_factor_range=(0.9, 1.1),
+        control_step=10.0,
+        description="Random coplanar LEO circle-to-circle transfers, |u| <= 0.1 g",
+    )
+
+
+#: The registry: scenario id -> Scenario or ScenarioFamily. Gymnasium ids and tests iterate it.
+SCENARIOS: dict[str, ScenarioLike] = {s.name: s for s in (paper_leo(), paper_geo(), random_leo())}
+
+
+def get_scenario(scenario: "ScenarioLike | str") -> ScenarioLike:
+    """Look a scenario up by id, or pass a Scenario / ScenarioFamily through."""
+    if isinstance(scenario, (Scenario, ScenarioFamily)):
+        return scenario
+    try:
+        return SCENARIOS[scenario]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown scenario {scenario!r}; known: {sorted(SCENARIOS)}") from None
