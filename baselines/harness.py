@@ -1,0 +1,80 @@
+"""The one evaluation harness: drive any SB3-style predictor through the environment.
+
+Controllers and agents never have loops of their own: :func:`run_episode` steps the same
+:class:`~orbit_env.OrbitTransferEnv` for every method and records what the reports and figures
+need.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from orbit_env import OrbitTransferEnv, Scenario
+
+
+@dataclass
+class EpisodeResult:
+    """One episode of one method.
+
+    Attributes:
+        method: the method's name.
+        scenario: the scenario flown (after any protocol changes).
+        delta_v_km_s: total delta-V = integral of |u| dt over the whole episode, km/s.
+        delta_v_t_f_km_s: delta-V spent up to t_f, km/s (equal to the above without overrun).
+        terminal_error: the final ``info["terminal_error"]`` (km, km/s, rad, rad/s).
+        success: the scenario's success criterion at the episode's end.
+        end_reason: why the episode ended ("final_time", "crash", ...).
+        times: control-step end times, s, starting with 0; shape (n + 1,).
+        states: polar states at ``times``; shape (n + 1, 4).
+        thrusts: thrust [u_r, u_theta] applied over each step, km/s^2; shape (n, 2).
+        extras: method-specific histories (e.g. sliding variables), each shape (n, ...).
+    """
+
+    method: str
+    scenario: Scenario
+    delta_v_km_s: float
+    delta_v_t_f_km_s: float
+    terminal_error: dict
+    success: bool
+    end_reason: str
+    times: np.ndarray
+    states: np.ndarray
+    thrusts: np.ndarray
+    extras: dict = field(default_factory=dict)
+
+
+def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: int = 0) -> EpisodeResult:
+    """Fly one episode of ``scenario`` with ``policy`` (anything with SB3's ``predict``)."""
+    env = OrbitTransferEnv(scenario)
+    obs, info = env.reset(seed=seed)
+    times, states, thrusts = [info["t"]], [info["state"]], []
+    delta_v_t_f = None
+    episode_start = True
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action, _ = policy.predict(obs, episode_start=np.array([episode_start]), deterministic=True)
+        episode_start = False
+        obs, _, terminated, truncated, info = env.step(action)
+        times.append(info["t"])
+        states.append(info["state"])
+        thrusts.append(info["thrust"])
+        if delta_v_t_f is None and info["t"] >= scenario.t_f:
+            delta_v_t_f = info["delta_v"]
+    env.close()
+    name = method or getattr(policy, "name", type(policy).__name__)
+    extras = policy.episode_extras() if hasattr(policy, "episode_extras") else {}
+    return EpisodeResult(
+        method=name,
+        scenario=scenario,
+        delta_v_km_s=info["delta_v"],
+        delta_v_t_f_km_s=info["delta_v"] if delta_v_t_f is None else delta_v_t_f,
+        terminal_error=info["terminal_error"],
+        success=bool(info["success"]),
+        end_reason=info["end_reason"],
+        times=np.array(times),
+        states=np.array(states),
+        thrusts=np.array(thrusts),
+        extras=extras,
+    )

@@ -1,0 +1,1 @@
+"""Speed measurements of orbit-env; each writes its figures as JSON. Not tests."""
