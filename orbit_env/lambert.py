@@ -5,8 +5,9 @@ direction of motion, :func:`lambert` finds the two-body (Kepler) coasting arc th
 reaches r2 exactly tof seconds later, sweeping less than one revolution: its velocities at both
 ends (km/s), semimajor axis, eccentricity, semi-latus rectum and true anomalies.
 
-Method (Lee & Cochran 1997, "Orbital Maneuvers via Feedback Linearization and Bang-Bang Control",
-JGCD 20(1), Section III, Eqs. (5)-(10)). Lambert's theorem in Lagrange's form,
+Method: S. Lee and J. E. Cochran Jr., "Orbital Maneuvers via Feedback Linearization and
+Bang-Bang Control", Journal of Guidance, Control, and Dynamics, 1997, Section III,
+Eqs. (5)-(10). Lambert's theorem in Lagrange's form,
 
     sqrt(mu) t = a^(3/2) [(alpha - sin alpha) - (beta - sin beta)],
     sin(alpha/2) = sqrt(s / 2a),  sin(beta/2) = sqrt((s - c) / 2a),
@@ -27,16 +28,22 @@ a_m = s/2 the minimum-energy semimajor axis (alpha = pi there, time t_m).
     sqrt(mu) t = A^(3/2) [(sinh alpha - alpha) -/+ (sinh beta - beta)],
     sinh(alpha/2) = sqrt(s / 2A), sinh(beta/2) = sqrt((s - c) / 2A);
     t(A) rises monotonically from 0 (A -> 0) to t_p (A -> inf). Newton runs on A.
-dt/da is infinite at a_m, so each Newton iteration is kept inside a bracket that holds the root,
-falling back to bisection when a step would leave it; the solve therefore always converges on
-these monotone branches. A tof within rounding of t_p gives a very large |a| and e within rounding
-of 1 (the arc is numerically parabolic), never a NaN.
+Newton starts from the better of two asymptotic seeds, one for each end of the branch
+(sqrt(mu) t ~ sqrt(mu) t_m +/- 2 s sqrt(a - a_m) near a_m; t ~ t_p + K/a near the parabola;
+sqrt(mu) t ~ 2 pi a^(3/2) far up the upper branch; a straight line at the excess speed for fast
+hyperbolas), which typically leaves 3 to 6 iterations. dt/da is infinite at a_m, so each Newton
+iteration is kept inside a bracket that holds the root, falling back to bisection when a step
+would leave it; the solve therefore always converges on these monotone branches. A tof within
+rounding of t_p gives a very large |a| and e within rounding of 1 (the arc is numerically
+parabolic), never a NaN.
 
 Numerics. On the elliptic branches the unknown is stored as d = a - a_m (Newton on d is Newton on
 a, shifted), so alpha = 2 atan2(sqrt(s), sqrt(2 d)) stays accurate near the minimum-energy
 point, where asin(sqrt(s / 2a)) loses half the digits. The triangle identities
 (s - r1)(s - r2) = r1 r2 sin^2(theta/2) and s (s - c) = r1 r2 cos^2(theta/2) avoid cancellation in
-s - c near theta = pi, and x - sin x, sinh x - x use series for small x.
+s - c near theta = pi, and x - sin x, sinh x - x use series for small x. The f-g velocities
+divide by g ~ sin(theta), so their relative error grows like eps / |sin(theta)| as r1 and r2
+approach collinearity; within 1e-10 rad of 0 or pi the problem is rejected.
 
 Units: km, s, rad, km/s; mu in km^3/s^2. Motion is counter-clockwise (angular momentum +z) when
 prograde, clockwise otherwise. Every failure raises :class:`LambertError`.
@@ -46,6 +53,7 @@ from __future__ import annotations
 
 import math
 import operator
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -101,7 +109,9 @@ class LambertSolution:
         nu2: true anomaly at r2, rad; nu2 = nu1 + transfer_angle (may exceed pi).
         transfer_angle: angle swept from r1 to r2 in the direction of motion, rad, in (0, 2 pi).
         tof: time of flight, s.
-        iterations: Newton-Raphson iterations used (steps taken from the initial guess).
+        iterations: Newton-Raphson iterations used: steps (Newton, or bisection where a
+            Newton step would leave the bracket) after the seeds; 0 when a seed already meets
+            rtol.
         branch: "lower" (tof at or below the minimum-energy time), "upper" (above it) or
             "hyperbolic".
         prograde: True for counter-clockwise motion (angular momentum along +z).
@@ -206,7 +216,9 @@ def _elliptic_time_scaled(
     if upper:
         tan_half_alpha = -tan_half_alpha
     tan_half_beta = sigma * math.sqrt(s_minus_c / (c + 2.0 * d))
-    derivative = 1.5 * math.sqrt(a) * phi - (s * tan_half_alpha - s_minus_c * tan_half_beta) / math.sqrt(a)
+    derivative = (
+        1.5 * math.sqrt(a) * phi - (s * tan_half_alpha - s_minus_c * tan_half_beta) / math.sqrt(a)
+    )
     return scaled_time, derivative
 
 
@@ -225,7 +237,8 @@ def _hyperbolic_time_scaled(
     beta0 = 2.0 * math.asinh(math.sqrt(s_minus_c / (2.0 * big_a)))
     psi = _sinh_minus_x(alpha) - sigma * _sinh_minus_x(beta0)
     scaled_time = big_a**1.5 * psi
-    # d alpha/dA = -tanh(alpha/2)/A, d(sinh x - x)/dx = 2 sinh^2(x/2), tanh(alpha/2) = sqrt(s/(2A+s)).
+    # d alpha/dA = -tanh(alpha/2)/A, d(sinh x - x)/dx = 2 sinh^2(x/2),
+    # tanh(alpha/2) = sqrt(s/(2A + s)).
     tanh_half_alpha = math.sqrt(s / (2.0 * big_a + s))
     tanh_half_beta = sigma * math.sqrt(s_minus_c / (2.0 * big_a + s_minus_c))
     derivative = 1.5 * math.sqrt(big_a) * psi - (
@@ -268,8 +281,8 @@ def _safeguarded_newton(
 
     Args:
         scaled_time_and_derivative: x -> (T(x), dT/dx).
-        seeds: candidate first values of x (> 0), each from an asymptotic model of T; all are
-            evaluated, they narrow the bracket, and Newton starts from the best one.
+        seeds: candidate first values of x (>= 0), each from an asymptotic model of T; all
+            are evaluated, they narrow the bracket, and Newton starts from the best one.
         target_scaled_time: sqrt(mu) * tof.
         increasing: whether T rises with x.
         rtol: converged when |T - target| <= rtol * target.
@@ -288,7 +301,10 @@ def _safeguarded_newton(
         scaled_time, derivative = scaled_time_and_derivative(x)
         residual = scaled_time - target_scaled_time
         if not math.isfinite(residual):
-            raise LambertError(f"time of flight evaluated to {scaled_time!r} at x = {x!r} km")
+            raise LambertError(
+                f"sqrt(mu) * time of flight evaluated to {scaled_time!r} km^(3/2) at the "
+                f"semimajor-axis variable x = {x!r} km"
+            )
         root_above = (residual < 0.0) == increasing
         if root_above:
             lower = max(lower, x)
@@ -340,9 +356,13 @@ def _as_position(value: object, name: str) -> np.ndarray:
     try:
         position = np.array(value, dtype=float)
     except (TypeError, ValueError) as error:
-        raise LambertError(f"{name} must be a planar position of 2 floats, km; got {value!r}") from error
+        raise LambertError(
+            f"{name} must be a planar position of 2 floats, km; got {value!r}"
+        ) from error
     if position.shape != (2,):
-        raise LambertError(f"{name} must have shape (2,), km; got shape {position.shape}: {value!r}")
+        raise LambertError(
+            f"{name} must have shape (2,), km; got shape {position.shape}: {value!r}"
+        )
     if not np.all(np.isfinite(position)):
         raise LambertError(f"{name} must be finite, km; got {position.tolist()}")
     norm = math.hypot(position[0], position[1])
@@ -358,7 +378,9 @@ def _as_positive_finite(value: object, name: str, unit: str) -> float:
     try:
         number = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError) as error:
-        raise LambertError(f"{name} must be a positive finite number, {unit}; got {value!r}") from error
+        raise LambertError(
+            f"{name} must be a positive finite number, {unit}; got {value!r}"
+        ) from error
     if not math.isfinite(number) or number <= 0.0:
         raise LambertError(f"{name} must be positive and finite, {unit}; got {number!r}")
     return number
@@ -414,33 +436,62 @@ def lambert(
         raise LambertError(f"max_iterations must be >= 1; got {max_iterations!r}")
     prograde = bool(prograde)
 
-    radius1 = math.hypot(position1[0], position1[1])
-    radius2 = math.hypot(position2[0], position2[1])
-    cross = float(position1[0] * position2[1] - position1[1] * position2[0])
-    dot = float(position1 @ position2)
+    try:
+        return _solve(position1, position2, tof, mu, prograde, rtol, max_iterations)
+    except (OverflowError, ZeroDivisionError) as error:
+        # Only reachable for absurd magnitudes (e.g. tof ~ 1e300 s, where a^(3/2) overflows).
+        raise LambertError(
+            f"floating-point range exceeded ({error}) for r1 = {position1.tolist()} km, "
+            f"r2 = {position2.tolist()} km, tof = {tof!r} s, mu = {mu!r} km^3/s^2"
+        ) from error
+
+
+def _solve(
+    position1: np.ndarray,
+    position2: np.ndarray,
+    tof: float,
+    mu: float,
+    prograde: bool,
+    rtol: float,
+    max_iterations: int,
+) -> LambertSolution:
+    """The solve proper, on validated inputs (see :func:`lambert`)."""
+    # Scalar geometry in Python floats: they overflow to inf quietly where numpy would warn, and
+    # every result is checked for finiteness below.
+    x1, y1 = float(position1[0]), float(position1[1])
+    x2, y2 = float(position2[0]), float(position2[1])
+    radius1 = math.hypot(x1, y1)
+    radius2 = math.hypot(x2, y2)
+    cross = x1 * y2 - y1 * x2
+    dot = x1 * x2 + y1 * y2
     counter_clockwise_angle = math.atan2(cross, dot) % _TWO_PI
-    transfer_angle = counter_clockwise_angle if prograde else (_TWO_PI - counter_clockwise_angle) % _TWO_PI
+    if prograde:
+        transfer_angle = counter_clockwise_angle
+    else:
+        transfer_angle = (_TWO_PI - counter_clockwise_angle) % _TWO_PI
     distance_to_collinear = min(
         transfer_angle, abs(transfer_angle - math.pi), _TWO_PI - transfer_angle
     )
     if distance_to_collinear < COLLINEAR_ANGLE_TOLERANCE:
         raise LambertError(
             f"r1 = {position1.tolist()} km and r2 = {position2.tolist()} km are collinear with the "
-            f"focus (transfer angle {transfer_angle!r} rad is within {COLLINEAR_ANGLE_TOLERANCE} rad "
-            "of 0 or pi): the transfer plane and the f-g velocities are undefined"
+            f"focus (transfer angle {transfer_angle!r} rad is within "
+            f"{COLLINEAR_ANGLE_TOLERANCE} rad of 0 or pi): the transfer plane and the f-g "
+            "velocities are undefined"
         )
 
-    # Half-angle functions from unit vectors: |u1 - u2| = 2 sin(theta/2), |u1 + u2| = 2 |cos(theta/2)|,
-    # accurate near theta = 0 and pi where 1 -/+ cos(theta) would cancel.
-    unit1 = position1 / radius1
-    unit2 = position2 / radius2
-    sin_half_squared = 0.25 * float(np.sum((unit1 - unit2) ** 2))
-    cos_half_squared = 0.25 * float(np.sum((unit1 + unit2) ** 2))
+    # Half-angle functions from unit vectors, |u1 - u2| = 2 sin(theta/2) and
+    # |u1 + u2| = 2 |cos(theta/2)|: accurate near theta = 0 and pi, where 1 -/+ cos(theta) cancel.
+    ux1, uy1 = x1 / radius1, y1 / radius1
+    ux2, uy2 = x2 / radius2, y2 / radius2
+    sin_half_squared = 0.25 * ((ux1 - ux2) ** 2 + (uy1 - uy2) ** 2)
+    cos_half_squared = 0.25 * ((ux1 + ux2) ** 2 + (uy1 + uy2) ** 2)
     sin_transfer = cross / (radius1 * radius2) if prograde else -cross / (radius1 * radius2)
 
-    chord = float(np.linalg.norm(position2 - position1))
+    chord = math.hypot(x2 - x1, y2 - y1)
     semiperimeter = 0.5 * (radius1 + radius2 + chord)
-    s_minus_c = radius1 * radius2 * cos_half_squared / semiperimeter  # s (s - c) = r1 r2 cos^2(theta/2)
+    # s (s - c) = r1 r2 cos^2(theta/2): s - c without the cancellation of s - c near theta = pi.
+    s_minus_c = radius1 * radius2 * cos_half_squared / semiperimeter
     sigma = 1.0 if transfer_angle < math.pi else -1.0
     sqrt_mu = math.sqrt(mu)
     target = sqrt_mu * tof
@@ -495,7 +546,9 @@ def lambert(
         # speed); slow ones: sqrt(mu) t ~ sqrt(mu) t_p - K/A.
         fast = (target / (semiperimeter - sigma * s_minus_c)) ** 2
         near_parabolic = _safe_ratio(slope_scaled, parabolic_scaled - target)
-        seeds = tuple(max(seed, _EPS * semiperimeter) for seed in (fast, near_parabolic))
+        # A must stay > 0 (A = 0 is the degenerate infinite-energy line); a seed that underflowed
+        # is lifted to the smallest normal float, and the bracket does the rest.
+        seeds = tuple(max(seed, sys.float_info.min) for seed in (fast, near_parabolic))
 
         def scaled_time_and_derivative(big_a: float) -> tuple[float, float]:
             return _hyperbolic_time_scaled(big_a, semiperimeter, s_minus_c, sigma)
@@ -513,36 +566,47 @@ def lambert(
         p = 4.0 * big_a * radius1 * radius2 * sin_half_squared * shape_factor_p / chord**2
 
     eccentricity = (
-        math.sqrt((radius1 - radius2) ** 2 + 4.0 * radius1 * radius2 * sin_half_squared * shape_factor_e)
+        math.sqrt(
+            (radius1 - radius2) ** 2
+            + 4.0 * radius1 * radius2 * sin_half_squared * shape_factor_e
+        )
         / chord
     )
     if not (math.isfinite(p) and p > 0.0):
-        raise LambertError(f"semi-latus rectum p = {p!r} km is not positive (a = {semimajor_axis!r} km)")
+        raise LambertError(
+            f"semi-latus rectum p = {p!r} km is not positive (a = {semimajor_axis!r} km)"
+        )
 
     # Lagrange coefficients over the swept angle; 1 - cos(theta) = 2 sin^2(theta/2).
     one_minus_cos = 2.0 * sin_half_squared
     f = 1.0 - radius2 / p * one_minus_cos
     g = radius1 * radius2 * sin_transfer / math.sqrt(mu * p)
     g_dot = 1.0 - radius1 / p * one_minus_cos
-    v1 = (position2 - f * position1) / g
-    v2 = (g_dot * position2 - position1) / g
-    if not (np.all(np.isfinite(v1)) and np.all(np.isfinite(v2))):
+    v1 = ((x2 - f * x1) / g, (y2 - f * y1) / g)
+    v2 = ((g_dot * x2 - x1) / g, (g_dot * y2 - y1) / g)
+    if not all(math.isfinite(component) for component in (*v1, *v2)):
         raise LambertError(
-            f"non-finite velocity (v1 = {v1.tolist()}, v2 = {v2.tolist()} km/s) for r1 = "
+            f"non-finite velocity (v1 = {v1}, v2 = {v2} km/s) for r1 = "
             f"{position1.tolist()} km, r2 = {position2.tolist()} km, tof = {tof!r} s"
         )
 
     # Eq. (10) gives e cos(nu) = p/r - 1; the radial velocity r_dot = sqrt(mu/p) e sin(nu) fixes
     # the sign (and, via atan2, keeps nu accurate near 0 and pi where acos is ill-conditioned).
-    radial_velocity1 = float(position1 @ v1) / radius1
+    radial_velocity1 = (x1 * v1[0] + y1 * v1[1]) / radius1
     nu1 = math.atan2(radial_velocity1 * math.sqrt(p / mu), p / radius1 - 1.0)
     if nu1 == -math.pi:
         nu1 = math.pi
     nu2 = nu1 + transfer_angle
+    elements = {"a": semimajor_axis, "e": eccentricity, "p": p, "nu1": nu1, "nu2": nu2}
+    if not all(math.isfinite(value) for value in elements.values()):
+        raise LambertError(
+            f"non-finite orbital elements {elements} for r1 = {position1.tolist()} km, "
+            f"r2 = {position2.tolist()} km, tof = {tof!r} s, mu = {mu!r} km^3/s^2"
+        )
 
     return LambertSolution(
-        v1=v1,
-        v2=v2,
+        v1=np.array(v1),
+        v2=np.array(v2),
         a=float(semimajor_axis),
         e=float(eccentricity),
         p=float(p),

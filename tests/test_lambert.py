@@ -159,7 +159,9 @@ def _random_case(rng: np.random.Generator, index: int) -> dict:
     """One random planar Lambert problem; index selects the side of pi and the tof category."""
     radius1, radius2 = rng.uniform(*RADIUS_RANGE, size=2)
     beyond_pi = index % 2 == 1
-    transfer_angle = rng.uniform(ANGLE_MARGIN, math.pi - ANGLE_MARGIN) + (math.pi if beyond_pi else 0.0)
+    transfer_angle = rng.uniform(ANGLE_MARGIN, math.pi - ANGLE_MARGIN)
+    if beyond_pi:
+        transfer_angle += math.pi
     prograde = bool(rng.integers(2))
     start_angle = rng.uniform(0.0, 2.0 * math.pi)
     end_angle = start_angle + (transfer_angle if prograde else -transfer_angle)
@@ -271,7 +273,9 @@ def test_random_round_trip_by_propagation(random_sample: list[dict]) -> None:
     assert position_miss.max() < POSITION_MISS_TOL, (
         f"worst miss {position_miss[worst]:.3e} km for case {worst}: {random_sample[worst]}"
     )
-    assert velocity_miss.max() < VELOCITY_MISS_TOL, f"worst velocity miss {velocity_miss.max():.3e} km/s"
+    assert velocity_miss.max() < VELOCITY_MISS_TOL, (
+        f"worst velocity miss {velocity_miss.max():.3e} km/s"
+    )
 
 
 # Near-parabolic and near-minimum-energy times of flight: either side of the branch boundary
@@ -291,7 +295,8 @@ def test_branch_boundaries_are_finite_and_reach_r2(beyond_pi: bool, boundary: st
     solutions = [lambert(r1, r2, tof) for tof in tofs]
     for solution in solutions:
         assert np.all(np.isfinite(solution.v1)) and np.all(np.isfinite(solution.v2))
-        assert all(math.isfinite(value) for value in (solution.a, solution.e, solution.p, solution.nu1))
+        elements = (solution.a, solution.e, solution.p, solution.nu1, solution.nu2)
+        assert all(math.isfinite(value) for value in elements)
         if boundary == "parabolic":
             assert solution.e == pytest.approx(1.0, abs=1e-6)
     # The velocities are continuous across the boundary.
@@ -305,7 +310,8 @@ def test_branch_boundaries_are_finite_and_reach_r2(beyond_pi: bool, boundary: st
         PROPAGATION_ATOL,
     )
     assert np.linalg.norm(r_final - r2, axis=1).max() < POSITION_MISS_TOL
-    assert np.linalg.norm(v_final - np.array([s.v2 for s in solutions]), axis=1).max() < VELOCITY_MISS_TOL
+    v2 = np.array([s.v2 for s in solutions])
+    assert np.linalg.norm(v_final - v2, axis=1).max() < VELOCITY_MISS_TOL
 
 
 def test_retrograde_mirrors_prograde() -> None:
@@ -356,7 +362,8 @@ def test_solutions_are_finite_and_consistent(random_sample: list[dict]) -> None:
         assert abs(h1) == pytest.approx(math.sqrt(MU_EARTH * solution.p), rel=1e-9)
 
         # Eccentricity vector from (r1, v1) against e and the true anomaly.
-        e_vector = ((solution.v1 @ solution.v1 - MU_EARTH / radius1) * r1 - (r1 @ solution.v1) * solution.v1) / MU_EARTH
+        v1 = solution.v1
+        e_vector = ((v1 @ v1 - MU_EARTH / radius1) * r1 - (r1 @ v1) * v1) / MU_EARTH
         assert np.linalg.norm(e_vector) == pytest.approx(solution.e, rel=1e-8, abs=1e-10)
         for position, nu in ((r1, solution.nu1), (r2, solution.nu2)):
             radius = np.linalg.norm(position)
@@ -365,8 +372,9 @@ def test_solutions_are_finite_and_consistent(random_sample: list[dict]) -> None:
             across = (e_vector[0] * position[1] - e_vector[1] * position[0]) / radius
             if not solution.prograde:
                 across = -across
-            assert along == pytest.approx(solution.e * math.cos(nu), abs=1e-8 * max(solution.e, 1.0))
-            assert across == pytest.approx(solution.e * math.sin(nu), abs=1e-8 * max(solution.e, 1.0))
+            scale = max(solution.e, 1.0)
+            assert along == pytest.approx(solution.e * math.cos(nu), abs=1e-8 * scale)
+            assert across == pytest.approx(solution.e * math.sin(nu), abs=1e-8 * scale)
 
 
 def test_table1_iterations_are_few() -> None:
