@@ -101,12 +101,14 @@ class ReferenceController:
     def _start_episode(self, state: np.ndarray, target: np.ndarray, t: float) -> Any:
         """Per-episode memory from the first observation; by default the scenario for it.
 
-        When the episode starts from the scenario's own initial state (to float32 precision),
-        the scenario itself is used, so its exact reference trajectory is tracked; otherwise a
+        When the episode starts from the scenario's own initial state (to float32 precision), or
+        the slot is first seen after t = 0, the scenario itself is used, so its exact reference trajectory is tracked; otherwise a
         copy starting from the observed state, with its own reference.
         """
         nominal = np.asarray(self.scenario.initial_state)
-        if np.allclose(state, nominal, rtol=1e-6, atol=1e-9):
+        # A slot first seen mid-episode keeps the nominal, time-indexed plan: rebuilding it from
+        # that state would restart the clock of the reference.
+        if t > 0.5 * self.scenario.control_step or np.allclose(state, nominal, rtol=1e-6, atol=1e-9):
             return self.scenario
         return self.scenario.with_initial_state(state)
 

@@ -40,7 +40,6 @@ from scipy.integrate import solve_bvp
 
 from baselines.base import ReferenceController
 from orbit_env import Scenario
-from orbit_env.env import _time_grid
 
 #: Gauss-Legendre points per control step for the per-step thrust averages. The dense BVP
 #: solution is a C1 cubic spline in each state and costate, smooth on the scale of one step, so a
@@ -345,7 +344,7 @@ class MinimumEnergyController(ReferenceController):
     def _playback_for(self, scenario: Scenario) -> _Playback:
         if scenario not in self._playbacks:
             solution = solve_minimum_energy(scenario, tol=self.tol, max_nodes=self.max_nodes)
-            ends = np.array([t for t in _time_grid(scenario) if t <= scenario.t_f])
+            ends = np.array([t for t in scenario.step_end_times() if t <= scenario.t_f])
             starts = np.concatenate([[0.0], ends[:-1]])
             self._playbacks[scenario] = _Playback(solution, starts, solution.mean_thrust(starts, ends))
         return self._playbacks[scenario]

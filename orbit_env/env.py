@@ -236,7 +236,7 @@ class OrbitTransferEnv(gym.Env):
         # A reference needing (almost) no impulse would make the fuel term blow up: fall back to
         # the most delta-V the thrust bound allows over t_f.
         self._dv_ref = dv_ref if dv_ref > 1e-9 else scenario.thrust_limit * scenario.t_f
-        self._times = _time_grid(scenario)
+        self._times = scenario.step_end_times()
         self._step_index = 0
         self._x = scenario.initial_state
         self._t = 0.0
@@ -347,19 +347,6 @@ def _replace_family(family: ScenarioFamily, control_step: float) -> ScenarioFami
     import dataclasses
 
     return dataclasses.replace(family, control_step=control_step)
-
-
-def _time_grid(scenario: Scenario) -> list[float]:
-    """End times of the control steps (s): every control_step, with a step ending exactly at t_f
-    (the last one before it shortened) and at t_f + overrun."""
-    dt = scenario.control_step
-    times: list[float] = []
-    for start, stop in ((0.0, scenario.t_f), (scenario.t_f, scenario.t_end)):
-        n_steps = math.ceil((stop - start) / dt - 1e-9)
-        times.extend(start + k * dt for k in range(1, n_steps))
-        if n_steps >= 1:
-            times.append(stop)
-    return times
 
 
 @dataclass(frozen=True)

@@ -154,7 +154,8 @@ class Scenario:
         goal = [t if keep else s for t, s, keep in zip(self.target_state, x, self.enforced)]
         r, theta, r_dot, theta_dot = x
         rg, thetag, r_dotg, theta_dotg = goal
-        position = math.sqrt(max(0.0, r * r + rg * rg - 2.0 * r * rg * math.cos(theta - thetag)))
+        # Law of cosines in the form without cancellation: exact to round-off even at 1e-9 km.
+        position = math.sqrt((r - rg) ** 2 + 4.0 * r * rg * math.sin(0.5 * (theta - thetag)) ** 2)
         # Velocities in Cartesian axes: (r_dot, r theta_dot) rotated by each point's polar angle.
         vx = r_dot * math.cos(theta) - r * theta_dot * math.sin(theta)
         vy = r_dot * math.sin(theta) + r * theta_dot * math.cos(theta)
@@ -168,6 +169,22 @@ class Scenario:
             components=components,
             success=position <= self.position_tolerance and velocity <= self.velocity_tolerance,
         )
+
+    def step_end_times(self) -> list[float]:
+        """End times of the environment's control steps, s.
+
+        Every ``control_step``, except that a step ends exactly at ``t_f`` (the one before it
+        shortened) and the last exactly at ``t_f + overrun``. Time-indexed policies precompute
+        their controls on this grid.
+        """
+        dt = self.control_step
+        times: list[float] = []
+        for start, stop in ((0.0, self.t_f), (self.t_f, self.t_end)):
+            n_steps = math.ceil((stop - start) / dt - 1e-9)
+            times.extend(start + k * dt for k in range(1, n_steps))
+            if n_steps >= 1:
+                times.append(stop)
+        return times
 
     def with_initial_state(self, initial_state) -> "Scenario":
         """A copy that starts from another polar state (validated, with its own reference)."""
