@@ -1,0 +1,63 @@
+# PPO hyperparameters keyed by Gymnasium id (plain mappings: nothing here is evaluated as code).
+# Keys: see agents/config.py (ALLOWED_KEYS); a key not listed there is an error.
+# Command-line overrides: python train.py --env ID --hyperparams learning_rate=1e-4 n_steps=512
+
+orbit_env/PaperLEO-v0:
+  n_timesteps: 2000000
+  n_envs: 8
+  policy: MlpPolicy
+  net_arch: [64, 64]
+  learning_rate: 3.0e-4
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.999
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  normalize_observations: true
+  normalize_rewards: true
+  checkpoint_freq: 100000
+  # 10 s control steps: 279 decisions per episode instead of 2782 (RK4 is exact enough at 10 s).
+  env_kwargs:
+    control_step: 10.0
+    terminal_weight: 0.1
+
+orbit_env/PaperGEO-v0:
+  n_timesteps: 1000000
+  n_envs: 8
+  policy: MlpPolicy
+  net_arch: [64, 64]
+  learning_rate: 3.0e-4
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.995
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  normalize_observations: true
+  normalize_rewards: true
+  checkpoint_freq: 100000
+  env_kwargs:
+    control_step: 1.0
+    terminal_weight: 0.1
+
+orbit_env/RandomLEO-v0:
+  n_timesteps: 5000000
+  n_envs: 8
+  policy: MlpPolicy
+  net_arch: [64, 64]
+  learning_rate: 3.0e-4
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.999
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  normalize_observations: true
+  normalize_rewards: true
+  checkpoint_freq: 200000
+  env_kwargs:
+    terminal_weight: 0.1

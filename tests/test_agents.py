@@ -1,0 +1,119 @@
+"""PPO training end to end: train.py in a subprocess, atomic checkpoints, resume, loading errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.config import ConfigError, apply_overrides, load_config  # noqa: E402
+from agents.ppo import MODELS_DIR, ModelLoadError, PPOPolicy, shipped_policy  # noqa: E402
+from orbit_env import SCENARIOS, OrbitTransferEnv  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--hyperparams", "n_steps=64", "batch_size=64", "n_epochs=1", "--no-progress-bar", "--n-envs", "2"]
+
+
+def _train(log_dir: Path, *extra: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(ROOT / "train.py"), "--env", "orbit_env/PaperGEO-v0", "--log-dir", str(log_dir), *extra]
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def test_tiny_training_run_produces_a_model_that_loads_and_acts(tmp_path):
+    result = _train(tmp_path / "run", "--timesteps", "256", "--seed", "3", *TINY)
+    assert result.returncode == 0, result.stderr
+    run = tmp_path / "run"
+    for name in ("config.yml", "command.txt", "model.zip", "vecnormalize.pkl"):
+        assert (run / name).is_file(), name
+    assert "train.py" in (run / "command.txt").read_text()
+    policy = PPOPolicy(run / "model.zip", run / "vecnormalize.pkl")
+    env = OrbitTransferEnv("paper-geo", control_step=1.0)
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    assert action.shape == (2,) and np.all(np.isfinite(action))
+    batch, _ = policy.predict(np.stack([obs, obs]))
+    assert batch.shape == (2, 2)
+
+
+def test_a_killed_run_resumes_with_its_step_count(tmp_path):
+    run = tmp_path / "run"
+    command = [sys.executable, str(ROOT / "train.py"), "--env", "orbit_env/PaperGEO-v0", "--log-dir", str(run),
+               "--timesteps", "100000", "--checkpoint-freq", "256", *TINY]
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True)
+    manifest = run / "checkpoints" / "latest.json"
+    deadline = time.monotonic() + 90
+    try:
+        while time.monotonic() < deadline and not manifest.exists():
+            time.sleep(0.2)
+        assert manifest.exists(), "no checkpoint was written"
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    saved = json.loads(manifest.read_text())["num_timesteps"]
+    assert saved >= 256
+    target = saved + 256
+    result = _train(run, "--resume", "--timesteps", str(target), "--no-progress-bar")
+    assert result.returncode == 0, result.stderr
+    assert f"resuming {run} from step {saved}" in result.stdout
+    final = json.loads(manifest.read_text())["num_timesteps"]
+    assert target <= final < target + 256  # PPO finishes its rollout: at most one more of 2 x 64 steps
+    assert len((run / "command.txt").read_text().splitlines()) == 2
+
+
+def test_bad_config_key_and_value_give_clear_errors(tmp_path):
+    with pytest.raises(ConfigError, match="unknown key 'learning_rat'"):
+        apply_overrides(load_config("orbit_env/PaperGEO-v0"), ["learning_rat=1e-3"])
+    with pytest.raises(ConfigError, match="n_steps must be"):
+        apply_overrides(load_config("orbit_env/PaperGEO-v0"), ["n_steps=[1, 2]"])
+    bad = tmp_path / "bad.yml"
+    bad.write_text("orbit_env/PaperGEO-v0:\n  n_envz: 4\n")
+    with pytest.raises(ConfigError, match="unknown key 'n_envz'"):
+        load_config("orbit_env/PaperGEO-v0", bad)
+    with pytest.raises(ConfigError, match="no entry"):
+        load_config("orbit_env/Nowhere-v0")
+    result = _train(tmp_path / "run", "--config", str(bad), "--timesteps", "64")
+    assert result.returncode == 2 and "unknown key 'n_envz'" in result.stderr
+    result = _train(tmp_path / "fresh", "--resume")
+    assert result.returncode == 2 and "no checkpoint" in result.stderr
+
+
+def test_missing_or_corrupt_model_files_give_clear_errors(tmp_path):
+    with pytest.raises(ModelLoadError, match="no model file"):
+        PPOPolicy(tmp_path / "nothing.zip")
+    corrupt = tmp_path / "model.zip"
+    corrupt.write_bytes(b"this is not a zip file")
+    with pytest.raises(ModelLoadError, match="cannot load the PPO model"):
+        PPOPolicy(corrupt)
+
+
+
+
+def _shipped_ids():
+    from agents.ppo import shipped_model_dir
+
+    return [sid for sid in SCENARIOS if (shipped_model_dir(sid) / "model.zip").is_file()]
+
+
+@pytest.mark.parametrize("scenario_id", _shipped_ids() or [pytest.param("none", marks=pytest.mark.skip(reason="no PPO model is shipped yet"))])
+def test_each_shipped_model_meets_the_success_criterion(scenario_id):
+    from baselines.harness import run_episode
+
+    scenario = shipped_policy.scenario_for_protocol(SCENARIOS[scenario_id], "strict")
+    result = run_episode(shipped_policy(SCENARIOS[scenario_id]), scenario)
+    assert result.success, result.terminal_error
+
+
+def test_no_shipped_model_is_a_clear_error_for_the_harness():
+    missing = [sid for sid in SCENARIOS if sid not in _shipped_ids()]
+    if not missing:
+        pytest.skip("every scenario has a shipped model")
+    with pytest.raises(ModelLoadError, match="no shipped PPO model"):
+        shipped_policy(SCENARIOS[missing[0]])
