@@ -84,9 +84,18 @@ class ReferenceController:
         if len(self._memory) != n:
             self._memory = [None] * n
             starts = np.ones(n, dtype=bool)
+        # float32 keeps a relative precision, so the smaller of the two encodings of each
+        # component is the more precise one in absolute terms (float32 r/L is ~2.5 m at GEO;
+        # the error entry is millimetres near the target). Where the observed target is this
+        # scenario's, take each component from whichever of "state" or "exact target + error"
+        # was encoded as the smaller number.
+        target = np.asarray(self.scenario.target_state)
+        same_target = np.all(np.isclose(decoded.target, target, rtol=1e-5, atol=1e-7), axis=-1, keepdims=True)
+        error_is_finer = np.abs(batch[:, 4:8]) < np.abs(batch[:, 0:4])
+        states = np.where(same_target & error_is_finer, target + decoded.error, decoded.state)
         actions = np.empty((n, 2), dtype=np.float32)
         for i in range(n):
-            x, t = decoded.state[i], float(decoded.t[i])
+            x, t = states[i], float(decoded.t[i])
             if starts[i] or self._memory[i] is None:
                 self._memory[i] = self._start_episode(x, decoded.target[i], t)
             thrust = np.asarray(self._thrust(x, t, self._memory[i]), dtype=np.float64)
@@ -102,8 +111,9 @@ class ReferenceController:
         """Per-episode memory from the first observation; by default the scenario for it.
 
         When the episode starts from the scenario's own initial state (to float32 precision), or
-        the slot is first seen after t = 0, the scenario itself is used, so its exact reference trajectory is tracked; otherwise a
-        copy starting from the observed state, with its own reference.
+        the slot is first seen after t = 0, the scenario itself is used, so its exact reference
+        trajectory is tracked; otherwise a copy starting from the observed state, with its own
+        reference.
         """
         nominal = np.asarray(self.scenario.initial_state)
         # A slot first seen mid-episode keeps the nominal, time-indexed plan: rebuilding it from

@@ -84,7 +84,8 @@ class MethodResult:
 def evaluate_method(name: str, scenario: Scenario, protocol: str) -> MethodResult:
     """Build ``name`` for ``scenario`` under ``protocol``, fly one episode, collect the result."""
     factory = load_method(name)
-    printed = PRINTED_DELTA_V.get(scenario.name, {}).get(name)
+    # The printed totals are the paper's protocol: compare with them only there.
+    printed = PRINTED_DELTA_V.get(scenario.name, {}).get(name) if protocol == "paper" else None
     start = time.perf_counter()
     flown_scenario = factory.scenario_for_protocol(scenario, protocol) if hasattr(factory, "scenario_for_protocol") else scenario
     policy = factory(flown_scenario)
