@@ -80,7 +80,7 @@ def _state_figure(plt, out, scenario_id, protocol, rows, paper_ref):
     x_ref = scenario.reference_trajectory.state(t_ref)
     panels = ((0, "r (km)", 1.0), (3, "θ̇ (rad/s)", 1.0), (2, "ṙ (km/s)", 1.0))
     for ax, (index, label, scale) in zip(axes, panels):
-        ax.plot(t_ref, x_ref[:, index] * scale, "k--", lw=1, label="reference (LO)")
+        ax.plot(t_ref, x_ref[:, index] * scale, "k--", lw=1, label="reference x_d")
         for row in rows:
             ax.plot(row.episode.times, row.episode.states[:, index] * scale, label=row.method)
         ax.set_ylabel(label)
