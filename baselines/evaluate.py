@@ -31,6 +31,7 @@ METHODS: dict[str, str] = {
     "fbl_lq": "baselines.fbl_lq:FeedbackLinearizationLQ",
     "sliding_mode": "baselines.sliding_mode:SlidingModeController",
     "sliding_mode_strict": "baselines.sliding_mode:StrictSlidingModeController",
+    "fuel_optimal": "baselines.fuel_optimal:FuelOptimalController",
 }
 #: Methods that solve a problem of their own and may not apply to every scenario.
 PAPER_SCENARIOS = [name for name, s in SCENARIOS.items() if isinstance(s, Scenario)]
@@ -68,10 +69,19 @@ class MethodResult:
     episode: EpisodeResult | None = None
     note: str = ""
     error: str = ""
+    floor_km_s: float | None = None
+
+    @property
+    def ratio_to_floor(self) -> float | None:
+        """Our delta-V over the scenario's thrust-bounded minimum-fuel delta-V."""
+        if self.delta_v_km_s is None or not self.floor_km_s:
+            return None
+        return self.delta_v_km_s / self.floor_km_s
 
     def as_json(self) -> dict:
         return {
             "delta_v_km_s": self.delta_v_km_s,
+            "ratio_to_fuel_optimal": self.ratio_to_floor,
             "paper_delta_v_km_s": self.paper_delta_v_km_s,
             "terminal_error": self.terminal_error,
             "success": self.success,
@@ -101,19 +111,32 @@ def evaluate_method(name: str, scenario: Scenario, protocol: str) -> MethodResul
                         seconds, episode, note)
 
 
+def fuel_optimal_floor(scenario: Scenario) -> float | None:
+    """The scenario's thrust-bounded minimum-fuel delta-V (km/s; cached for the paper's), or None."""
+    try:
+        from baselines.fuel_optimal import fuel_optimal_solution
+
+        return fuel_optimal_solution(scenario).delta_v
+    except (ValueError, ImportError):
+        return None
+
+
 def evaluate(scenarios: list[str], protocols: list[str], methods: list[str]) -> dict:
     """{protocol: {scenario id: [MethodResult, ...]}} for every combination."""
     results: dict = {}
+    floors = {sid: fuel_optimal_floor(SCENARIOS[sid]) for sid in scenarios}
     for protocol in protocols:
         for scenario_id in scenarios:
             scenario = SCENARIOS[scenario_id]
             rows = results.setdefault(protocol, {}).setdefault(scenario_id, [])
             for name in methods:
                 try:
-                    rows.append(evaluate_method(name, scenario, protocol))
+                    row = evaluate_method(name, scenario, protocol)
                 except (ValueError, ImportError) as exc:
                     # A method that does not apply to a scenario says so instead of stopping the run.
-                    rows.append(MethodResult(name, protocol, None, None, None, None, 0.0, error=str(exc)))
+                    row = MethodResult(name, protocol, None, None, None, None, 0.0, error=str(exc))
+                row.floor_km_s = floors[scenario_id]
+                rows.append(row)
     return results
 
 
@@ -123,9 +146,11 @@ def _fmt(value, spec: str, missing: str = "-") -> str:
 
 def format_table(scenario_id: str, protocol: str, rows: list[MethodResult]) -> str:
     """A plain-text table for one scenario under one protocol."""
-    head = (f"{'method':20s} {'ΔV km/s':>10s} {'paper':>10s} {'diff':>8s} "
+    head = (f"{'method':20s} {'ΔV km/s':>10s} {'÷ floor':>8s} {'paper':>10s} {'diff':>8s} "
             f"{'pos err km':>11s} {'vel err m/s':>11s} {'success':>8s} {'time s':>7s}")
-    lines = [f"== {scenario_id}, {protocol} protocol", head, "-" * len(head)]
+    floor = rows[0].floor_km_s if rows else None
+    lines = [f"== {scenario_id}, {protocol} protocol (fuel-optimal floor {_fmt(floor, '.6f')} km/s)",
+             head, "-" * len(head)]
     for row in rows:
         if row.error:
             lines.append(f"{row.method:20s} not run: {row.error}")
@@ -135,7 +160,8 @@ def format_table(scenario_id: str, protocol: str, rows: list[MethodResult]) -> s
             diff = 100.0 * (row.delta_v_km_s - row.paper_delta_v_km_s) / row.paper_delta_v_km_s
         err = row.terminal_error or {}
         lines.append(
-            f"{row.method:20s} {_fmt(row.delta_v_km_s, '10.6f'):>10s} {_fmt(row.paper_delta_v_km_s, '10.6g'):>10s} "
+            f"{row.method:20s} {_fmt(row.delta_v_km_s, '10.6f'):>10s} {_fmt(row.ratio_to_floor, '8.5f'):>8s} "
+            f"{_fmt(row.paper_delta_v_km_s, '10.6g'):>10s} "
             f"{_fmt(diff, '+7.2f') + ('%' if diff is not None else ''):>8s} "
             f"{_fmt(err.get('position_km'), '11.3f'):>11s} "
             f"{_fmt(None if 'velocity_km_s' not in err else err['velocity_km_s'] * 1e3, '11.3f'):>11s} "
@@ -150,7 +176,9 @@ def results_json(results: dict) -> dict:
     """The ``--json`` document: ``{"scenario": {id: {"protocol", "methods"}}}`` for one protocol,
     or ``{protocol: that}`` when several were run."""
     per_protocol = {
-        protocol: {"scenario": {sid: {"protocol": protocol, "methods": {r.method: r.as_json() for r in rows}}
+        protocol: {"scenario": {sid: {"protocol": protocol,
+                                      "fuel_optimal_floor_km_s": rows[0].floor_km_s if rows else None,
+                                      "methods": {r.method: r.as_json() for r in rows}}
                                 for sid, rows in by_scenario.items()}}
         for protocol, by_scenario in results.items()
     }

@@ -13,6 +13,7 @@ import sys
 
 #: command -> ("module:function", one-line help). Each function takes the remaining argv.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "benchmark": ("benchmarks.run:main", "measure the speed of stepping, batched stepping, Lambert, controllers and PPO"),
     "evaluate": ("baselines.evaluate:main", "run the reference methods on the paper's scenarios and print the table"),
     "scenarios": ("orbit_env.cli:list_scenarios", "list the registered scenarios and Gymnasium ids"),
 }

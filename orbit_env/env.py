@@ -59,31 +59,69 @@ class DecodedObservation:
     Attributes:
         state: polar state [r, theta, r_dot, theta_dot], km, rad, km/s, rad/s; shape (..., 4).
         target: target polar state, same units; shape (..., 4).
+        error: state minus target, from the observation's error entries, which are small
+            numbers and so keep more absolute precision in float32 than ``state`` (at GEO radius
+            float32 r/L resolves only ~2.5 m; the error entries resolve millimetres near the
+            target). A controller that knows the target exactly should use ``target + error``.
         t: time since the start of the episode, s.
         t_f: the scenario's transfer time, s.
     """
 
     state: np.ndarray
     target: np.ndarray
+    error: np.ndarray
     t: np.ndarray
     t_f: np.ndarray
 
 
-def encode_observation(state, target, t: float, t_f: float, scale: ObservationScale) -> np.ndarray:
-    """Normalized float32 observation of a polar state and target (km, rad, km/s, rad/s) at t (s)."""
+def _observation_entries(state, target, t, t_f, scale: ObservationScale, cos=math.cos, sin=math.sin) -> tuple:
+    """The 12 observation entries in float64, before the float32 cast.
+
+    One formula for both paths: plain floats with ``math.cos``/``math.sin`` (the single
+    environment) or arrays of shape (n,) with ``np.cos``/``np.sin`` (the batched environment), so
+    the two agree bit for bit.
+    """
     r, theta, r_dot, theta_dot = state
     rt, thetat, r_dott, theta_dott = target
     length, speed, time = scale.length, scale.speed, scale.time
     d_theta = theta - thetat
-    return np.array(
-        (
-            r / length, theta, r_dot / speed, theta_dot * time,
-            (r - rt) / length, d_theta, (r_dot - r_dott) / speed, (theta_dot - theta_dott) * time,
-            math.cos(d_theta), math.sin(d_theta),
-            t / scale.horizon, (t_f - t) / scale.horizon,
-        ),
-        dtype=np.float32,
+    return (
+        r / length, theta, r_dot / speed, theta_dot * time,
+        (r - rt) / length, d_theta, (r_dot - r_dott) / speed, (theta_dot - theta_dott) * time,
+        cos(d_theta), sin(d_theta),
+        t / scale.horizon, (t_f - t) / scale.horizon,
     )
+
+
+def encode_observation(state, target, t: float, t_f: float, scale: ObservationScale) -> np.ndarray:
+    """Normalized float32 observation of a polar state and target (km, rad, km/s, rad/s) at t (s)."""
+    return np.array(_observation_entries(state, target, t, t_f, scale), dtype=np.float32)
+
+
+def encode_observations(states, targets, t, t_f, scale: ObservationScale, out: np.ndarray | None = None) -> np.ndarray:
+    """Batched :func:`encode_observation`: float32 observations of shape (n, 12).
+
+    Args:
+        states: polar states [r, theta, r_dot, theta_dot], km, rad, km/s, rad/s, as 4 rows of
+            shape (n,) (an array of shape (4, n) or a sequence of 4 arrays).
+        targets: target polar states, same layout and units.
+        t: times since the start of each episode, s, shape (n,).
+        t_f: transfer times, s, shape (n,) or a scalar.
+        scale: the observation scale.
+        out: optional float32 array of shape (n, 12) to write into.
+
+    Each row equals ``encode_observation`` of that copy exactly (same operations in float64).
+    """
+    entries = _observation_entries(states, targets, t, t_f, scale, np.cos, np.sin)
+    # Rows of a (12, n) float64 block, then one cast of its transpose: faster than writing the
+    # float32 columns one by one.
+    block = np.empty((OBS_SIZE, np.shape(t)[0]))
+    for row, entry in enumerate(entries):
+        block[row] = entry
+    if out is None:
+        return block.T.astype(np.float32)
+    out[...] = block.T
+    return out
 
 
 def decode_observation(observation, scale: ObservationScale) -> DecodedObservation:
@@ -103,7 +141,9 @@ def decode_observation(observation, scale: ObservationScale) -> DecodedObservati
         [obs[..., 4] * length, obs[..., 5], obs[..., 6] * speed, obs[..., 7] / time], axis=-1
     )
     t = obs[..., 10] * scale.horizon
-    return DecodedObservation(state=state, target=state - error, t=t, t_f=t + obs[..., 11] * scale.horizon)
+    return DecodedObservation(
+        state=state, target=state - error, error=error, t=t, t_f=t + obs[..., 11] * scale.horizon
+    )
 
 
 class OrbitTransferEnv(gym.Env):
@@ -232,10 +272,7 @@ class OrbitTransferEnv(gym.Env):
         self._mu = scenario.mu
         self._thrust_limit = scenario.thrust_limit
         self._max_step = scenario.max_integration_step
-        dv_ref = self.reference.impulsive_delta_v
-        # A reference needing (almost) no impulse would make the fuel term blow up: fall back to
-        # the most delta-V the thrust bound allows over t_f.
-        self._dv_ref = dv_ref if dv_ref > 1e-9 else scenario.thrust_limit * scenario.t_f
+        self._dv_ref = fuel_reference(scenario)
         self._times = scenario.step_end_times()
         self._step_index = 0
         self._x = scenario.initial_state
@@ -279,10 +316,7 @@ class OrbitTransferEnv(gym.Env):
         info_extra = None
         if terminated:
             error = self.scenario.terminal_error(self._x)
-            reward_terminal = -self.terminal_weight * (
-                error.position_km / self.scenario.position_tolerance
-                + error.velocity_km_s / self.scenario.velocity_tolerance
-            )
+            reward_terminal = terminal_reward(self.scenario, error, self.terminal_weight)
             info_extra = {"end_reason": reason, "terminal_error": error.as_dict(), "success": error.success}
         observation = self._observation()
         if terminated and reason != "final_time":
@@ -341,6 +375,23 @@ class OrbitTransferEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def fuel_reference(scenario: Scenario) -> float:
+    """dv_ref of the fuel reward, km/s: the impulsive delta-V of the scenario's reference.
+
+    A reference needing (almost) no impulse would make the fuel term blow up: it then falls back
+    to the most delta-V the thrust bound allows over t_f.
+    """
+    dv_ref = scenario.reference_trajectory.impulsive_delta_v
+    return dv_ref if dv_ref > 1e-9 else scenario.thrust_limit * scenario.t_f
+
+
+def terminal_reward(scenario: Scenario, error, terminal_weight: float) -> float:
+    """The last step's reward term for ``error``, a :class:`~orbit_env.scenarios.TerminalError`."""
+    return -terminal_weight * (
+        error.position_km / scenario.position_tolerance + error.velocity_km_s / scenario.velocity_tolerance
+    )
 
 
 def _replace_family(family: ScenarioFamily, control_step: float) -> ScenarioFamily:

@@ -61,7 +61,7 @@ import numpy as np
 
 from orbit_env.constants import MU_EARTH
 
-__all__ = ["LambertError", "LambertSolution", "lambert"]
+__all__ = ["BRANCHES", "LambertBatchSolution", "LambertError", "LambertSolution", "lambert", "lambert_batch"]
 
 #: Transfer angles closer than this to 0, pi or 2 pi are rejected, rad: r1 and r2 are then
 #: collinear with the focus, the transfer plane is undefined and g = r1 r2 sin(theta)/sqrt(mu p)
@@ -616,5 +616,522 @@ def _solve(
         tof=tof,
         iterations=int(iterations),
         branch=branch,
+        prograde=prograde,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Batched solver: the scalar solver's steps on arrays, every problem in lockstep
+# --------------------------------------------------------------------------------------------
+
+#: ``LambertBatchSolution.branch`` values, by branch code.
+BRANCHES = ("lower", "upper", "hyperbolic")
+_LOWER, _UPPER, _HYPERBOLIC = range(len(BRANCHES))
+_BRANCH_ARRAY = np.array(BRANCHES)
+# Indices named in an error message, at most.
+_INDICES_SHOWN = 10
+# lambert_batch solves this many problems at a time: the ~30 temporaries of a Newton step then
+# stay in the CPU caches (measured ~25 % faster than one pass over 100,000 problems).
+_BATCH_CHUNK = 16384
+
+
+@dataclass(frozen=True)
+class LambertBatchSolution:
+    """n single-revolution Lambert arcs: :class:`LambertSolution`'s fields as arrays.
+
+    Attributes:
+        v1: Cartesian velocities at r1, km/s, shape (n, 2).
+        v2: Cartesian velocities at r2, km/s, shape (n, 2).
+        a: semimajor axes, km (negative for hyperbolic transfers), shape (n,).
+        e: eccentricities, shape (n,).
+        p: semi-latus recta, km, shape (n,).
+        nu1: true anomalies at r1, rad, in (-pi, pi], shape (n,).
+        nu2: true anomalies at r2, rad (nu1 + transfer_angle), shape (n,).
+        transfer_angle: angles swept in the direction of motion, rad, in (0, 2 pi), shape (n,).
+        tof: times of flight, s, shape (n,).
+        iterations: Newton (or bisection) steps after the seeds, shape (n,), int.
+        branch: "lower", "upper" or "hyperbolic" (see :data:`BRANCHES`), shape (n,), str.
+        prograde: True for counter-clockwise motion, shape (n,), bool.
+    """
+
+    v1: np.ndarray
+    v2: np.ndarray
+    a: np.ndarray
+    e: np.ndarray
+    p: np.ndarray
+    nu1: np.ndarray
+    nu2: np.ndarray
+    transfer_angle: np.ndarray
+    tof: np.ndarray
+    iterations: np.ndarray
+    branch: np.ndarray
+    prograde: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.a)
+
+    def solution(self, index: int) -> LambertSolution:
+        """Problem ``index`` as a :class:`LambertSolution`."""
+        return LambertSolution(
+            v1=self.v1[index].copy(), v2=self.v2[index].copy(), a=float(self.a[index]),
+            e=float(self.e[index]), p=float(self.p[index]), nu1=float(self.nu1[index]),
+            nu2=float(self.nu2[index]), transfer_angle=float(self.transfer_angle[index]),
+            tof=float(self.tof[index]), iterations=int(self.iterations[index]),
+            branch=str(self.branch[index]), prograde=bool(self.prograde[index]),
+        )
+
+
+def _index_list(indices: np.ndarray) -> str:
+    """'[3, 17, ...] (5 of 100)' for an error message."""
+    indices = np.asarray(indices).ravel()
+    shown = indices[:_INDICES_SHOWN].tolist()
+    more = f", ... ({indices.size} in all)" if indices.size > _INDICES_SHOWN else ""
+    return f"{shown}{more}"
+
+
+# x - sin x = x^3 (1/3! - x^2/5! + x^4/7! - ...) and sinh x - x = x^3 (1/3! + x^2/5! + ...),
+# summed by Horner's rule. Eight terms reach 1e-18 relative for |x| < 0.5 (the scalar helpers
+# sum ten the other way round; the two differ by an ulp or so).
+_SERIES_ARRAY_TERMS = 8
+_SIN_SERIES = tuple((-1.0) ** k / math.factorial(2 * k + 3) for k in range(_SERIES_ARRAY_TERMS))
+_SINH_SERIES = tuple(1.0 / math.factorial(2 * k + 3) for k in range(_SERIES_ARRAY_TERMS))
+
+
+def _odd_series_cubed(x: np.ndarray, coefficients: tuple[float, ...]) -> np.ndarray:
+    """x^3 * sum_k coefficients[k] x^(2k), by Horner's rule."""
+    x_squared = x * x
+    total = coefficients[-1]
+    for coefficient in coefficients[-2::-1]:
+        total = total * x_squared + coefficient
+    return total * x_squared * x
+
+
+def _x_minus_sin_array(x: np.ndarray, sin_x: np.ndarray | None = None) -> np.ndarray:
+    """Element-wise :func:`_x_minus_sin`: a series where |x| < 0.5.
+
+    ``sin_x`` may be passed when the caller has sin(x) more cheaply than ``np.sin`` (which costs
+    ~15 ns an element here, several times the rest of a Newton step).
+    """
+    out = x - (np.sin(x) if sin_x is None else sin_x)
+    small = np.abs(x) < _SERIES_ARGUMENT_LIMIT
+    if small.any():
+        out[small] = _odd_series_cubed(x[small], _SIN_SERIES)
+    return out
+
+
+def _sinh_minus_x_array(x: np.ndarray, sinh_x: np.ndarray | None = None) -> np.ndarray:
+    """Element-wise :func:`_sinh_minus_x`: a series where |x| < 0.5 (``sinh_x`` as above)."""
+    out = (np.sinh(x) if sinh_x is None else sinh_x) - x
+    small = np.abs(x) < _SERIES_ARGUMENT_LIMIT
+    if small.any():
+        out[small] = _odd_series_cubed(x[small], _SINH_SERIES)
+    return out
+
+
+def _parabolic_time_scaled_array(s, c, s_minus_c, sigma):
+    """Element-wise :func:`_parabolic_time_scaled`, km^(3/2)."""
+    sum_of_cubes_roots = s**1.5 + s_minus_c**1.5
+    # For sigma = +1, s^(3/2) - (s-c)^(3/2) without the cancellation (see the scalar version).
+    difference = c * (s * s + s * s_minus_c + s_minus_c * s_minus_c) / sum_of_cubes_roots
+    return math.sqrt(2.0) / 3.0 * np.where(sigma > 0.0, difference, sum_of_cubes_roots)
+
+
+def _elliptic_time_scaled_array(d, s, c, s_minus_c, sigma, upper_sign, sqrt_s=None, sqrt_s_minus_c=None):
+    """Element-wise :func:`_elliptic_time_scaled`: (sqrt(mu) t, d(sqrt(mu) t)/da).
+
+    ``upper_sign`` is -1 on the upper branch and +1 on the lower one; ``sqrt_s`` and
+    ``sqrt_s_minus_c`` may be passed precomputed. Arithmetic differs from the scalar version
+    only where that is much faster, changing results by a few ulps: a^(3/2) as a sqrt(a), sign
+    products for branch selections, and sin(alpha0) = 2 sin(alpha0/2) cos(alpha0/2) from the
+    half-angle definitions instead of np.sin (likewise for beta0).
+    """
+    if sqrt_s is None:
+        sqrt_s, sqrt_s_minus_c = np.sqrt(s), np.sqrt(s_minus_c)
+    a = 0.5 * s + d
+    sqrt_a = np.sqrt(a)
+    two_a = 2.0 * a
+    two_d = 2.0 * d
+    c_plus_two_d = c + two_d
+    sqrt_two_d = np.sqrt(two_d)
+    sqrt_c_plus_two_d = np.sqrt(c_plus_two_d)
+    alpha0 = 2.0 * np.arctan2(sqrt_s, sqrt_two_d)
+    beta0 = 2.0 * np.arctan2(sqrt_s_minus_c, sqrt_c_plus_two_d)
+    # sin^2(alpha0/2) = s/2a, cos^2(alpha0/2) = 2d/2a; sin^2(beta0/2) = (s-c)/2a, cos^2 = (c+2d)/2a.
+    sin_alpha0 = 2.0 * sqrt_s * sqrt_two_d / two_a
+    sin_beta0 = 2.0 * sqrt_s_minus_c * sqrt_c_plus_two_d / two_a
+    # Upper branch: (2 pi - alpha0) - sin(2 pi - alpha0) = 2 pi - (alpha0 - sin alpha0).
+    alpha_term = (1.0 - upper_sign) * math.pi + upper_sign * _x_minus_sin_array(alpha0, sin_alpha0)
+    phi = alpha_term - sigma * _x_minus_sin_array(beta0, sin_beta0)
+    scaled_time = a * sqrt_a * phi
+    # tan(alpha/2) is infinite at a_m (d = 0), dt/da's vertical tangent; Newton then bisects.
+    tan_half_alpha = upper_sign * (sqrt_s / sqrt_two_d)
+    tan_half_beta = sigma * (sqrt_s_minus_c / sqrt_c_plus_two_d)
+    derivative = 1.5 * sqrt_a * phi - (s * tan_half_alpha - s_minus_c * tan_half_beta) / sqrt_a
+    return scaled_time, derivative
+
+
+def _hyperbolic_time_scaled_array(big_a, s, s_minus_c, sigma):
+    """Element-wise :func:`_hyperbolic_time_scaled`: (sqrt(mu) t, d(sqrt(mu) t)/dA)."""
+    sqrt_big_a = np.sqrt(big_a)
+    half_alpha_sinh_squared = s / (2.0 * big_a)
+    half_beta_sinh_squared = s_minus_c / (2.0 * big_a)
+    half_alpha_sinh = np.sqrt(half_alpha_sinh_squared)
+    half_beta_sinh = np.sqrt(half_beta_sinh_squared)
+    alpha = 2.0 * np.arcsinh(half_alpha_sinh)
+    beta0 = 2.0 * np.arcsinh(half_beta_sinh)
+    # sinh x = 2 sinh(x/2) cosh(x/2), cosh(x/2) = sqrt(1 + sinh^2(x/2)): no np.sinh needed.
+    sinh_alpha = 2.0 * half_alpha_sinh * np.sqrt(1.0 + half_alpha_sinh_squared)
+    sinh_beta0 = 2.0 * half_beta_sinh * np.sqrt(1.0 + half_beta_sinh_squared)
+    psi = _sinh_minus_x_array(alpha, sinh_alpha) - sigma * _sinh_minus_x_array(beta0, sinh_beta0)
+    scaled_time = big_a * sqrt_big_a * psi
+    tanh_half_alpha = np.sqrt(s / (2.0 * big_a + s))
+    tanh_half_beta = sigma * np.sqrt(s_minus_c / (2.0 * big_a + s_minus_c))
+    derivative = 1.5 * sqrt_big_a * psi - (s * tanh_half_alpha - s_minus_c * tanh_half_beta) / sqrt_big_a
+    return scaled_time, derivative
+
+
+def _safe_ratio_array(numerator, denominator):
+    """Element-wise :func:`_safe_ratio`: inf where the denominator is <= 0 (or the ratio overflows)."""
+    return np.where(denominator > 0.0, numerator / np.where(denominator > 0.0, denominator, 1.0), np.inf)
+
+
+def _bisection_point_array(lower, upper):
+    """Element-wise :func:`_bisection_point`."""
+    ratio = _GEOMETRIC_BISECTION_RATIO
+    return np.where(
+        np.isinf(upper), ratio * lower,
+        np.where(lower == 0.0, upper / ratio,
+                 np.where(upper > ratio * lower, np.sqrt(lower * upper), 0.5 * (lower + upper))),
+    )
+
+
+def _safeguarded_newton_array(time_and_derivative, parameters, seeds, target, increasing, rtol, max_iterations,
+                              limit, names):
+    """Element-wise :func:`_safeguarded_newton`, every problem of the group in lockstep.
+
+    Args:
+        time_and_derivative: (x, *parameters) -> (T(x), dT/dx), element-wise.
+        parameters: arrays of the group's problems that ``time_and_derivative`` takes after x.
+        seeds: arrays of candidate first values, NaN where a problem has no such seed (the first
+            array has none missing).
+        target: sqrt(mu) * tof per problem.
+        increasing: whether T rises with x, per problem.
+        rtol, max_iterations: as in the scalar solver.
+        limit: the parabolic limit on x per problem (inf where T is unbounded).
+        names: the caller's index of each problem, for error messages.
+
+    Returns:
+        (x, iterations) per problem.
+    """
+    m = target.size
+    x_out = np.empty(m)
+    iterations_out = np.empty(m, dtype=np.int64)
+    # Working arrays of the problems still iterating, compacted as problems finish (a gather per
+    # array only when some finish, not at every step).
+    position = np.arange(m)
+    parameters = tuple(parameters)
+    tolerance = rtol * target
+    lower = np.zeros(m)
+    upper = np.full(m, np.inf)
+
+    def evaluate(values):
+        scaled_time, slope = time_and_derivative(values, *parameters)
+        r = scaled_time - target
+        bad = ~np.isfinite(r)
+        if bad.any():
+            raise LambertError(
+                f"sqrt(mu) * time of flight evaluated to a non-finite value for problems "
+                f"{_index_list(names[position[bad]])} (semimajor-axis variable x = "
+                f"{values[bad][:3].tolist()} km)"
+            )
+        above = (r < 0.0) == increasing
+        np.maximum(lower, values, out=lower, where=above)
+        np.minimum(upper, values, out=upper, where=~above)
+        return r, slope, above
+
+    x = residual = derivative = root_above = None
+    for seed in seeds:
+        # A missing seed repeats the first one: no better, and the same bracket.
+        values = np.minimum(seed if x is None else np.where(np.isnan(seed), x, seed), limit)
+        r, slope, above = evaluate(values)
+        if x is None:
+            x, residual, derivative, root_above = values, r, slope, above
+        else:
+            better = np.abs(r) < np.abs(residual)
+            x = np.where(better, values, x)
+            residual = np.where(better, r, residual)
+            derivative = np.where(better, slope, derivative)
+            root_above = np.where(better, above, root_above)
+
+    step = 0
+    while True:
+        done = (np.abs(residual) <= tolerance) | (root_above & (x >= limit))
+        if done.any():
+            x_out[position[done]] = x[done]
+            iterations_out[position[done]] = step
+            keep = ~done
+            position, x, residual, derivative, root_above = (
+                position[keep], x[keep], residual[keep], derivative[keep], root_above[keep])
+            target, tolerance, increasing, limit, lower, upper = (
+                target[keep], tolerance[keep], increasing[keep], limit[keep], lower[keep], upper[keep])
+            parameters = tuple(p[keep] for p in parameters)
+        if not position.size:
+            return x_out, iterations_out
+        if step == max_iterations:
+            raise LambertError(
+                f"Lambert solve did not converge in {max_iterations} iterations for problems "
+                f"{_index_list(names[position])} (|residual| up to "
+                f"{np.max(np.abs(residual) / target):.3e} relative to the time of flight, "
+                f"rtol = {rtol!r})"
+            )
+        x_next = x - residual / derivative
+        # Where the Newton step leaves the bracket, bisect. That also covers the scalar solver's
+        # "derivative not finite or zero" case: an infinite derivative gives x_next = x, which is
+        # an end of the bracket (the last evaluation put it there), a zero one gives +-inf, and
+        # NaN fails both comparisons.
+        outside = ~((lower < x_next) & (x_next < upper))
+        if outside.any():
+            x_next[outside] = _bisection_point_array(lower[outside], upper[outside])
+        x_next = np.minimum(x_next, limit)
+        # At machine resolution no representable x does better: those stop where they are.
+        resolved = np.abs(x_next - x) <= 2.0 * _EPS * x
+        if resolved.any():
+            x_out[position[resolved]] = x[resolved]
+            iterations_out[position[resolved]] = step
+            keep = ~resolved
+            position, x_next = position[keep], x_next[keep]
+            target, tolerance, increasing, limit, lower, upper = (
+                target[keep], tolerance[keep], increasing[keep], limit[keep], lower[keep], upper[keep])
+            parameters = tuple(p[keep] for p in parameters)
+            if not position.size:
+                return x_out, iterations_out
+        x = x_next
+        step += 1
+        residual, derivative, root_above = evaluate(x)
+
+
+def _as_positions(value: object, name: str) -> np.ndarray:
+    try:
+        positions = np.array(value, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise LambertError(f"{name} must be planar positions of shape (n, 2), km; got {value!r}") from error
+    if positions.ndim != 2 or positions.shape[1] != 2:
+        raise LambertError(f"{name} must have shape (n, 2), km; got shape {positions.shape}")
+    bad = ~np.isfinite(positions).all(axis=1)
+    if bad.any():
+        raise LambertError(f"{name} must be finite, km; problems {_index_list(np.flatnonzero(bad))} are not")
+    norms = np.hypot(positions[:, 0], positions[:, 1])
+    at_focus = norms < MIN_POSITION_NORM
+    if at_focus.any():
+        raise LambertError(
+            f"{name} is at the focus (|{name}| < {MIN_POSITION_NORM} km) for problems "
+            f"{_index_list(np.flatnonzero(at_focus))}"
+        )
+    return positions
+
+
+def lambert_batch(
+    r1: object,
+    r2: object,
+    tof: object,
+    mu: float = MU_EARTH,
+    *,
+    prograde: bool | object = True,
+    rtol: float = 1e-13,
+    max_iterations: int = 100,
+) -> LambertBatchSolution:
+    """Solve n planar single-revolution Lambert problems at once (vectorized :func:`lambert`).
+
+    The same method as :func:`lambert` (Newton on the semimajor axis with the same seeds,
+    bracket and bisection fallback, the same branches: lower, upper, hyperbolic, either side of
+    pi), on arrays; results agree with the scalar solver to rounding.
+
+    Args:
+        r1: initial positions, km, Cartesian, shape (n, 2).
+        r2: final positions, km, Cartesian, shape (n, 2).
+        tof: times of flight, s, > 0, shape (n,) (or one number for all).
+        mu: gravitational parameter, km^3/s^2, > 0.
+        prograde: True for counter-clockwise motion; one bool or a bool array of shape (n,).
+        rtol: relative tolerance on the time of flight (0 < rtol < 1).
+        max_iterations: most Newton-Raphson steps (>= 1).
+
+    Returns:
+        The :class:`LambertBatchSolution`.
+
+    Raises:
+        LambertError: if any problem is invalid (non-finite, misshapen or focal positions,
+            collinear r1 and r2, tof not positive and finite) or does not converge; the message
+            names the indices of the offending problems.
+    """
+    position1 = _as_positions(r1, "r1")
+    position2 = _as_positions(r2, "r2")
+    n = position1.shape[0]
+    if position2.shape[0] != n:
+        raise LambertError(f"r1 and r2 must hold as many positions; got {n} and {position2.shape[0]}")
+    try:
+        times = np.array(np.broadcast_to(np.asarray(tof, dtype=float), (n,)))
+    except (TypeError, ValueError) as error:
+        raise LambertError(f"tof must be a number or an array of shape ({n},), s; got {tof!r}") from error
+    bad_time = ~(np.isfinite(times) & (times > 0.0))
+    if bad_time.any():
+        raise LambertError(f"tof must be positive and finite, s; problems {_index_list(np.flatnonzero(bad_time))} are not")
+    mu = _as_positive_finite(mu, "mu", "km^3/s^2")
+    rtol = _as_positive_finite(rtol, "rtol", "dimensionless")
+    if rtol >= 1.0:
+        raise LambertError(f"rtol must be below 1; got {rtol!r}")
+    try:
+        max_iterations = operator.index(max_iterations)
+    except TypeError as error:
+        raise LambertError(f"max_iterations must be an integer; got {max_iterations!r}") from error
+    if max_iterations < 1:
+        raise LambertError(f"max_iterations must be >= 1; got {max_iterations!r}")
+    directions = np.asarray(prograde)
+    if directions.dtype != bool or directions.shape not in ((), (n,)):
+        raise LambertError(f"prograde must be a bool or a bool array of shape ({n},); got {prograde!r}")
+    directions = np.array(np.broadcast_to(directions, (n,)))
+    # Overflow and 0/0 become inf/nan here and are reported as LambertError by the checks below.
+    with np.errstate(all="ignore"):
+        if n <= _BATCH_CHUNK:
+            return _solve_batch(position1, position2, times, mu, directions, rtol, max_iterations, 0)
+        parts = [
+            _solve_batch(position1[k:k + _BATCH_CHUNK], position2[k:k + _BATCH_CHUNK], times[k:k + _BATCH_CHUNK],
+                         mu, directions[k:k + _BATCH_CHUNK], rtol, max_iterations, k)
+            for k in range(0, n, _BATCH_CHUNK)
+        ]
+    return LambertBatchSolution(**{
+        name: np.concatenate([getattr(part, name) for part in parts])
+        for name in LambertBatchSolution.__dataclass_fields__
+    })
+
+
+def _solve_batch(position1, position2, tof, mu, prograde, rtol, max_iterations, offset) -> LambertBatchSolution:
+    """The batched solve proper, on validated inputs (see :func:`lambert_batch`); mirrors _solve.
+
+    ``offset`` is the index of the first problem in the caller's arrays, for error messages.
+    """
+    n = tof.size
+    x1, y1 = position1[:, 0], position1[:, 1]
+    x2, y2 = position2[:, 0], position2[:, 1]
+    radius1 = np.hypot(x1, y1)
+    radius2 = np.hypot(x2, y2)
+    cross = x1 * y2 - y1 * x2
+    dot = x1 * x2 + y1 * y2
+    counter_clockwise_angle = np.arctan2(cross, dot) % _TWO_PI
+    transfer_angle = np.where(prograde, counter_clockwise_angle, (_TWO_PI - counter_clockwise_angle) % _TWO_PI)
+    distance_to_collinear = np.minimum(
+        np.minimum(transfer_angle, np.abs(transfer_angle - math.pi)), _TWO_PI - transfer_angle
+    )
+    collinear = distance_to_collinear < COLLINEAR_ANGLE_TOLERANCE
+    if collinear.any():
+        raise LambertError(
+            f"r1 and r2 are collinear with the focus (transfer angle within "
+            f"{COLLINEAR_ANGLE_TOLERANCE} rad of 0 or pi) for problems "
+            f"{_index_list(offset + np.flatnonzero(collinear))}: the transfer plane and the f-g velocities "
+            "are undefined"
+        )
+
+    ux1, uy1 = x1 / radius1, y1 / radius1
+    ux2, uy2 = x2 / radius2, y2 / radius2
+    sin_half_squared = 0.25 * ((ux1 - ux2) ** 2 + (uy1 - uy2) ** 2)
+    cos_half_squared = 0.25 * ((ux1 + ux2) ** 2 + (uy1 + uy2) ** 2)
+    sin_transfer = np.where(prograde, cross / (radius1 * radius2), -cross / (radius1 * radius2))
+    chord = np.hypot(x2 - x1, y2 - y1)
+    semiperimeter = 0.5 * (radius1 + radius2 + chord)
+    s_minus_c = radius1 * radius2 * cos_half_squared / semiperimeter
+    sigma = np.where(transfer_angle < math.pi, 1.0, -1.0)
+    target = math.sqrt(mu) * tof
+    parabolic_scaled = _parabolic_time_scaled_array(semiperimeter, chord, s_minus_c, sigma)
+    slope_scaled = 0.4 * ((0.5 * semiperimeter) ** 2.5 - sigma * (0.5 * s_minus_c) ** 2.5)
+    parabolic_limit = _PARABOLIC_AXIS_FACTOR * semiperimeter
+    half_s = 0.5 * semiperimeter
+
+    semimajor_axis = np.empty(n)
+    iterations = np.zeros(n, dtype=np.int64)
+    branch = np.full(n, _HYPERBOLIC, dtype=np.int64)
+    shape_factor_p = np.empty(n)
+    shape_factor_e = np.empty(n)
+    shape_scale = np.empty(n)  # a on the elliptic branches, A = -a on the hyperbolic one
+
+    elliptic = np.flatnonzero(target > parabolic_scaled)
+    if elliptic.size:
+        s, c, smc, sg = semiperimeter[elliptic], chord[elliptic], s_minus_c[elliptic], sigma[elliptic]
+        tgt, tp, hs = target[elliptic], parabolic_scaled[elliptic], half_s[elliptic]
+        minimum_energy_scaled, _ = _elliptic_time_scaled_array(np.zeros(elliptic.size), s, c, smc, sg, 1.0)
+        upper = tgt > minimum_energy_scaled
+        near_minimum_energy = (np.abs(tgt - minimum_energy_scaled) / (2.0 * s)) ** 2
+        far = np.where(
+            upper,
+            ((tgt + tp) / _TWO_PI) ** (2.0 / 3.0) - hs,
+            _safe_ratio_array(slope_scaled[elliptic], tgt - tp) - hs,
+        )
+        limit = np.where(upper, np.inf, parabolic_limit[elliptic])
+
+        d, steps = _safeguarded_newton_array(
+            _elliptic_time_scaled_array, (s, c, smc, sg, np.where(upper, -1.0, 1.0), np.sqrt(s), np.sqrt(smc)),
+            (near_minimum_energy, np.where(far > 0.0, far, np.nan)), tgt, upper, rtol, max_iterations,
+            limit, offset + elliptic,
+        )
+        a = hs + d
+        alpha0 = 2.0 * np.arctan2(np.sqrt(s), np.sqrt(2.0 * d))
+        beta = sg * 2.0 * np.arctan2(np.sqrt(smc), np.sqrt(c + 2.0 * d))
+        half_sum = np.where(upper, 0.5 * (alpha0 - beta), 0.5 * (alpha0 + beta))
+        semimajor_axis[elliptic] = a
+        shape_scale[elliptic] = a
+        shape_factor_p[elliptic] = np.sin(half_sum) ** 2
+        shape_factor_e[elliptic] = np.cos(half_sum) ** 2
+        iterations[elliptic] = steps
+        branch[elliptic] = np.where(upper, _UPPER, _LOWER)
+
+    hyperbolic = np.flatnonzero(~(target > parabolic_scaled))
+    if hyperbolic.size:
+        s, smc, sg = semiperimeter[hyperbolic], s_minus_c[hyperbolic], sigma[hyperbolic]
+        tgt, tp = target[hyperbolic], parabolic_scaled[hyperbolic]
+        fast = (tgt / (s - sg * smc)) ** 2
+        near_parabolic = _safe_ratio_array(slope_scaled[hyperbolic], tp - tgt)
+        seeds = tuple(np.maximum(seed, sys.float_info.min) for seed in (fast, near_parabolic))
+
+        big_a, steps = _safeguarded_newton_array(
+            _hyperbolic_time_scaled_array, (s, smc, sg), seeds, tgt, np.ones(hyperbolic.size, dtype=bool),
+            rtol, max_iterations, parabolic_limit[hyperbolic], offset + hyperbolic,
+        )
+        alpha = 2.0 * np.arcsinh(np.sqrt(s / (2.0 * big_a)))
+        beta = sg * 2.0 * np.arcsinh(np.sqrt(smc / (2.0 * big_a)))
+        half_sum = 0.5 * (alpha + beta)
+        semimajor_axis[hyperbolic] = -big_a
+        shape_scale[hyperbolic] = big_a
+        shape_factor_p[hyperbolic] = np.sinh(half_sum) ** 2
+        shape_factor_e[hyperbolic] = np.cosh(half_sum) ** 2
+        iterations[hyperbolic] = steps
+
+    # Eq. (9) on either branch: p = 4 a (s - r1)(s - r2) sin^2(.)/c^2 (A and sinh^2 if hyperbolic).
+    p = 4.0 * shape_scale * radius1 * radius2 * sin_half_squared * shape_factor_p / chord**2
+    eccentricity = np.sqrt((radius1 - radius2) ** 2 + 4.0 * radius1 * radius2 * sin_half_squared * shape_factor_e) / chord
+    bad = ~(np.isfinite(p) & (p > 0.0))
+    if bad.any():
+        raise LambertError(f"semi-latus rectum p is not positive for problems {_index_list(offset + np.flatnonzero(bad))}")
+
+    one_minus_cos = 2.0 * sin_half_squared
+    f = 1.0 - radius2 / p * one_minus_cos
+    g = radius1 * radius2 * sin_transfer / np.sqrt(mu * p)
+    g_dot = 1.0 - radius1 / p * one_minus_cos
+    v1 = np.empty((n, 2))
+    v2 = np.empty((n, 2))
+    v1[:, 0], v1[:, 1] = (x2 - f * x1) / g, (y2 - f * y1) / g
+    v2[:, 0], v2[:, 1] = (g_dot * x2 - x1) / g, (g_dot * y2 - y1) / g
+    if not (np.isfinite(v1).all() and np.isfinite(v2).all()):
+        bad = ~(np.isfinite(v1).all(axis=1) & np.isfinite(v2).all(axis=1))
+        raise LambertError(f"non-finite velocity for problems {_index_list(offset + np.flatnonzero(bad))}")
+
+    radial_velocity1 = (x1 * v1[:, 0] + y1 * v1[:, 1]) / radius1
+    nu1 = np.arctan2(radial_velocity1 * np.sqrt(p / mu), p / radius1 - 1.0)
+    nu1 = np.where(nu1 == -math.pi, math.pi, nu1)
+    nu2 = nu1 + transfer_angle
+    bad = ~(np.isfinite(semimajor_axis) & np.isfinite(eccentricity) & np.isfinite(nu1) & np.isfinite(nu2))
+    if bad.any():
+        raise LambertError(f"non-finite orbital elements for problems {_index_list(offset + np.flatnonzero(bad))}")
+
+    return LambertBatchSolution(
+        v1=v1, v2=v2, a=semimajor_axis, e=eccentricity, p=p, nu1=nu1, nu2=nu2,
+        transfer_angle=transfer_angle, tof=tof, iterations=iterations, branch=_BRANCH_ARRAY[branch],
         prograde=prograde,
     )

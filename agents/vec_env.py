@@ -1,0 +1,154 @@
+"""stable-baselines3's VecEnv face of the batched environment.
+
+:class:`OrbitVecEnv` steps :class:`orbit_env.vector.BatchedOrbitTransferEnv` (N copies as arrays)
+and speaks SB3's VecEnv protocol: ``reset() -> obs``, ``step_async`` / ``step_wait`` returning
+``(obs, rewards, dones, infos)`` with a list of info dicts, automatic reset with the episode's
+last observation in ``infos[i]["terminal_observation"]``, ``seed`` and ``set_options`` applied at
+the next reset. On the same seeds and actions it returns what a ``DummyVecEnv`` of N
+``OrbitTransferEnv`` returns, without the per-copy Python loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from orbit_env.vector import BatchedOrbitTransferEnv
+
+#: Per-step entries of the batched info copied into each copy's dict when ``full_info`` is set.
+STEP_INFO_KEYS = ("state", "t", "delta_v", "thrust", "reward_fuel", "reward_terminal")
+
+
+class OrbitVecEnv(VecEnv):
+    """N copies of the orbit-transfer environment as one SB3 VecEnv.
+
+    Args:
+        scenario: scenario id, Scenario or ScenarioFamily (as for the single environment).
+        num_envs: number of copies.
+        control_step: overrides the scenario's control step, s.
+        terminal_weight: weight of the terminal reward term.
+        backend: the batched environment's backend ("auto", "numpy" or "numba").
+        full_info: give every copy's info dict the step entries (``state``, ``t``, ``delta_v``,
+            ``thrust``, ``reward_fuel``, ``reward_terminal``), as the single environment does.
+            Off by default: building N dicts of arrays per step costs more than the step itself
+            at large N, and SB3's algorithms read only the entries of finished episodes. Finished
+            copies always get the full set, plus ``terminal_observation``, ``end_reason``,
+            ``terminal_error``, ``success`` and ``is_success`` (SB3's success-rate key).
+        env: an existing BatchedOrbitTransferEnv to wrap instead of building one.
+
+    Attributes of the batched environment are shared by all copies: ``get_attr(name)`` returns
+    that value once per copy, except ``"scenario"``, which is each copy's current Scenario.
+    ``set_attr`` and ``env_method`` act on the batched environment (``set_attr`` only for all
+    copies at once).
+    """
+
+    def __init__(
+        self,
+        scenario="paper-leo",
+        num_envs: int = 8,
+        *,
+        control_step: float | None = None,
+        terminal_weight: float = 0.1,
+        backend: str = "auto",
+        full_info: bool = False,
+        env: BatchedOrbitTransferEnv | None = None,
+    ) -> None:
+        if env is None:
+            env = BatchedOrbitTransferEnv(scenario, num_envs, control_step=control_step,
+                                          terminal_weight=terminal_weight, backend=backend)
+        self.env = env
+        self.full_info = bool(full_info)
+        self._actions: np.ndarray | None = None
+        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+
+    # -- the VecEnv protocol -------------------------------------------------------------------
+    def reset(self) -> np.ndarray:
+        seeds = self._seeds if any(seed is not None for seed in self._seeds) else None
+        options = self._reset_options_for_batch()
+        observations, info = self.env.reset(seed=seeds, options=options)
+        self.reset_infos = self._copy_infos(info, range(self.num_envs)) if self.full_info else [{} for _ in range(self.num_envs)]
+        self._reset_seeds()
+        self._reset_options()
+        return observations
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        actions, self._actions = self._actions, None
+        observations, rewards, terminated, truncated, info = self.env.step(actions)
+        dones = terminated | truncated
+        n = self.num_envs
+        infos = self._copy_infos(info, range(n)) if self.full_info else [{} for _ in range(n)]
+        if dones.any():
+            done = np.flatnonzero(dones).tolist()
+            if not self.full_info:
+                for i, entries in zip(done, self._copy_infos(info, done)):
+                    infos[i] = entries
+            errors = info["terminal_error"]
+            for i in done:
+                entry = infos[i]
+                entry["terminal_observation"] = info["final_obs"][i]
+                entry["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                entry["end_reason"] = str(info["end_reason"][i])
+                entry["terminal_error"] = {key: float(values[i]) for key, values in errors.items()}
+                entry["success"] = entry["is_success"] = bool(info["success"][i])
+        return observations, rewards.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        self.env.close()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        targets = self._get_indices(indices)
+        if attr_name == "scenario":
+            return [self.env.scenarios[i] for i in targets]
+        value = getattr(self.env, attr_name)
+        return [value for _ in targets]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        if sorted(self._get_indices(indices)) != list(range(self.num_envs)):
+            raise ValueError("the copies share their attributes: set_attr applies to all of them at once")
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        result = getattr(self.env, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        # The copies are bare environments: no Gymnasium wrapper (Monitor included) around them.
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
+
+    # -- helpers -------------------------------------------------------------------------------
+    def _get_indices(self, indices: VecEnvIndices) -> list[int]:
+        return list(super()._get_indices(indices))
+
+    def _reset_options_for_batch(self) -> dict[str, Any] | None:
+        """SB3 keeps one options dict per copy; the batched reset takes one for all."""
+        given = [options for options in self._options if options]
+        if not given:
+            return None
+        if len(given) != self.num_envs or any(options != given[0] for options in given):
+            if set().union(*given) - {"initial_state"}:
+                raise ValueError("per-copy reset options other than 'initial_state' are not supported")
+            if len(given) != self.num_envs:
+                raise ValueError("'initial_state' must be given for every copy or none")
+            return {"initial_state": np.array([options["initial_state"] for options in self._options], dtype=float)}
+        return dict(given[0])
+
+    @staticmethod
+    def _copy_infos(info: dict[str, Any], indices) -> list[dict[str, Any]]:
+        """The step entries of the batched info, one dict per copy in ``indices``."""
+        columns = [(key, info[key]) for key in STEP_INFO_KEYS]
+        out = []
+        for i in indices:
+            out.append({key: (values[i].copy() if values.ndim > 1 else float(values[i])) for key, values in columns})
+        return out

@@ -1,0 +1,781 @@
+"""The thrust-bounded minimum-fuel transfer: the true floor of delta-V on the environment's grid.
+
+Problem (Lee & Cochran's dynamics, Eqs. 1-2, with the thrust bound of their examples):
+
+    minimize  delta-V = int_0^t_f |u| dt
+    subject to  X_dot = [r_dot, theta_dot, f(X) + B(X) u],   |u| <= u_max,
+                X(0) = X_0,  t_f fixed,  the scenario's enforced components of X(t_f) fixed
+                (all four for Example 1; the polar angle free for the apogee kick).
+
+Method: direct multiple shooting on the environment's own time grid (the steps of
+``Scenario.step_end_times`` up to t_f), with one zero-order-hold thrust per control step and the
+environment's exact RK4 step (same sub-step count, same formula) as the defect constraint
+X_{k+1} = RK4(X_k, u_k, dt_k). The optimum of this NLP is therefore the minimum-fuel ZOH control
+of the environment itself, feasible for it by construction, not an approximation to be
+re-discretized. It is solved with CasADi's automatic derivatives (exact sparse Jacobians and
+Hessians) and IPOPT, a maintained interior-point NLP solver, in three stages:
+
+1. minimum energy, sum |a_k|^2 dt_k with the convex, smooth bound |a_k|^2 <= 1 (a = u / u_max),
+   started from the scenario's reference arc and zero thrust. It has the same feasible set as the
+   fuel problem, so this stage is also the feasibility test: when it is infeasible (t_f too short
+   for the thrust bound), :class:`FuelOptimalInfeasibleError` says so.
+2. minimum fuel, sum s_k dt_k with a_k = s_k (cos alpha_k, sin alpha_k), 0 <= s_k <= 1, started
+   from stage 1. Throttle and angle make |u| = u_max s smooth and leave only simple bounds, so the
+   constraint qualification holds at coasting steps (the epigraph form |a| <= s loses it at a = 0,
+   where a fuel-optimal control spends most of its time).
+3. polish: throttles that stage 2 left within 1e-3 of a bound are fixed on it (and the angles of
+   coasting steps fixed), the rest re-solved. An interior-point method approaches the bounds only
+   as its barrier vanishes, slowly when the switching function is close to 1 (in the apogee kick
+   |p| stays within 1e-5 of 1 on the whole coast and within 6e-8 of it next to the switches, so
+   stage 2 ends with throttles like 0.9998 and 2e-4 there); fixing them gives an exact
+   bang-off-bang history. The discrete primer vector (below) then checks every fixed step;
+   steps that violate the necessary conditions are freed and the polish repeated.
+
+Necessary conditions (discrete Pontryagin, the KKT conditions of this NLP): with the defect
+multipliers lambda_k, the primer of step k is p_k = (dX_{k+1}/da_k)^T lambda_k / w_k, where w_k
+is the cost weight of the step. A step thrusts at full throttle along p_k where |p_k| > 1, coasts
+where |p_k| < 1, and takes an intermediate throttle only where |p_k| = 1: bang-off-bang, with one
+intermediate (switching) step at each switch. :attr:`FuelOptimalSolution.primer` holds p_k.
+
+Global optimality is not proven: the problem is nonconvex, and IPOPT returns a point that meets
+the necessary conditions. Starting the fuel stage from the minimum-energy solution matters: from a
+constant or random throttle, or from the impulsive burns, IPOPT stops at worse stationary points
+(Example 1: 0.350 to 0.738 km/s against 0.3407 km/s), and a smoothing homotopy on sqrt(|a|^2 + d^2)
+(d from 1e-1 to 1e-4, ten times slower) converges to the same switching structure found here.
+
+Units at the interface: km, s, rad, km/s, rad/s, km/s^2. The NLP itself is nondimensional
+(length r(0), time sqrt(r(0)^3 / mu), so mu = 1), because in km and s its variables span ten
+orders of magnitude; RK4 commutes with that scaling, so the discrete problem is the same.
+
+The solutions of the paper's two scenarios are cached under ``baselines/data/`` and loaded when a
+scenario's fields match the cached ones exactly. Regenerate them with
+
+    python -m baselines.fuel_optimal --regenerate
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from baselines.base import ReferenceController
+from orbit_env import SCENARIOS, Scenario
+from orbit_env.dynamics import rk4_zoh, substeps_for
+
+#: Where the cached solutions of the registered scenarios live.
+DATA_DIR = Path(__file__).resolve().parent / "data"
+#: Bump when the transcription, the solver settings or the file layout change: old files are
+#: then ignored (and the test of the cache fails until they are regenerated).
+CACHE_VERSION = 1
+#: Throttles this close to 0 or 1 after stage 2 are fixed on that bound by the polish.
+_SNAP = 1e-3
+#: A free step of the polish that ends this close to a bound is fixed on it in the next round.
+_SETTLED = 1e-7
+#: A fixed step whose primer violates its side of |p| = 1 by more than this is freed again. The
+#: apogee kick's primer comes within 6e-8 of 1 on its coast, so this must be far below that;
+#: IPOPT at tol 1e-10 meets the conditions to about 1e-10.
+_PRIMER_TOL = 1e-8
+#: Polish rounds (each frees the steps that violate the necessary conditions).
+_MAX_POLISH_ROUNDS = 6
+#: IPOPT statuses that mean the constraints could not be met.
+_INFEASIBLE_STATUSES = {
+    "Infeasible_Problem_Detected",
+    "Restoration_Failed",
+    "Error_In_Step_Computation",
+}
+
+
+class FuelOptimalError(ValueError):
+    """The minimum-fuel problem could not be solved (solver failure or a result that misses)."""
+
+
+class FuelOptimalInfeasibleError(FuelOptimalError):
+    """No thrust history within the bound reaches the target in t_f (the request is infeasible)."""
+
+
+# -- the solution --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Burn:
+    """One burn of a bang-off-bang history.
+
+    Attributes:
+        start: switch-on time, s (inside the first step of the burn when that step is partial).
+        end: switch-off time, s.
+        delta_v: int |u| dt over the burn, km/s.
+        first_step: index of the first control step with thrust.
+        last_step: index of the last control step with thrust.
+    """
+
+    start: float
+    end: float
+    delta_v: float
+    first_step: int
+    last_step: int
+
+    @property
+    def duration(self) -> float:
+        """end - start, s."""
+        return self.end - self.start
+
+
+@dataclass(frozen=True, eq=False)
+class FuelOptimalSolution:
+    """The minimum-fuel ZOH thrust history of one scenario (units km, s, rad, km/s, km/s^2).
+
+    Attributes:
+        scenario: the transfer solved.
+        times: control-step boundaries from 0 to t_f, s; shape (n + 1,).
+        throttle: |u| / u_max on each step, in [0, 1]; shape (n,).
+        angle: thrust direction in the local polar frame, atan2(u_theta, u_r), rad; shape (n,)
+            (meaningless where the throttle is 0).
+        controls: thrust [u_r, u_theta] held over each step, km/s^2; shape (n, 2).
+        states: polar states at ``times``, propagated through the environment's own RK4 step
+            from the initial state under ``controls``; shape (n + 1, 4).
+        primer: the discrete primer vector p_k of each step (polar frame, dimensionless): see the
+            module docstring; shape (n, 2).
+        delta_v: sum |u_k| dt_k, km/s.
+        terminal_error: ``scenario.terminal_error`` of the propagated final state.
+        burns: the burns, in time order.
+        switching_steps: indices of the steps with a throttle strictly between 0 and 1.
+        stats: solver statistics (IPOPT statuses and iterations per stage, solve seconds, the
+            largest violation of the necessary conditions, ...).
+        from_cache: whether this was loaded from ``baselines/data`` rather than solved now.
+    """
+
+    scenario: Scenario
+    times: np.ndarray
+    throttle: np.ndarray
+    angle: np.ndarray
+    controls: np.ndarray
+    states: np.ndarray
+    primer: np.ndarray
+    delta_v: float
+    terminal_error: object
+    burns: tuple[Burn, ...]
+    switching_steps: np.ndarray
+    stats: dict = field(default_factory=dict)
+    from_cache: bool = False
+
+    @property
+    def switching_times(self) -> tuple[float, ...]:
+        """Switch-on and switch-off times of all burns, in order, s."""
+        return tuple(t for burn in self.burns for t in (burn.start, burn.end))
+
+    @property
+    def step_starts(self) -> np.ndarray:
+        """Start time of each control step, s; shape (n,)."""
+        return self.times[:-1]
+
+    def summary(self) -> str:
+        """A few lines for people."""
+        s = self.scenario
+        impulsive = s.reference_trajectory.impulsive_delta_v
+        err = self.terminal_error
+        # With a free final component the reference's impulsive figure is that of the nominal
+        # target, not the best impulsive transfer: say so rather than imply a bound.
+        nominal = "" if all(s.enforced) else " (nominal target)"
+        lines = [
+            f"{s.name}: delta-V {self.delta_v:.6f} km/s = {self.delta_v / impulsive:.5f} x impulsive{nominal} "
+            f"{impulsive:.6f} km/s; {len(self.burns)} burns, {self.switching_steps.size} switching steps",
+            f"  terminal error {err.position_km * 1e3:.3g} m, {err.velocity_km_s * 1e6:.3g} mm/s"
+            f" (success {err.success}); primer violation {self.stats.get('primer_violation', float('nan')):.2g}",
+            f"  solve {self.stats.get('solve_seconds', float('nan')):.1f} s "
+            f"({'cache' if self.from_cache else 'solved now'}); stages: "
+            + ", ".join(f"{k} {v['status']} ({v['iterations']} it)" for k, v in self.stats.get("stages", {}).items()),
+        ]
+        for burn in self.burns:
+            lines.append(
+                f"  burn {burn.start:10.3f} s -> {burn.end:10.3f} s ({burn.duration:8.3f} s), "
+                f"delta-V {burn.delta_v:.6f} km/s"
+            )
+        return "\n".join(lines)
+
+
+# -- units and grid ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Units:
+    """Nondimensionalization: length r(0) km, time sqrt(r(0)^3 / mu) s (so mu = 1)."""
+
+    length: float
+    time: float
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario) -> "_Units":
+        length = scenario.initial_state[0]
+        return cls(length, math.sqrt(length**3 / scenario.mu))
+
+    @property
+    def state(self) -> np.ndarray:
+        """Size of one unit of [r, theta, r_dot, theta_dot]: km, rad, km/s, rad/s."""
+        return np.array([self.length, 1.0, self.length / self.time, 1.0 / self.time])
+
+    @property
+    def acceleration(self) -> float:
+        """km/s^2 per nondimensional acceleration unit."""
+        return self.length / self.time**2
+
+
+def _grid(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Step boundaries 0..t_f (s) and each step's RK4 sub-step count, as the environment has them."""
+    ends = [t for t in scenario.step_end_times() if t <= scenario.t_f]
+    times = np.array([0.0, *ends])
+    substeps = np.array([substeps_for(d, scenario.max_integration_step) for d in np.diff(times)])
+    return times, substeps
+
+
+def _final_target(scenario: Scenario) -> np.ndarray:
+    """The target state, its polar angle on the revolution where the reference arc ends."""
+    target = np.array(scenario.target_state, dtype=float)
+    theta_end = float(scenario.reference_trajectory.state(scenario.t_f)[1])
+    target[1] += 2.0 * math.pi * round((theta_end - target[1]) / (2.0 * math.pi))
+    return target
+
+
+def propagate_controls(scenario: Scenario, times: np.ndarray, controls: np.ndarray) -> np.ndarray:
+    """Polar states at ``times`` (s) under ZOH ``controls`` [u_r, u_theta] (km/s^2), shape (n + 1, 4).
+
+    The environment's own step (``rk4_zoh`` with ``substeps_for``) on plain floats, so the states
+    are the ones an episode would produce, up to the float32 rounding of the action.
+    """
+    x = tuple(float(v) for v in scenario.initial_state)
+    out = [x]
+    for k in range(len(times) - 1):
+        duration = float(times[k + 1] - times[k])
+        x = rk4_zoh(*x, float(controls[k, 0]), float(controls[k, 1]), duration,
+                    substeps_for(duration, scenario.max_integration_step), scenario.mu)
+        out.append(x)
+    return np.array(out)
+
+
+def _burns(times: np.ndarray, throttle: np.ndarray, thrust_limit: float) -> tuple[tuple[Burn, ...], np.ndarray]:
+    """Burns (maximal runs of thrusting steps) and the switching steps of a throttle history.
+
+    A partial step at the start of a burn is read as thrust at the end of that step, one at the
+    end as thrust at its start (what the exact switching time would give); a burn of a single
+    partial step is centred in it.
+    """
+    dt = np.diff(times)
+    on = throttle > 0.0
+    switching = np.flatnonzero((throttle > 0.0) & (throttle < 1.0))
+    burns = []
+    k = 0
+    n = throttle.size
+    while k < n:
+        if not on[k]:
+            k += 1
+            continue
+        first = k
+        while k + 1 < n and on[k + 1]:
+            k += 1
+        last = k
+        if first == last:
+            mid = 0.5 * (times[first] + times[first + 1])
+            half = 0.5 * throttle[first] * dt[first]
+            start, end = mid - half, mid + half
+        else:
+            start = times[first + 1] - throttle[first] * dt[first]
+            end = times[last] + throttle[last] * dt[last]
+        delta_v = float(np.sum(throttle[first:last + 1] * dt[first:last + 1])) * thrust_limit
+        burns.append(Burn(float(start), float(end), delta_v, first, last))
+        k += 1
+    return tuple(burns), switching
+
+
+def _assemble(scenario: Scenario, times, throttle, angle, primer, stats, from_cache) -> FuelOptimalSolution:
+    """The solution record, with the states flown through the environment's integrator."""
+    throttle = np.clip(np.asarray(throttle, dtype=float), 0.0, 1.0)
+    angle = np.asarray(angle, dtype=float)
+    u_max = scenario.thrust_limit
+    controls = np.stack([u_max * throttle * np.cos(angle), u_max * throttle * np.sin(angle)], axis=-1)
+    states = propagate_controls(scenario, times, controls)
+    burns, switching = _burns(times, throttle, u_max)
+    return FuelOptimalSolution(
+        scenario=scenario,
+        times=np.asarray(times, dtype=float),
+        throttle=throttle,
+        angle=angle,
+        controls=controls,
+        states=states,
+        primer=np.asarray(primer, dtype=float),
+        delta_v=float(np.sum(throttle * np.diff(times))) * u_max,
+        terminal_error=scenario.terminal_error(states[-1]),
+        burns=burns,
+        switching_steps=switching,
+        stats=stats,
+        from_cache=from_cache,
+    )
+
+
+# -- the transcription ---------------------------------------------------------------------------
+class _Transcription:
+    """The multiple-shooting NLP of one scenario in CasADi (nondimensional).
+
+    Decision vector, stage 1: [X (4 x (n+1), column-major), A (2 x n)];
+    stages 2-3: [X, S (n), ALPHA (n)]. The constraints are the n defects (4 each), grouped by
+    RK4 sub-step count; stage 1 adds |A_k|^2 <= 1.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        import casadi as ca  # imported here: loading a cached solution needs no CasADi
+
+        self.ca = ca
+        self.scenario = scenario
+        self.units = _Units.for_scenario(scenario)
+        self.times, substeps = _grid(scenario)
+        self.n = n = self.times.size - 1
+        self.dt = np.diff(self.times) / self.units.time
+        # Cost weights: dt_k / dt_max, so a full step costs about 1 and the objective is the burn
+        # time in steps. With weights summing to 1 instead, the switching margins of the apogee
+        # kick (1e-5 relative) fall below IPOPT's dual tolerance and it stops short of the bounds.
+        self.weights = self.dt / self.dt.max()
+        self.u_max = scenario.thrust_limit / self.units.acceleration
+
+        x = ca.SX.sym("x", 4)
+        a = ca.SX.sym("a", 2)
+        h = ca.SX.sym("h")
+        self.step = {}
+        self.step_jacobian = {}
+        for m in sorted(set(int(v) for v in substeps)):
+            x_next = self._rk4(x, a, h, m)
+            self.step[m] = ca.Function(f"rk4_{m}", [x, a, h], [x_next])
+            self.step_jacobian[m] = ca.Function(f"rk4_{m}_da", [x, a, h], [ca.jacobian(x_next, a)])
+        # Steps grouped by sub-step count (usually one group, or two when the shortened last step
+        # needs fewer sub-steps), each group evaluated with one mapped function.
+        self.groups = [(m, np.flatnonzero(substeps == m)) for m in sorted(self.step)]
+
+        self.X = ca.MX.sym("X", 4, n + 1)
+        self.A = ca.MX.sym("A", 2, n)
+        self.S = ca.MX.sym("S", 1, n)
+        self.ALPHA = ca.MX.sym("ALPHA", 1, n)
+        self.x0 = np.asarray(scenario.initial_state, dtype=float) / self.units.state
+        self.xf = _final_target(scenario) / self.units.state
+
+    def _rk4(self, x, a, h, m):
+        """m classical RK4 sub-steps of length h/m under constant thrust a (Eq. 1-2, mu = 1)."""
+        ca = self.ca
+        u_max = self.u_max
+
+        def f(y):
+            r, r_dot, theta_dot = y[0], y[2], y[3]
+            return ca.vertcat(
+                r_dot,
+                theta_dot,
+                r * theta_dot * theta_dot - 1.0 / (r * r) + u_max * a[0],
+                (u_max * a[1] - 2.0 * r_dot * theta_dot) / r,
+            )
+
+        sub = h / m
+        y = x
+        for _ in range(m):
+            k1 = f(y)
+            k2 = f(y + 0.5 * sub * k1)
+            k3 = f(y + 0.5 * sub * k2)
+            k4 = f(y + sub * k3)
+            y = y + sub / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+        return y
+
+    def defects(self, thrust):
+        """The defect constraints X_{k+1} - RK4(X_k, a_k, dt_k) for symbolic thrust (2 x n)."""
+        ca = self.ca
+        parts = []
+        for m, idx in self.groups:
+            idx_list = [int(i) for i in idx]
+            nxt = [int(i) + 1 for i in idx]
+            mapped = self.step[m].map(len(idx_list))
+            propagated = mapped(self.X[:, idx_list], thrust[:, idx_list], ca.DM(self.dt[idx]).T)
+            parts.append(ca.vec(self.X[:, nxt] - propagated))
+        return ca.vertcat(*parts)
+
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on vec(X): the initial state fixed, the enforced final components fixed."""
+        lb = np.full((self.n + 1, 4), -np.inf)
+        ub = np.full((self.n + 1, 4), np.inf)
+        lb[0] = ub[0] = self.x0
+        for i, keep in enumerate(self.scenario.enforced):
+            if keep:
+                lb[-1, i] = ub[-1, i] = self.xf[i]
+        return lb.ravel(), ub.ravel()
+
+    def initial_states(self) -> np.ndarray:
+        """vec(X) of the initial guess: the scenario's reference arc at the grid times."""
+        guess = self.scenario.reference_trajectory.state(self.times) / self.units.state
+        guess[0] = self.x0
+        return guess.ravel()
+
+    def primer(self, z_states: np.ndarray, thrust: np.ndarray, lam_g: np.ndarray) -> np.ndarray:
+        """The discrete primer p_k = (dX_{k+1}/da_k)^T lambda_k / w_k, shape (n, 2).
+
+        CasADi's Lagrangian is f + lam_g^T g with g_k = X_{k+1} - RK4(X_k, a_k), so stationarity
+        in a_k reads w_k d|a_k|/da_k = (dRK4/da_k)^T lambda_k: the right side over w_k is what a
+        burn aligns with and what must exceed 1 in magnitude for a full-throttle step.
+        """
+        X = z_states.reshape(self.n + 1, 4)
+        out = np.empty((self.n, 2))
+        offset = 0
+        for m, idx in self.groups:
+            lam = lam_g[offset:offset + 4 * idx.size].reshape(idx.size, 4)
+            offset += 4 * idx.size
+            jac = self.step_jacobian[m].map(idx.size)(X[idx].T, thrust[idx].T, self.dt[idx][None, :])
+            jac = np.array(jac).reshape(4, idx.size, 2)  # map() puts the 4 x 2 blocks side by side
+            out[idx] = np.einsum("ikj,ki->kj", jac, lam) / self.weights[idx][:, None]
+        return out
+
+
+def _ipopt_options(tol: float, max_iter: int, verbose: bool) -> dict:
+    return {
+        "print_time": False,
+        "ipopt.print_level": 5 if verbose else 0,
+        "ipopt.sb": "yes",
+        "ipopt.tol": tol,
+        # "Acceptable" termination would stop stage 2 with throttles at 0.9999 and 0.003 on the
+        # nearly singular apogee kick: insist on the full tolerance.
+        "ipopt.acceptable_iter": 0,
+        "ipopt.max_iter": max_iter,
+        # The KKT matrices are banded but MUMPS's default workspace estimate is too small for
+        # them; a larger start avoids its reallocate-and-retry messages.
+        "ipopt.mumps_mem_percent": 4000,
+        "ipopt.linear_solver": "mumps",
+    }
+
+
+def _stage_stats(solver, seconds: float) -> dict:
+    stats = solver.stats()
+    return {"status": stats["return_status"], "iterations": int(stats["iter_count"]),
+            "seconds": round(seconds, 3), "success": bool(stats["success"])}
+
+
+def solve_fuel_optimal(
+    scenario: Scenario, *, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = False
+) -> FuelOptimalSolution:
+    """Solve the thrust-bounded minimum-fuel problem of ``scenario`` from scratch.
+
+    Args:
+        scenario: the transfer: its grid (``step_end_times`` up to t_f, RK4 sub-steps no longer
+            than ``max_integration_step``), thrust bound, t_f and enforced final components.
+        tol: IPOPT's tolerance on the nondimensional NLP (each stage).
+        max_iter: IPOPT's iteration limit (each stage).
+        verbose: print IPOPT's iteration logs.
+
+    Returns:
+        The solution, with its states flown through the environment's integrator.
+
+    Raises:
+        FuelOptimalInfeasibleError: when no control within the bound meets the final conditions
+            (IPOPT proves the minimum-energy stage locally infeasible).
+        FuelOptimalError: when IPOPT fails otherwise, or the flown result misses the scenario's
+            success criterion.
+    """
+    tx = _Transcription(scenario)
+    ca, n = tx.ca, tx.n
+    started = time.perf_counter()
+    stages: dict = {}
+    lb_x, ub_x = tx.state_bounds()
+    n_states = 4 * (n + 1)
+    options = _ipopt_options(tol, max_iter, verbose)
+
+    # Stage 1: minimum energy under |a| <= 1 (smooth and convex in the controls; the feasibility test).
+    defects = tx.defects(tx.A)
+    nlp = {"x": ca.veccat(tx.X, tx.A), "f": ca.sum2(tx.weights[None, :] * ca.sum1(tx.A**2)),
+           "g": ca.vertcat(defects, ca.sum1(tx.A**2).T)}
+    solver = ca.nlpsol("fuel_optimal_energy", "ipopt", nlp, options)
+    t0 = time.perf_counter()
+    result = solver(
+        x0=np.concatenate([tx.initial_states(), np.zeros(2 * n)]),
+        lbx=np.concatenate([lb_x, -np.ones(2 * n)]), ubx=np.concatenate([ub_x, np.ones(2 * n)]),
+        lbg=np.concatenate([np.zeros(4 * n), np.full(n, -np.inf)]),
+        ubg=np.concatenate([np.zeros(4 * n), np.ones(n)]),
+    )
+    stages["energy"] = _stage_stats(solver, time.perf_counter() - t0)
+    if not stages["energy"]["success"]:
+        _raise_for(scenario, "minimum-energy (feasibility) stage", stages["energy"]["status"])
+    z = np.array(result["x"]).ravel()
+    states = z[:n_states]
+    a = z[n_states:].reshape(n, 2)
+
+    # Stage 2: minimum fuel in throttle and angle, from the minimum-energy history.
+    thrust = ca.vertcat(tx.S * ca.cos(tx.ALPHA), tx.S * ca.sin(tx.ALPHA))
+    fuel_nlp = {"x": ca.veccat(tx.X, tx.S, tx.ALPHA), "f": ca.sum2(tx.weights[None, :] * tx.S),
+                "g": tx.defects(thrust)}
+    fuel = ca.nlpsol("fuel_optimal_fuel", "ipopt", fuel_nlp, options)
+    throttle = np.hypot(a[:, 0], a[:, 1])
+    angle = np.arctan2(a[:, 1], a[:, 0])
+    lb_s, ub_s = np.zeros(n), np.ones(n)
+    lb_a, ub_a = np.full(n, -np.inf), np.full(n, np.inf)
+    t0 = time.perf_counter()
+    result = fuel(x0=np.concatenate([states, throttle, angle]),
+                  lbx=np.concatenate([lb_x, lb_s, lb_a]), ubx=np.concatenate([ub_x, ub_s, ub_a]),
+                  lbg=0.0, ubg=0.0)
+    stages["fuel"] = _stage_stats(fuel, time.perf_counter() - t0)
+    if not stages["fuel"]["success"]:
+        _raise_for(scenario, "minimum-fuel stage", stages["fuel"]["status"])
+
+    # Stage 3: fix the throttles stage 2 left near a bound, check the primer, free violators.
+    z = np.array(result["x"]).ravel()
+    lam_g = np.array(result["lam_g"]).ravel()
+    throttle = z[n_states:n_states + n]
+    fixed_off = throttle < _SNAP
+    fixed_on = throttle > 1.0 - _SNAP
+    polish_options = dict(options, **{"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-9,
+                                      "ipopt.warm_start_bound_push": 1e-12,
+                                      "ipopt.warm_start_mult_bound_push": 1e-12})
+    polish = ca.nlpsol("fuel_optimal_polish", "ipopt", fuel_nlp, polish_options)
+    rounds = []
+    for _ in range(_MAX_POLISH_ROUNDS):
+        s0 = np.where(fixed_off, 0.0, np.where(fixed_on, 1.0, throttle))
+        lb_s = np.where(fixed_on, 1.0, 0.0)
+        ub_s = np.where(fixed_off, 0.0, 1.0)
+        alpha = z[n_states + n:]
+        # A coasting step's angle does not enter the problem: fix it too (its Hessian is zero).
+        lb_a = np.where(fixed_off, alpha, -np.inf)
+        ub_a = np.where(fixed_off, alpha, np.inf)
+        t0 = time.perf_counter()
+        result = polish(x0=np.concatenate([z[:n_states], s0, alpha]),
+                        lbx=np.concatenate([lb_x, lb_s, lb_a]), ubx=np.concatenate([ub_x, ub_s, ub_a]),
+                        lbg=0.0, ubg=0.0, lam_g0=lam_g)
+        round_stats = _stage_stats(polish, time.perf_counter() - t0)
+        rounds.append(round_stats)
+        if not round_stats["success"]:
+            _raise_for(scenario, "polish stage", round_stats["status"])
+        z = np.array(result["x"]).ravel()
+        lam_g = np.array(result["lam_g"]).ravel()
+        throttle = np.clip(z[n_states:n_states + n], 0.0, 1.0)
+        angle = z[n_states + n:]
+        thrust_nd = np.stack([throttle * np.cos(angle), throttle * np.sin(angle)], axis=-1)
+        primer = tx.primer(z[:n_states], thrust_nd, lam_g)
+        magnitude = np.hypot(primer[:, 0], primer[:, 1])
+        along = primer[:, 0] * np.cos(angle) + primer[:, 1] * np.sin(angle)
+        # Coasting needs |p| <= 1; a full-throttle step p . d >= 1 (its angle is optimized, so
+        # p . d = |p| there); a free step |p| = 1 where its throttle is interior.
+        bad_off = fixed_off & (magnitude > 1.0 + _PRIMER_TOL)
+        bad_on = fixed_on & (along < 1.0 - _PRIMER_TOL)
+        # A free step that the polish drove onto a bound is fixed there (IPOPT leaves it a hair
+        # inside, which would count as a switching step).
+        free = ~(fixed_off | fixed_on)
+        new_off = free & (throttle < _SETTLED)
+        new_on = free & (throttle > 1.0 - _SETTLED)
+        if not (bad_off.any() or bad_on.any() or new_off.any() or new_on.any()):
+            break
+        fixed_off = (fixed_off & ~bad_off) | new_off
+        fixed_on = (fixed_on & ~bad_on) | new_on
+    else:
+        raise FuelOptimalError(
+            f"fuel-optimal polish for {scenario.name!r} did not settle on a switching structure "
+            f"that meets the necessary conditions in {_MAX_POLISH_ROUNDS} rounds"
+        )
+    stages["polish"] = {"status": rounds[-1]["status"], "iterations": sum(r["iterations"] for r in rounds),
+                        "seconds": round(sum(r["seconds"] for r in rounds), 3), "success": True,
+                        "rounds": len(rounds)}
+
+    off = throttle <= 0.0
+    on = throttle >= 1.0
+    interior = ~(off | on)
+    violation = max(
+        float(np.max(magnitude[off] - 1.0, initial=0.0)),
+        float(np.max(1.0 - along[on], initial=0.0)),
+        float(np.max(np.abs(magnitude[interior] - 1.0), initial=0.0)),
+    )
+    # Thrusting steps point along the primer (stationarity in the angle).
+    cross = primer[:, 0] * np.sin(angle) - primer[:, 1] * np.cos(angle)
+    direction_error = float(np.max(np.abs(np.arctan2(cross, along))[~off], initial=0.0))
+    stats = {
+        "method": "direct multiple shooting on the environment grid (ZOH, the env's RK4), CasADi + IPOPT",
+        "solver": "ipopt",
+        "casadi_version": ca.__version__,
+        "n_steps": n,
+        "stages": stages,
+        "solve_seconds": round(time.perf_counter() - started, 3),
+        "primer_violation": violation,
+        "primer_direction_error_rad": direction_error,
+        "max_defect": float(np.max(np.abs(np.array(result["g"]).ravel()))),
+    }
+    solution = _assemble(scenario, tx.times, throttle, angle, primer, stats, from_cache=False)
+    if not solution.terminal_error.success:
+        err = solution.terminal_error
+        raise FuelOptimalError(
+            f"fuel-optimal history for {scenario.name!r} misses the target when flown through the "
+            f"environment's integrator ({err.position_km:.3g} km, {err.velocity_km_s * 1e3:.3g} m/s)"
+        )
+    return solution
+
+
+def _raise_for(scenario: Scenario, stage: str, status: str):
+    """The clear error for an IPOPT stage that did not succeed."""
+    capacity = scenario.thrust_limit * scenario.t_f
+    impulsive = scenario.reference_trajectory.impulsive_delta_v
+    if status in _INFEASIBLE_STATUSES:
+        raise FuelOptimalInfeasibleError(
+            f"infeasible: no thrust history with |u| <= {scenario.thrust_limit:.6g} km/s^2 reaches the "
+            f"target of {scenario.name!r} in t_f = {scenario.t_f:.6g} s (IPOPT, {stage}: {status}). "
+            f"The bound allows at most u_max * t_f = {capacity:.4g} km/s against the impulsive "
+            f"{impulsive:.4g} km/s: t_f is too short for the thrust bound, or the bound too low."
+        )
+    raise FuelOptimalError(
+        f"fuel-optimal solver failed for {scenario.name!r}: IPOPT, {stage}, returned {status}"
+    )
+
+
+# -- the cache -----------------------------------------------------------------------------------
+def scenario_key(scenario: Scenario) -> str:
+    """SHA-256 of every field of ``scenario`` except its name and description (exact floats)."""
+    parts = [f"v{CACHE_VERSION}"]
+    for f in dataclasses.fields(scenario):
+        if f.name in ("name", "description"):
+            continue
+        parts.append(f"{f.name}={_exact(getattr(scenario, f.name))}")
+    return hashlib.sha256(";".join(parts).encode()).hexdigest()
+
+
+def _exact(value) -> str:
+    if isinstance(value, float):
+        return value.hex()
+    if isinstance(value, (tuple, list)):
+        return "(" + ",".join(_exact(v) for v in value) + ")"
+    return repr(value)
+
+
+def cache_path(scenario: Scenario) -> Path:
+    """The data file of ``scenario``'s cached solution (named after the scenario)."""
+    return DATA_DIR / f"fuel_optimal_{scenario.name}.npz"
+
+
+def save_solution(solution: FuelOptimalSolution, path: Path | None = None) -> Path:
+    """Write ``solution`` as a compressed .npz: the scenario key, throttle, angle, primer, stats."""
+    path = Path(path) if path is not None else cache_path(solution.scenario)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fields = {f.name: getattr(solution.scenario, f.name) for f in dataclasses.fields(solution.scenario)}
+    with open(path, "wb") as fh:
+        np.savez_compressed(
+            fh,
+            key=np.array(scenario_key(solution.scenario)),
+            scenario=np.array(json.dumps(fields)),
+            stats=np.array(json.dumps(solution.stats)),
+            times=solution.times,
+            throttle=solution.throttle,
+            angle=solution.angle,
+            primer=solution.primer,
+        )
+    return path
+
+
+def load_solution(scenario: Scenario, path: Path | None = None) -> FuelOptimalSolution | None:
+    """The cached solution of ``scenario``, or None when there is none for exactly this scenario."""
+    path = Path(path) if path is not None else cache_path(scenario)
+    if not path.is_file():
+        return None
+    with np.load(path, allow_pickle=False) as data:
+        if str(data["key"]) != scenario_key(scenario):
+            return None
+        stats = json.loads(str(data["stats"]))
+        return _assemble(scenario, data["times"], data["throttle"], data["angle"],
+                         data["primer"], stats, from_cache=True)
+
+
+def fuel_optimal_solution(scenario: Scenario, *, use_cache: bool = True, **options) -> FuelOptimalSolution:
+    """The cached solution of ``scenario`` when one matches exactly, otherwise a fresh solve."""
+    if use_cache:
+        cached = load_solution(scenario)
+        if cached is not None:
+            return cached
+    return solve_fuel_optimal(scenario, **options)
+
+
+def cached_scenarios() -> list[Scenario]:
+    """The registered scenarios whose solutions are cached (the paper's two)."""
+    return [s for s in SCENARIOS.values() if isinstance(s, Scenario)]
+
+
+# -- the controller ------------------------------------------------------------------------------
+class FuelOptimalController(ReferenceController):
+    """The minimum-fuel thrust history flown open-loop, indexed by time, through the environment.
+
+    Args:
+        scenario: the scenario (or registered id).
+        use_cache: load the cached solution when the scenario matches one exactly.
+        **options: passed to :func:`solve_fuel_optimal` when solving.
+
+    The plan (:attr:`solution`) is built at construction. Each control step applies its planned
+    thrust; after t_f (any overrun) the thrust is zero. An episode that starts at t = 0 from
+    another initial state gets its own plan (solved at its first observation, then kept); a batch
+    slot first seen mid-episode follows the nominal plan.
+
+    Raises:
+        FuelOptimalInfeasibleError, FuelOptimalError: see :func:`solve_fuel_optimal`.
+    """
+
+    name = "fuel_optimal"
+
+    def __init__(self, scenario: Scenario | str, *, use_cache: bool = True, **options) -> None:
+        super().__init__(scenario)
+        self.use_cache = use_cache
+        self.options = options
+        self._plans: dict[Scenario, FuelOptimalSolution] = {}
+        self.solution = self._plan_for(self.scenario)
+
+    @property
+    def step_thrusts(self) -> np.ndarray:
+        """Thrust held over each control step up to t_f, km/s^2; shape (n, 2)."""
+        return self.solution.controls
+
+    def _plan_for(self, scenario: Scenario) -> FuelOptimalSolution:
+        if scenario not in self._plans:
+            self._plans[scenario] = fuel_optimal_solution(scenario, use_cache=self.use_cache, **self.options)
+        return self._plans[scenario]
+
+    def _start_episode(self, state, target, t):
+        if t > 0.5 * self.scenario.control_step:
+            return self.solution
+        return self._plan_for(super()._start_episode(state, target, t))
+
+    def _thrust(self, state, t, memory: FuelOptimalSolution) -> np.ndarray:
+        """The planned thrust of the step that starts at ``t`` (s), km/s^2; zero from t_f on."""
+        if t >= memory.scenario.t_f:
+            return np.zeros(2)
+        # t arrives through a float32 observation: take the nearest step start.
+        starts = memory.step_starts
+        later = min(int(np.searchsorted(starts, t)), starts.size - 1)
+        earlier = max(later - 1, 0)
+        step = earlier if abs(starts[earlier] - t) <= abs(starts[later] - t) else later
+        return memory.controls[step]
+
+
+# -- command line --------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m baselines.fuel_optimal",
+        description="Minimum-fuel thrust-bounded transfers: show the cached solutions of the paper's "
+                    "scenarios, or solve them anew and rewrite the cache (--regenerate).",
+    )
+    names = [s.name for s in cached_scenarios()]
+    parser.add_argument("--scenario", action="append", choices=names, metavar="ID",
+                        help=f"scenario id, repeatable (default: all of {names})")
+    parser.add_argument("--regenerate", action="store_true",
+                        help="solve from scratch and rewrite baselines/data/fuel_optimal_<id>.npz")
+    parser.add_argument("--verbose", action="store_true", help="print IPOPT's logs")
+    args = parser.parse_args(argv)
+    for name in args.scenario or names:
+        scenario = SCENARIOS[name]
+        if args.regenerate:
+            solution = solve_fuel_optimal(scenario, verbose=args.verbose)
+            path = save_solution(solution)
+            print(solution.summary())
+            print(f"  wrote {path} ({path.stat().st_size / 1024:.1f} KiB)")
+        else:
+            solution = load_solution(scenario)
+            if solution is None:
+                print(f"{name}: no cached solution matches; run with --regenerate", file=sys.stderr)
+                return 1
+            print(solution.summary())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

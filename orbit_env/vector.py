@@ -1,0 +1,471 @@
+"""N copies of :class:`~orbit_env.env.OrbitTransferEnv` stepped at once with array state.
+
+:class:`BatchedOrbitTransferEnv` is a Gymnasium :class:`~gymnasium.vector.VectorEnv` whose copies
+follow the single environment exactly: the same RK4 zero-order-hold physics with the same
+sub-steps (its own ``rk4_zoh`` code, run on arrays), the same observation formula, bounds, time
+grid, rewards and end reasons. On the same scenario and actions it reproduces the single
+environment's states, observations and rewards bit for bit. Finished copies are reset in the same
+step (Gymnasium's "same-step" autoreset, SB3's convention), the observation they ended with kept in
+``info["final_obs"]``.
+
+Two backends do the per-copy physics (thrust limit, RK4, delta-V): plain NumPy, always there, and
+an optional Numba kernel compiled from the same Python source, used when Numba is installed
+(``backend="auto"``). Both give identical numbers; everything else is NumPy.
+
+Units: km, s, rad, km/s, rad/s, km/s^2, as in the single environment.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from orbit_env.constants import R_EARTH
+from orbit_env.dynamics import rk4_zoh
+from orbit_env.env import OrbitTransferEnv, encode_observations, fuel_reference, terminal_reward
+from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike
+
+__all__ = ["BACKENDS", "END_REASONS", "BatchedOrbitTransferEnv", "numba_available"]
+
+#: ``info["end_reason"]`` values, in code order; "" for a copy still running.
+END_REASONS = ("", "final_time", "crash", "escape", "out_of_bounds")
+_RUNNING, _FINAL_TIME, _CRASH, _ESCAPE, _OUT_OF_BOUNDS = range(len(END_REASONS))
+_END_REASON_ARRAY = np.array(END_REASONS)
+#: Entries of ``info["terminal_error"]``, as in :meth:`orbit_env.scenarios.TerminalError.as_dict`.
+_TERMINAL_ERROR_KEYS = ("position_km", "velocity_km_s", "r_km", "theta_rad", "r_dot_km_s", "theta_dot_rad_s")
+#: Names accepted for ``backend``.
+BACKENDS = ("auto", "numpy", "numba")
+
+# Veltkamp's splitting constant 2^27 + 1 and the smallest normal double, for hypot below.
+_VELTKAMP = 134217729.0
+_DBL_MIN = 2.2250738585072014e-308
+
+
+def numba_available() -> bool:
+    """Whether the optional Numba backend can be used (Numba imports)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+# --------------------------------------------------------------------------------------------
+# Array forms of the single environment's scalar pieces. Each one performs the scalar code's
+# floating-point operations in the same order, so results agree bit for bit.
+# --------------------------------------------------------------------------------------------
+
+
+def _square_error(x: np.ndarray, square: np.ndarray) -> np.ndarray:
+    """The exact rounding error x*x - fl(x*x), by Dekker's splitting (NumPy has no fma).
+
+    An error-free transformation gives the one exact value, so this equals what CPython's
+    fma-based ``dl_mul`` computes.
+    """
+    t = x * _VELTKAMP
+    x_hi = t - (t - x)
+    x_lo = x - x_hi
+    return ((x_hi * x_hi - square) + 2.0 * x_hi * x_lo) + x_lo * x_lo
+
+
+def hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """sqrt(x^2 + y^2) element-wise for finite x, y, equal to CPython's ``math.hypot``.
+
+    ``np.hypot`` (the C library's) differs from ``math.hypot`` in the last bit for about 0.5 % of
+    inputs; the single environment bounds the thrust with ``math.hypot``, and one bit of thrust is
+    enough to make a float32 observation round differently a few hundred steps later. This is
+    CPython's algorithm (``vector_norm`` in Modules/mathmodule.c: scaling by a power of two, an
+    error-free sum of squares and one correction step) for two coordinates. Where both are
+    subnormal the result may differ from ``math.hypot`` in the last place.
+    """
+    # Overflow to inf is the right answer (as math.hypot's); 0/0 at (0, 0) is replaced below.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return _hypot(np.abs(x), np.abs(y))
+
+
+def _hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    largest = np.maximum(x, y)
+    _, exponent = np.frexp(largest)
+    # Where the scale 2^-exponent would overflow, first lift subnormals by 1/DBL_MIN.
+    subnormal = exponent < -1023
+    any_subnormal = bool(subnormal.any())
+    if any_subnormal:
+        x = np.where(subnormal, x / _DBL_MIN, x)
+        y = np.where(subnormal, y / _DBL_MIN, y)
+        _, exponent = np.frexp(np.where(subnormal, largest / _DBL_MIN, largest))
+    scale = np.ldexp(1.0, -exponent)
+    x = x * scale
+    y = y * scale
+    # csum + frac1 + frac2 = 1 + x^2 + y^2 with csum, frac2 from compensated sums, frac1 the
+    # squares' rounding errors: CPython's order of operations, term by term.
+    x_squared = x * x
+    y_squared = y * y
+    csum1 = 1.0 + x_squared
+    frac2 = (1.0 - csum1) + x_squared
+    csum2 = csum1 + y_squared
+    frac2 = frac2 + ((csum1 - csum2) + y_squared)
+    frac1 = _square_error(x, x_squared) + _square_error(y, y_squared)
+    h = np.sqrt(csum2 - 1.0 + (frac1 + frac2))
+    # One Newton correction on the residual 1 + x^2 + y^2 - h^2, again without rounding error.
+    h_squared = h * h
+    csum3 = csum2 - h_squared
+    frac1 = frac1 - _square_error(h, h_squared)
+    frac2 = frac2 + ((csum2 - csum3) - h_squared)
+    h = h + (csum3 - 1.0 + (frac1 + frac2)) / (2.0 * h)
+    out = h / scale
+    if any_subnormal:
+        out = np.where(subnormal, out * _DBL_MIN, out)
+    out[largest == 0.0] = 0.0
+    return out
+
+
+def limit_thrust(u_r: np.ndarray, u_theta: np.ndarray, thrust_limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Array form of :func:`orbit_env.dynamics.limit_thrust`: scale vectors longer than the limit."""
+    magnitude = hypot(u_r, u_theta)
+    over = magnitude > thrust_limit
+    divisor = np.where(over, magnitude, 1.0)
+    return (np.where(over, (u_r / divisor) * thrust_limit, u_r),
+            np.where(over, (u_theta / divisor) * thrust_limit, u_theta))
+
+
+def substeps_for(duration: np.ndarray, max_step: float) -> np.ndarray:
+    """Array form of :func:`orbit_env.dynamics.substeps_for` (integer sub-step counts)."""
+    return np.maximum(1, np.ceil(duration / max_step - 1e-9)).astype(np.int64)
+
+
+def step_counts(control_step: float, t_f, t_end) -> tuple[np.ndarray, np.ndarray]:
+    """Control steps up to t_f and after it (the overrun), as :meth:`Scenario.step_end_times` counts."""
+    t_f = np.asarray(t_f, dtype=np.float64)
+    t_end = np.asarray(t_end, dtype=np.float64)
+    return np.ceil((t_f - 0.0) / control_step - 1e-9), np.ceil((t_end - t_f) / control_step - 1e-9)
+
+
+def step_end_times(step_index, control_step: float, t_f, t_end, n_before, n_after) -> np.ndarray:
+    """End time (s) of control step ``step_index`` (0-based), element-wise.
+
+    The array form of :meth:`orbit_env.scenarios.Scenario.step_end_times` (each copy of a family
+    has its own grid, so the grid is computed rather than stored): ``start + k * control_step``
+    inside each of the two segments [0, t_f] and [t_f, t_end], the last step of each ending
+    exactly at its end. ``n_before``, ``n_after`` come from :func:`step_counts`.
+    """
+    k = np.asarray(step_index) + 1
+    in_overrun = k > n_before
+    k_in_segment = np.where(in_overrun, k - n_before, k)
+    n_in_segment = np.where(in_overrun, n_after, n_before)
+    start = np.where(in_overrun, t_f, 0.0)
+    stop = np.where(in_overrun, t_end, t_f)
+    return np.where(k_in_segment < n_in_segment, start + k_in_segment * control_step, stop)
+
+
+def _physics_step_numpy(state, actions, duration, thrust_limit, max_step, mu):
+    """One control step for every copy, in place on ``state`` (4, n); NumPy backend.
+
+    Returns (u_r, u_theta, spent): the applied thrust (km/s^2) and the delta-V spent (km/s).
+    """
+    a_r, a_theta = limit_thrust(actions[:, 0], actions[:, 1], 1.0)
+    u_r, u_theta = a_r * thrust_limit, a_theta * thrust_limit
+    substeps = substeps_for(duration, max_step)
+    first = int(substeps[0])
+    if np.all(substeps == first):
+        groups = [(first, None)]
+    else:  # rk4_zoh takes one sub-step count: run each count on its own copies
+        groups = [(int(count), np.flatnonzero(substeps == count)) for count in np.unique(substeps)]
+    for count, index in groups:
+        if index is None:
+            # Copies of the rows: rk4_zoh updates its arguments with +=, in place for arrays.
+            rows = [row.copy() for row in state]
+            state[:] = rk4_zoh(*rows, u_r, u_theta, duration, count, mu)
+        else:
+            rows = [row[index] for row in state]
+            state[:, index] = rk4_zoh(*rows, u_r[index], u_theta[index], duration[index], count, mu)
+    spent = hypot(u_r, u_theta) * duration
+    return u_r, u_theta, spent
+
+
+def _physics_step_numba(state, actions, duration, thrust_limit, max_step, mu):
+    """The same step as :func:`_physics_step_numpy`, by the compiled kernel."""
+    from orbit_env._vector_numba import physics_step
+
+    n = actions.shape[0]
+    thrust = np.empty((2, n))
+    spent = np.empty(n)
+    physics_step(state, np.ascontiguousarray(actions), duration, thrust_limit, max_step, mu, thrust, spent)
+    return thrust[0], thrust[1], spent
+
+
+def _resolve_backend(backend: str) -> str:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "auto":
+        return "numba" if numba_available() else "numpy"
+    if backend == "numba" and not numba_available():
+        raise ValueError("backend='numba' needs the optional numba package (pip install numba)")
+    return backend
+
+
+class BatchedOrbitTransferEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~orbit_env.env.OrbitTransferEnv`, stepped as arrays.
+
+    Args:
+        scenario: a registered scenario id, a Scenario or a ScenarioFamily (each copy of a family
+            draws its own scenario at every reset).
+        num_envs: number of copies, >= 1.
+        control_step: overrides the scenario's control step, s.
+        terminal_weight: weight of the terminal reward term (as the single environment).
+        backend: "auto" (Numba when installed, else NumPy), "numpy" or "numba".
+
+    Spaces: ``single_observation_space`` and ``single_action_space`` are the single
+    environment's; ``observation_space`` is (num_envs, 12) float32, ``action_space``
+    (num_envs, 2) float32 in [-1, 1] (longer thrust vectors are scaled to the bound, as there).
+
+    ``reset(seed=s)`` seeds copy i with ``s + i`` (or ``seed`` may be a list of num_envs seeds):
+    copy i then draws the same scenarios as ``OrbitTransferEnv(...).reset(seed=s + i)`` followed
+    by plain resets. Options: ``initial_state`` ([r, theta, r_dot, theta_dot] for every copy, or
+    shape (num_envs, 4)) and ``reset_mask`` (bool (num_envs,): reset only those copies).
+
+    ``step(actions)`` takes actions of shape (num_envs, 2) (NaN, infinite or misshapen raise
+    ``ValueError``) and returns ``(observations, rewards, terminated, truncated, info)`` with
+    arrays of leading size num_envs; ``truncated`` is always False. A copy that terminated is
+    reset at once: its returned observation is the first of the next episode. ``info`` is a dict
+    of arrays describing the step just taken (for a finished copy, its last step): ``state``
+    (num_envs, 4), ``t``, ``delta_v``, ``thrust`` (num_envs, 2), ``reward_fuel``,
+    ``reward_terminal``; when a copy terminated also ``end_reason`` (str, "" for running
+    copies), ``terminal_error`` (dict of arrays, NaN for running copies), ``success``,
+    ``final_obs`` (num_envs, 12: the observation each copy reached before any reset), each with
+    the boolean mask ``_<key>`` of the copies it applies to (Gymnasium's vector-info convention).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        scenario: ScenarioLike | str = "paper-leo",
+        num_envs: int = 1,
+        *,
+        control_step: float | None = None,
+        terminal_weight: float = 0.1,
+        backend: str = "auto",
+    ) -> None:
+        try:
+            num_envs = operator.index(num_envs)
+        except TypeError:
+            raise ValueError(f"num_envs must be an integer, got {num_envs!r}") from None
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        # The single environment validates the arguments and owns the scale, bounds and spaces.
+        template = OrbitTransferEnv(scenario, control_step=control_step, terminal_weight=terminal_weight)
+        self.base_scenario: ScenarioLike = template.base_scenario
+        self.terminal_weight = template.terminal_weight
+        self.observation_scale = template.observation_scale
+        self._bounds = template._bounds
+        self.backend = _resolve_backend(backend)
+        self._physics_step = _physics_step_numba if self.backend == "numba" else _physics_step_numpy
+        self.num_envs = num_envs
+        self.single_observation_space = template.observation_space
+        self.single_action_space = template.action_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        base = self.base_scenario
+        # A family's draws share these; only the end points and times vary between copies.
+        self._thrust_limit = base.thrust_limit
+        self._max_step = base.max_integration_step
+        self._mu = base.mu
+        self._control_step = base.control_step
+        #: The scenario each copy is flying (None before the first reset).
+        self.scenarios: list[Scenario | None] = [None] * num_envs
+        self._copy_rngs: list[np.random.Generator] | None = None
+        n = num_envs
+        self._x = np.zeros((4, n))
+        self._target = np.zeros((4, n))
+        self._t = np.zeros(n)
+        self._step_index = np.zeros(n, dtype=np.int64)
+        self._t_f = np.ones(n)
+        self._t_end = np.ones(n)
+        self._n_before = np.ones(n)
+        self._n_after = np.zeros(n)
+        self._n_steps = np.ones(n, dtype=np.int64)
+        self._dv_ref = np.ones(n)
+        self._escape_radius = np.ones(n)
+        self._delta_v = np.zeros(n)
+        self._thrust = np.zeros((2, n))
+        self._started = False
+
+    # -- episodes ------------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        """Reset every copy (or those in ``options["reset_mask"]``); returns (observations, info)."""
+        options = dict(options or {})
+        unknown = set(options) - {"initial_state", "reset_mask"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: ['initial_state', 'reset_mask']")
+        n = self.num_envs
+        if "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"])
+            if mask.shape != (n,) or mask.dtype != bool:
+                raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
+            if not self._started and not mask.all():
+                raise ValueError("the first reset must reset every copy")
+        else:
+            mask = np.ones(n, dtype=bool)
+        indices = np.flatnonzero(mask)
+        self._seed(seed, indices)
+        initial_states = None
+        if "initial_state" in options:
+            initial_states = np.broadcast_to(np.asarray(options["initial_state"], dtype=np.float64), (n, 4))
+        self._start_episodes(indices, initial_states)
+        self._started = True
+        observations = self._observations()
+        zeros = np.zeros(n)
+        return observations, self._info(self._x, self._t, self._delta_v, self._thrust, zeros, zeros)
+
+    def step(self, actions):
+        """Advance every copy one control step; see the class docstring for what comes back."""
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(actions, dtype=np.float64)
+        n = self.num_envs
+        if a.shape != (n, 2):
+            raise ValueError(f"actions must have shape ({n}, 2), got {a.shape}")
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+            raise ValueError(f"actions must be finite; copies {bad[:10].tolist()} are not: {a[bad[:3]].tolist()}")
+
+        t_next = step_end_times(self._step_index, self._control_step, self._t_f, self._t_end,
+                                self._n_before, self._n_after)
+        duration = t_next - self._t
+        with np.errstate(all="ignore"):  # a diverging copy becomes a crash, not a warning
+            u_r, u_theta, spent = self._physics_step(self._x, a, duration, self._thrust_limit, self._max_step, self._mu)
+        self._t = t_next
+        self._step_index += 1
+        self._delta_v = self._delta_v + spent
+        self._thrust = np.stack((u_r, u_theta))
+        reward_fuel = -spent / self._dv_ref
+
+        codes = self._end_codes()
+        terminated = codes != _RUNNING
+        observations = self._observations()
+        reward_terminal = np.zeros(n)
+        if not terminated.any():
+            info = self._info(self._x, self._t, self._delta_v, self._thrust, reward_fuel, reward_terminal)
+            return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
+
+        done = np.flatnonzero(terminated)
+        errors = np.full((len(_TERMINAL_ERROR_KEYS), n), np.nan)
+        success = np.zeros(n, dtype=bool)
+        for i in done.tolist():
+            scenario = self.scenarios[i]
+            error = scenario.terminal_error(self._x[:, i])
+            reward_terminal[i] = terminal_reward(scenario, error, self.terminal_weight)
+            errors[:, i] = list(error.as_dict().values())
+            success[i] = error.success
+        # As in the single environment: an early end may leave the box, so clip its observation.
+        early = np.flatnonzero(terminated & (codes != _FINAL_TIME))
+        if early.size:
+            observations[early] = np.clip(observations[early], self.single_observation_space.low,
+                                          self.single_observation_space.high)
+        info = self._info(self._x, self._t, self._delta_v, self._thrust, reward_fuel, reward_terminal)
+        info["end_reason"] = _END_REASON_ARRAY[codes]
+        info["terminal_error"] = {key: errors[k] for k, key in enumerate(_TERMINAL_ERROR_KEYS)}
+        info["success"] = success
+        info["final_obs"] = observations.copy()
+        for key in ("end_reason", "terminal_error", "success", "final_obs"):
+            info[f"_{key}"] = terminated
+        self._start_episodes(done, None)
+        observations[done] = self._observations(done)
+        return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Nothing to release: the copies hold no windows or processes."""
+
+    # -- internals -----------------------------------------------------------------------------
+    def _seed(self, seed, indices: np.ndarray) -> None:
+        """Per-copy generators, for the scenario draws of a family (copy i: seed + i)."""
+        if isinstance(seed, (list, tuple)):
+            if len(seed) != self.num_envs:
+                raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seed)}")
+            seeds = list(seed)
+        elif seed is None:
+            seeds = [None] * self.num_envs
+        else:
+            seed = operator.index(seed)
+            seeds = [seed + i for i in range(self.num_envs)]
+            self._np_random, self._np_random_seed = seeding.np_random(seed)
+        if not isinstance(self.base_scenario, ScenarioFamily):
+            return  # a single scenario draws nothing
+        if self._copy_rngs is None:
+            self._copy_rngs = [seeding.np_random(s)[0] for s in seeds]
+        elif any(s is not None for s in seeds):
+            for i in indices.tolist():
+                if seeds[i] is not None:
+                    self._copy_rngs[i] = seeding.np_random(seeds[i])[0]
+
+    def _start_episodes(self, indices: np.ndarray, initial_states: np.ndarray | None) -> None:
+        """Begin a new episode on copies ``indices`` (the single environment's reset, per copy)."""
+        base = self.base_scenario
+        if isinstance(base, Scenario) and initial_states is None:
+            # Every copy flies the same scenario: set all of them at once.
+            self._set_episode(indices, base)
+            return
+        for i in indices.tolist():
+            scenario = base.sample(self._copy_rngs[i]) if isinstance(base, ScenarioFamily) else base
+            if initial_states is not None:
+                scenario = scenario.with_initial_state(initial_states[i])
+            self._set_episode(i, scenario)
+
+    def _set_episode(self, index, scenario: Scenario) -> None:
+        n_before, n_after = step_counts(self._control_step, scenario.t_f, scenario.t_end)
+        self._x[:, index] = np.asarray(scenario.initial_state)[:, None] if np.ndim(index) else scenario.initial_state
+        self._target[:, index] = np.asarray(scenario.target_state)[:, None] if np.ndim(index) else scenario.target_state
+        self._t[index] = 0.0
+        self._step_index[index] = 0
+        self._t_f[index] = scenario.t_f
+        self._t_end[index] = scenario.t_end
+        self._n_before[index] = n_before
+        self._n_after[index] = n_after
+        self._n_steps[index] = int(n_before + n_after)
+        self._dv_ref[index] = fuel_reference(scenario)
+        self._escape_radius[index] = scenario.escape_radius
+        self._delta_v[index] = 0.0
+        self._thrust[:, index] = 0.0
+        if np.ndim(index):
+            for i in np.asarray(index).tolist():
+                self.scenarios[i] = scenario
+        else:
+            self.scenarios[index] = scenario
+
+    def _end_codes(self) -> np.ndarray:
+        """The single environment's ``_end_reason`` for every copy, as codes into END_REASONS."""
+        r, theta, r_dot, theta_dot = self._x
+        bounds = self._bounds
+        with np.errstate(invalid="ignore", over="ignore"):
+            outside = ((r_dot * r_dot + (r * theta_dot) ** 2 > bounds.speed_sq)
+                       | ~((bounds.theta_low <= theta) & (theta <= bounds.theta_high)))
+            # Lowest priority first: each later test overrides (crash > escape > bounds > time).
+            codes = np.where(self._step_index >= self._n_steps, _FINAL_TIME, _RUNNING)
+            codes = np.where(outside, _OUT_OF_BOUNDS, codes)
+            codes = np.where(r > self._escape_radius, _ESCAPE, codes)
+            codes = np.where(~(r > R_EARTH), _CRASH, codes)  # also catches a NaN radius
+        return codes
+
+    def _observations(self, index: np.ndarray | None = None) -> np.ndarray:
+        if index is None:
+            return encode_observations(self._x, self._target, self._t, self._t_f, self.observation_scale)
+        return encode_observations(self._x[:, index], self._target[:, index], self._t[index], self._t_f[index],
+                                   self.observation_scale)
+
+    @staticmethod
+    def _info(state, t, delta_v, thrust, reward_fuel, reward_terminal) -> dict[str, Any]:
+        # Copies: the internal arrays change in place at the next step or reset.
+        return {
+            "state": state.T.copy(),
+            "t": t.copy(),
+            "delta_v": delta_v.copy(),
+            "thrust": thrust.T.copy(),
+            "reward_fuel": reward_fuel,
+            "reward_terminal": reward_terminal,
+        }

@@ -1,0 +1,367 @@
+"""The batched environment: agreement with the single one, auto-reset, seeding, bad input, SB3."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import orbit_env  # noqa: F401  (registers the ids)
+from orbit_env import SCENARIOS, OrbitTransferEnv
+from orbit_env.vector import (
+    END_REASONS,
+    BatchedOrbitTransferEnv,
+    hypot,
+    limit_thrust,
+    numba_available,
+    step_counts,
+    step_end_times,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(not numba_available(), reason="numba not installed"))]
+#: The brief's agreement tolerance, relative; in practice the two agree bit for bit.
+RTOL = 1e-12
+
+#: Start states that end an episode early, one per reason (from paper-leo's 6778 km circle).
+CRASHING = (6500.0, 0.0, -1.0, 1.0e-3)
+ESCAPING = (7000.0, 0.0, 15.0, 1.1e-3)
+TOO_FAST = (7000.0, 0.0, 40.0, 1.1e-3)  # beyond the speed bound: "out_of_bounds" at once
+
+CASES = {
+    # (scenario, control_step override, per-copy initial states or None)
+    "paper-leo": ("paper-leo", 30.0, None),
+    "paper-geo": ("paper-geo", 2.0, None),
+    "random-leo": ("random-leo", None, None),
+    "overrun": (SCENARIOS["paper-geo"].replace(overrun=25.05, control_step=1.5, max_integration_step=0.5), None, None),
+    "early-ends": ("paper-leo", 30.0, [SCENARIOS["paper-leo"].initial_state, CRASHING, ESCAPING, TOO_FAST]),
+}
+
+
+def _run_both(case, backend, num_envs, steps, seed=3):
+    """Step a batched env and num_envs single envs with the same actions; yield both results."""
+    scenario, control_step, initial_states = CASES[case]
+    batched = BatchedOrbitTransferEnv(scenario, num_envs, control_step=control_step, backend=backend)
+    singles = [OrbitTransferEnv(scenario, control_step=control_step) for _ in range(num_envs)]
+    options = None if initial_states is None else {"initial_state": np.array(initial_states)}
+    obs, info = batched.reset(seed=seed, options=options)
+    single_obs = []
+    for i, env in enumerate(singles):
+        single_options = None if initial_states is None else {"initial_state": initial_states[i]}
+        single_obs.append(env.reset(seed=seed + i, options=single_options)[0])
+    np.testing.assert_array_equal(obs, np.array(single_obs))
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        # Beyond the box on purpose: longer vectors are scaled to the bound in both.
+        actions = rng.uniform(-1.5, 1.5, size=(num_envs, 2)).astype(np.float32)
+        batch_result = batched.step(actions)
+        single_results = []
+        for i, env in enumerate(singles):
+            result = env.step(actions[i])
+            reset_obs = env.reset()[0] if result[2] else None
+            single_results.append((result, reset_obs))
+        yield batched, batch_result, single_results
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_batched_env_matches_the_single_env_step_by_step(case, backend):
+    num_envs = 4
+    reasons = set()
+    episodes = 0
+    for batched, (obs, rewards, terminated, truncated, info), singles in _run_both(case, backend, num_envs, 400):
+        assert not truncated.any()
+        for i, ((s_obs, s_reward, s_terminated, _, s_info), s_reset_obs) in enumerate(singles):
+            assert terminated[i] == s_terminated
+            np.testing.assert_allclose(info["state"][i], s_info["state"], rtol=RTOL, atol=0)
+            assert info["t"][i] == pytest.approx(s_info["t"], rel=RTOL, abs=0)
+            np.testing.assert_allclose(info["thrust"][i], s_info["thrust"], rtol=RTOL, atol=0)
+            for key in ("delta_v", "reward_fuel", "reward_terminal"):
+                assert info[key][i] == pytest.approx(s_info[key], rel=RTOL, abs=1e-300), key
+            assert rewards[i] == pytest.approx(s_reward, rel=RTOL, abs=1e-300)
+            if s_terminated:
+                episodes += 1
+                reasons.add(s_info["end_reason"])
+                assert info["_final_obs"][i] and info["end_reason"][i] == s_info["end_reason"]
+                np.testing.assert_allclose(info["final_obs"][i], s_obs, rtol=RTOL, atol=0)
+                assert info["success"][i] == s_info["success"]
+                for key, value in s_info["terminal_error"].items():
+                    assert info["terminal_error"][key][i] == pytest.approx(value, rel=RTOL, abs=1e-300), key
+                # Automatic reset: the returned observation starts the next episode.
+                np.testing.assert_allclose(obs[i], s_reset_obs, rtol=RTOL, atol=0)
+            else:
+                np.testing.assert_allclose(obs[i], s_obs, rtol=RTOL, atol=0)
+        assert batched.observation_space.contains(obs)
+    assert episodes >= num_envs  # every copy finished at least one episode
+    if case == "early-ends":
+        assert {"crash", "escape", "out_of_bounds"} <= reasons
+    else:
+        assert "final_time" in reasons
+
+
+def test_reset_info_and_spaces_follow_the_single_env():
+    batched = BatchedOrbitTransferEnv("paper-leo", 3)
+    single = OrbitTransferEnv("paper-leo")
+    assert isinstance(batched, gym.vector.VectorEnv)
+    assert batched.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    assert batched.single_observation_space == single.observation_space
+    assert batched.single_action_space == single.action_space
+    assert batched.observation_space.shape == (3, 12) and batched.action_space.shape == (3, 2)
+    obs, info = batched.reset(seed=0)
+    s_obs, s_info = single.reset(seed=0)
+    np.testing.assert_array_equal(obs, np.tile(s_obs, (3, 1)))
+    assert set(info) == set(s_info)
+    np.testing.assert_array_equal(info["state"], np.tile(s_info["state"], (3, 1)))
+
+
+def test_family_draws_are_seeded_per_copy():
+    num_envs = 3
+    batched = BatchedOrbitTransferEnv("random-leo", num_envs)
+    batched.reset(seed=11)
+    singles = [OrbitTransferEnv("random-leo") for _ in range(num_envs)]
+    for i, env in enumerate(singles):
+        env.reset(seed=11 + i)
+        assert batched.scenarios[i] == env.scenario
+    assert len({s.initial_state for s in batched.scenarios}) == num_envs  # each copy its own draw
+    # After a finished episode each copy draws its next scenario from its own stream.
+    first = list(batched.scenarios)
+    finished = np.zeros(num_envs, dtype=bool)
+    while not finished.all():
+        _, _, terminated, _, _ = batched.step(np.zeros((num_envs, 2)))
+        for i in np.flatnonzero(terminated & ~finished):
+            singles[i].reset()
+            assert batched.scenarios[i] == singles[i].scenario != first[i]
+        finished |= terminated
+    # The same seed draws the same scenarios again; another seed others.
+    batched.reset(seed=11)
+    assert batched.scenarios == first
+    batched.reset(seed=12)
+    assert batched.scenarios[0] != first[0]
+    # A list of seeds seeds the copies one by one.
+    batched.reset(seed=[11, 12, 13])
+    assert batched.scenarios == first
+
+
+def test_reset_mask_resets_only_those_copies():
+    batched = BatchedOrbitTransferEnv("paper-geo", 3, control_step=1.0)
+    batched.reset(seed=0)
+    for _ in range(5):
+        batched.step(np.ones((3, 2)))
+    obs, info = batched.reset(options={"reset_mask": np.array([True, False, True])})
+    assert info["t"].tolist() == [0.0, 5.0, 0.0]
+    assert info["delta_v"][0] == 0.0 < info["delta_v"][1]
+
+
+@pytest.mark.parametrize(
+    "actions",
+    [np.full((2, 2), np.nan), np.array([[0.0, 0.0], [np.inf, 0.0]]), np.zeros((2, 3)), np.zeros((3, 2)),
+     np.zeros(2), 0.5, [[[0.1, 0.2]] * 2]],
+    ids=["nan", "inf", "shape2x3", "shape3x2", "shape2", "scalar", "nested"],
+)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_actions_raise(actions, backend):
+    batched = BatchedOrbitTransferEnv("paper-leo", 2, backend=backend)
+    batched.reset(seed=0)
+    with pytest.raises(ValueError):
+        batched.step(actions)
+
+
+def test_bad_arguments_raise():
+    with pytest.raises(RuntimeError, match="reset"):
+        BatchedOrbitTransferEnv("paper-leo", 2).step(np.zeros((2, 2)))
+    for num_envs in (0, -1, 2.5):
+        with pytest.raises(ValueError, match="num_envs"):
+            BatchedOrbitTransferEnv("paper-leo", num_envs)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        BatchedOrbitTransferEnv("nowhere", 2)
+    with pytest.raises(ValueError, match="backend"):
+        BatchedOrbitTransferEnv("paper-leo", 2, backend="fortran")
+    batched = BatchedOrbitTransferEnv("paper-leo", 2)
+    with pytest.raises(ValueError, match="reset options"):
+        batched.reset(options={"initial_sate": (7000.0, 0.0, 0.0, 1e-3)})
+    with pytest.raises(ValueError, match="first reset"):
+        batched.reset(options={"reset_mask": np.array([True, False])})
+    with pytest.raises(ValueError, match="reset_mask"):
+        batched.reset(options={"reset_mask": np.array([1, 0])})
+    with pytest.raises(ValueError, match="Earth's surface"):
+        batched.reset(options={"initial_state": (6000.0, 0.0, 0.0, 1e-3)})
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("scenario_id", ["paper-leo", "paper-geo", "random-leo"])
+def test_thrust_bound_never_exceeded_and_observations_stay_in_the_box(scenario_id, backend):
+    num_envs = 5
+    batched = BatchedOrbitTransferEnv(scenario_id, num_envs, backend=backend)
+    batched.reset(seed=1)
+    limit = batched.base_scenario.thrust_limit
+    rng = np.random.default_rng(1)
+    huge = np.array([(1e30, 1e30), (-1e300, 5.0), (1e308, -1e308), (0.0, -7.0), (5e-324, 0.0)])
+    for k in range(300):
+        actions = huge if k % 5 == 0 else rng.uniform(-1.0, 1.0, (num_envs, 2)) * rng.choice([1, 10, 1e6], (num_envs, 1))
+        obs, _, _, _, info = batched.step(actions)
+        assert np.all(np.hypot(info["thrust"][:, 0], info["thrust"][:, 1]) <= limit * (1.0 + 1e-12))
+        assert batched.observation_space.contains(obs)
+
+
+def test_hypot_equals_math_hypot():
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-2, 2, 20000), rng.uniform(-1e-3, 1e-3, 5000), np.exp(rng.uniform(-700, 700, 5000)),
+                        [0.0, -0.0, 3.0, 1e308, 1.7e308, 2.2250738585072014e-308]])
+    y = np.concatenate([rng.uniform(-2, 2, 20000), rng.uniform(-1e-3, 1e-3, 5000), -np.exp(rng.uniform(-700, 700, 5000)),
+                        [0.0, 1.0, 4.0, -1e308, 1.7e308, 0.0]])
+    ours = hypot(x, y)
+    np.testing.assert_array_equal(ours, [math.hypot(a, b) for a, b in zip(x.tolist(), y.tolist())])
+    a_r, a_theta = limit_thrust(x, y, 1.0)
+    assert np.all(np.hypot(a_r, a_theta) <= 1.0 + 1e-15)
+
+
+def test_step_end_times_equal_the_scenario_grid():
+    scenarios = [s for s in SCENARIOS.values() if hasattr(s, "step_end_times")]
+    scenarios += [SCENARIOS["paper-geo"].replace(overrun=25.05, control_step=1.5),
+                  SCENARIOS["paper-leo"].replace(control_step=7.3), SCENARIOS["paper-leo"].replace(control_step=13.0)]
+    rng = np.random.default_rng(0)
+    scenarios += [SCENARIOS["random-leo"].sample(rng) for _ in range(5)]
+    for scenario in scenarios:
+        expected = scenario.step_end_times()
+        n_before, n_after = step_counts(scenario.control_step, scenario.t_f, scenario.t_end)
+        assert n_before + n_after == len(expected)
+        times = step_end_times(np.arange(len(expected)), scenario.control_step, scenario.t_f, scenario.t_end, n_before, n_after)
+        assert times.tolist() == expected, scenario.name
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba not installed")
+def test_numba_and_numpy_backends_agree_exactly_at_larger_n():
+    results = {}
+    for backend in ("numpy", "numba"):
+        batched = BatchedOrbitTransferEnv("random-leo", 64, backend=backend)
+        batched.reset(seed=5)
+        rng = np.random.default_rng(5)
+        trace = [batched.step(rng.uniform(-1.5, 1.5, (64, 2)))[:3] for _ in range(60)]
+        results[backend] = trace
+    for a, b in zip(results["numpy"], results["numba"]):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_without_numba_the_numpy_fallback_runs():
+    # A fresh interpreter where "import numba" fails: the package must import and step.
+    code = (
+        "import sys; sys.modules['numba'] = None\n"
+        "import numpy as np\n"
+        "from orbit_env.vector import BatchedOrbitTransferEnv, numba_available\n"
+        "assert not numba_available()\n"
+        "env = BatchedOrbitTransferEnv('paper-geo', 3)\n"
+        "assert env.backend == 'numpy', env.backend\n"
+        "env.reset(seed=0)\n"
+        "obs = env.step(np.ones((3, 2)))[0]\n"
+        "assert obs.shape == (3, 12)\n"
+        "try:\n"
+        "    BatchedOrbitTransferEnv('paper-geo', 3, backend='numba')\n"
+        "except ValueError as error:\n"
+        "    assert 'numba' in str(error)\n"
+        "else:\n"
+        "    raise AssertionError('backend=numba without numba must raise')\n"
+        "print('fallback ok')\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 0 and "fallback ok" in result.stdout, result.stdout + result.stderr
+
+
+def test_end_reasons_are_the_single_env_names():
+    assert set(END_REASONS) - {""} == {"final_time", "crash", "escape", "out_of_bounds"}
+
+
+# --------------------------------------------------------------------------------------------
+# The SB3 adapter
+# --------------------------------------------------------------------------------------------
+
+
+def test_sb3_adapter_matches_a_dummy_vec_env_of_single_envs():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.vec_env import OrbitVecEnv
+
+    num_envs = 3
+    ours = OrbitVecEnv("paper-geo", num_envs, control_step=2.0)
+    reference = DummyVecEnv([lambda: OrbitTransferEnv("paper-geo", control_step=2.0) for _ in range(num_envs)])
+    assert ours.observation_space == reference.observation_space
+    assert ours.action_space == reference.action_space
+    ours.seed(4)
+    reference.seed(4)
+    np.testing.assert_array_equal(ours.reset(), reference.reset())
+    rng = np.random.default_rng(4)
+    finished = 0
+    for _ in range(230):
+        actions = rng.uniform(-1.0, 1.0, (num_envs, 2)).astype(np.float32)
+        obs, rewards, dones, infos = ours.step(actions)
+        r_obs, r_rewards, r_dones, r_infos = reference.step(actions)
+        np.testing.assert_array_equal(obs, r_obs)
+        np.testing.assert_allclose(rewards, r_rewards, rtol=1e-6)
+        np.testing.assert_array_equal(dones, r_dones)
+        assert rewards.dtype == np.float32 and dones.dtype == bool
+        assert isinstance(infos, list) and len(infos) == num_envs
+        for i in np.flatnonzero(dones):
+            finished += 1
+            np.testing.assert_array_equal(infos[i]["terminal_observation"], r_infos[i]["terminal_observation"])
+            for key in ("end_reason", "success", "TimeLimit.truncated"):
+                assert infos[i][key] == r_infos[i][key], key
+            assert infos[i]["is_success"] == r_infos[i]["success"]
+            assert infos[i]["terminal_error"] == pytest.approx(r_infos[i]["terminal_error"], rel=RTOL)
+            assert infos[i]["delta_v"] == pytest.approx(r_infos[i]["delta_v"], rel=RTOL)
+    assert finished == 2 * num_envs  # 100 steps an episode
+
+
+def test_sb3_adapter_protocol_and_wrappers():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
+
+    from agents.vec_env import OrbitVecEnv
+
+    env = OrbitVecEnv("random-leo", 4, full_info=True)
+    assert isinstance(env, VecEnv) and env.num_envs == 4
+    env.seed(0)
+    obs = env.reset()
+    assert obs.shape == (4, 12) and obs.dtype == np.float32
+    assert len(env.reset_infos) == 4 and "state" in env.reset_infos[0]
+    assert env.get_attr("scenario") == env.env.scenarios
+    assert env.get_attr("terminal_weight", indices=[1, 2]) == [0.1, 0.1]
+    assert env.env_is_wrapped(Monitor) == [False] * 4
+    assert env.env_method("close_extras") == [None] * 4
+    env.set_attr("terminal_weight", 0.2)
+    assert env.env.terminal_weight == 0.2
+    with pytest.raises(ValueError):
+        env.set_attr("terminal_weight", 0.3, indices=[0])
+    _, _, _, infos = env.step(np.zeros((4, 2), dtype=np.float32))
+    assert all("delta_v" in info for info in infos)
+    # Options given through SB3 reach the batched reset.
+    env.set_options({"initial_state": (7000.0, 0.0, 0.0, 1.07e-3)})
+    env.reset()
+    assert all(s.initial_state == (7000.0, 0.0, 0.0, 1.07e-3) for s in env.env.scenarios)
+    wrapped = VecNormalize(VecMonitor(OrbitVecEnv("paper-geo", 2, control_step=5.0)))
+    wrapped.reset()
+    episodes = []
+    for _ in range(45):
+        _, _, dones, infos = wrapped.step(np.ones((2, 2), dtype=np.float32))
+        episodes += [info["episode"] for info, done in zip(infos, dones) if done]
+    assert len(episodes) == 2 and episodes[0]["l"] == 40
+    wrapped.close()
+
+
+def test_ppo_learns_two_iterations_on_the_adapter():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from agents.vec_env import OrbitVecEnv
+
+    env = OrbitVecEnv("paper-geo", 4, control_step=2.0)
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, n_epochs=1, policy_kwargs={"net_arch": [64, 64]},
+                device="cpu", seed=0)
+    model.learn(total_timesteps=2 * 8 * 4)
+    assert model.num_timesteps == 64
+    action, _ = model.predict(env.reset(), deterministic=True)
+    assert action.shape == (4, 2)
