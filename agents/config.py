@@ -30,6 +30,7 @@ ALLOWED_KEYS: dict[str, type | tuple[type, ...]] = {
     "normalize_rewards": bool,
     "checkpoint_freq": int,
     "env_kwargs": dict,
+    "shaping_weight": (int, float),
 }
 
 

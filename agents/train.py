@@ -55,11 +55,18 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
 
     import orbit_env  # noqa: F401  (registers the ids)
 
+    from agents.wrappers import TargetDistanceShaping
+
     env_kwargs = dict(config.get("env_kwargs", {}))
+    shaping = float(config.get("shaping_weight", 0.0))
+    gamma = float(config.get("gamma", 0.99))
 
     def factory(rank: int):
         def build():
+            # Monitor inside the shaping, so episode returns logged are the environment's own.
             env = Monitor(gym.make(env_id, **env_kwargs), info_keywords=("success", "delta_v"))
+            if shaping:
+                env = TargetDistanceShaping(env, weight=shaping, gamma=gamma)
             env.reset(seed=seed + rank)
             return env
 

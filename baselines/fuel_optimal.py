@@ -68,6 +68,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import ReferenceController
+from baselines.units import CanonicalUnits
 from orbit_env import SCENARIOS, Scenario
 from orbit_env.dynamics import rk4_zoh, substeps_for
 
@@ -201,27 +202,7 @@ class FuelOptimalSolution:
 
 
 # -- units and grid ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Units:
-    """Nondimensionalization: length r(0) km, time sqrt(r(0)^3 / mu) s (so mu = 1)."""
 
-    length: float
-    time: float
-
-    @classmethod
-    def for_scenario(cls, scenario: Scenario) -> "_Units":
-        length = scenario.initial_state[0]
-        return cls(length, math.sqrt(length**3 / scenario.mu))
-
-    @property
-    def state(self) -> np.ndarray:
-        """Size of one unit of [r, theta, r_dot, theta_dot]: km, rad, km/s, rad/s."""
-        return np.array([self.length, 1.0, self.length / self.time, 1.0 / self.time])
-
-    @property
-    def acceleration(self) -> float:
-        """km/s^2 per nondimensional acceleration unit."""
-        return self.length / self.time**2
 
 
 def _grid(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -329,7 +310,7 @@ class _Transcription:
 
         self.ca = ca
         self.scenario = scenario
-        self.units = _Units.for_scenario(scenario)
+        self.units = CanonicalUnits.for_scenario(scenario)
         self.times, substeps = _grid(scenario)
         self.n = n = self.times.size - 1
         self.dt = np.diff(self.times) / self.units.time

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.integrate import solve_bvp
 
 from baselines.base import ReferenceController
+from baselines.units import CanonicalUnits
 from orbit_env import Scenario
 
 #: Gauss-Legendre points per control step for the per-step thrust averages. The dense BVP
@@ -111,27 +112,7 @@ def state_costate_derivative(y, mu: float) -> np.ndarray:
 
 
 # -- the solution ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Units:
-    """The nondimensionalization: length L = r(0) km, time T = sqrt(L^3 / mu) s."""
 
-    length: float
-    time: float
-
-    @classmethod
-    def for_scenario(cls, scenario: Scenario) -> "_Units":
-        length = scenario.initial_state[0]
-        return cls(length=length, time=math.sqrt(length**3 / scenario.mu))
-
-    @property
-    def state(self) -> np.ndarray:
-        """Physical size of one unit of [r, theta, r_dot, theta_dot]: km, rad, km/s, rad/s."""
-        return np.array([self.length, 1.0, self.length / self.time, 1.0 / self.time])
-
-    @property
-    def acceleration(self) -> float:
-        """km/s^2 per nondimensional thrust unit."""
-        return self.length / self.time**2
 
     @property
     def costate(self) -> np.ndarray:
@@ -170,7 +151,7 @@ class MinimumEnergySolution:
     solve_seconds: float
     message: str
     _bvp: object = field(repr=False)
-    _units: _Units = field(repr=False)
+    _units: CanonicalUnits = field(repr=False)
 
     @property
     def mesh_times(self) -> np.ndarray:
@@ -233,7 +214,7 @@ def solve_minimum_energy(
     Raises:
         MinimumEnergyError: when solve_bvp does not converge (with its message).
     """
-    units = _Units.for_scenario(scenario)
+    units = CanonicalUnits.for_scenario(scenario)
     x0 = np.asarray(scenario.initial_state) / units.state
     xf = _final_conditions(scenario) / units.state
     enforced = np.asarray(scenario.enforced)
