@@ -33,6 +33,8 @@ class PPOPolicy:
 
     Args:
         model_path: the model's ``.zip``.
+        feature_scenario: the scenario whose error features (agents.features) the model was
+            trained with, or None if it was trained on the plain observation.
         vecnormalize_path: the VecNormalize pickle saved beside it, or None.
         control_step: the control step (s) the agent was trained with; the harness flies the
             scenario on that grid.
@@ -40,7 +42,14 @@ class PPOPolicy:
 
     name = "ppo"
 
-    def __init__(self, model_path: str | Path, vecnormalize_path: str | Path | None = None, *, control_step: float | None = None):
+    def __init__(
+        self,
+        model_path: str | Path,
+        vecnormalize_path: str | Path | None = None,
+        *,
+        control_step: float | None = None,
+        feature_scenario: Scenario | None = None,
+    ):
         from stable_baselines3 import PPO
 
         model_path = Path(model_path)
@@ -62,10 +71,31 @@ class PPOPolicy:
             except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
                 raise ModelLoadError(f"cannot load normalization statistics {path}: {exc}") from exc
         self.control_step = control_step
+        # A model trained with agents.features.ErrorFeatures needs them at evaluation too.
+        self.feature_scenario = feature_scenario
+        if self.feature_scenario is not None:
+            from orbit_env import ObservationScale
+
+            self._feature_scale = ObservationScale.for_scenario(feature_scenario)
+
+    @classmethod
+    def from_run_folder(cls, folder: str | Path, scenario: Scenario) -> "PPOPolicy":
+        """The final model of a ``train.py`` run folder, set up as it was trained for ``scenario``."""
+        folder = Path(folder)
+        config = _trained_config(folder)
+        norm = folder / "vecnormalize.pkl"
+        step = (config.get("env_kwargs") or {}).get("control_step")
+        flown = scenario.replace(control_step=step) if step else scenario
+        return cls(folder / "model.zip", norm if norm.is_file() else None, control_step=step,
+                   feature_scenario=flown if config.get("error_features") else None)
 
     def predict(self, observation, state: Any = None, episode_start=None, deterministic: bool = True):
         """Action(s) for raw observation(s) of shape (12,) or (n, 12)."""
         obs = np.asarray(observation, dtype=np.float32)
+        if self.feature_scenario is not None:
+            from agents.features import error_features
+
+            obs = np.concatenate([obs, error_features(obs, self._feature_scale, self.feature_scenario)], axis=-1)
         if self.normalization is not None and self.normalization.norm_obs:
             obs = self.normalization.normalize_obs(obs)
         return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
@@ -78,14 +108,17 @@ def shipped_model_dir(scenario_id: str) -> Path:
     return MODELS_DIR / _run_folder_name(ENV_IDS[scenario_id])
 
 
-def _trained_control_step(folder: Path) -> float | None:
+def _trained_config(folder: Path) -> dict:
     import yaml
 
     config_path = folder / "config.yml"
     if not config_path.is_file():
-        return None
-    config = yaml.safe_load(config_path.read_text()) or {}
-    return (config.get("env_kwargs") or {}).get("control_step")
+        return {}
+    return yaml.safe_load(config_path.read_text()) or {}
+
+
+def _trained_control_step(folder: Path) -> float | None:
+    return (_trained_config(folder).get("env_kwargs") or {}).get("control_step")
 
 
 class shipped_policy:  # noqa: N801  (a factory that the harness calls like a class)
@@ -105,6 +138,4 @@ class shipped_policy:  # noqa: N801  (a factory that the harness calls like a cl
         if not (folder / "model.zip").is_file():
             raise ModelLoadError(f"no shipped PPO model for {name!r} (expected {folder / 'model.zip'}); "
                                  "train one with python train.py, see the README")
-        norm = folder / "vecnormalize.pkl"
-        return PPOPolicy(folder / "model.zip", norm if norm.is_file() else None,
-                         control_step=_trained_control_step(folder))
+        return PPOPolicy.from_run_folder(folder, scenario)

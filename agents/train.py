@@ -55,11 +55,13 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
 
     import orbit_env  # noqa: F401  (registers the ids)
 
+    from agents.features import ErrorFeatures
     from agents.wrappers import TargetDistanceShaping
 
     env_kwargs = dict(config.get("env_kwargs", {}))
     shaping = float(config.get("shaping_weight", 0.0))
     gamma = float(config.get("gamma", 0.99))
+    features = bool(config.get("error_features", False))
 
     def factory(rank: int):
         def build():
@@ -67,6 +69,8 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
             env = Monitor(gym.make(env_id, **env_kwargs), info_keywords=("success", "delta_v"))
             if shaping:
                 env = TargetDistanceShaping(env, weight=shaping, gamma=gamma)
+            if features:
+                env = ErrorFeatures(env)
             env.reset(seed=seed + rank)
             return env
 
@@ -209,7 +213,8 @@ def train(args: argparse.Namespace) -> Path:
             seed=args.seed,
             verbose=0,
             tensorboard_log=str(run_dir / "tb"),
-            policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64]))},
+            policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64])),
+                           "log_std_init": float(config.get("log_std_init", 0.0))},
             device="cpu",
             **{k: config[k] for k in ppo_keys if k in config},
         )

@@ -201,10 +201,7 @@ class FuelOptimalSolution:
         return "\n".join(lines)
 
 
-# -- units and grid ------------------------------------------------------------------------------
-
-
-
+# -- grid ----------------------------------------------------------------------------------------
 def _grid(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Step boundaries 0..t_f (s) and each step's RK4 sub-step count, as the environment has them."""
     ends = [t for t in scenario.step_end_times() if t <= scenario.t_f]

@@ -114,13 +114,6 @@ def state_costate_derivative(y, mu: float) -> np.ndarray:
 # -- the solution ------------------------------------------------------------------------------
 
 
-    @property
-    def costate(self) -> np.ndarray:
-        """Physical size of one unit of lambda_i = dJ/dX_i, J in km^2/s^3."""
-        cost = self.acceleration**2 * self.time
-        return cost / self.state
-
-
 @dataclass(frozen=True, eq=False)
 class MinimumEnergySolution:
     """The solved minimum-energy transfer (units km, s, rad, km/s, rad/s, km/s^2).

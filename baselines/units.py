@@ -35,3 +35,9 @@ class CanonicalUnits:
     def acceleration(self) -> float:
         """km/s^2 per nondimensional acceleration unit."""
         return self.length / self.time**2
+
+    @property
+    def costate(self) -> np.ndarray:
+        """Physical size of one unit of lambda_i = dJ/dX_i for J = 1/2 int |u|^2 dt (km^2/s^3)."""
+        cost = self.acceleration**2 * self.time
+        return cost / self.state

@@ -32,9 +32,10 @@ from orbit_env.kepler import (
     polar_from_elements,
     polar_to_cartesian,
 )
-from orbit_env.lambert import LambertError, LambertSolution, lambert
+from orbit_env.lambert import LambertBatchSolution, LambertError, LambertSolution, lambert, lambert_batch
 from orbit_env.reference import ReferenceTrajectory, reference_for_scenario
 from orbit_env.scenarios import SCENARIOS, Scenario, ScenarioFamily, TerminalError, get_scenario
+from orbit_env.vector import BatchedOrbitTransferEnv
 
 __version__ = "0.1.0"
 
@@ -53,10 +54,10 @@ if "orbit_env/OrbitTransfer-v0" not in registry:
 
 __all__ = [
     "ENV_IDS", "G0", "MU_EARTH", "OMEGA_EARTH", "R_EARTH", "SCENARIOS", "OBSERVATION_NAMES",
-    "DecodedObservation", "LambertError", "LambertSolution", "ObservationScale", "OrbitTransferEnv",
+    "BatchedOrbitTransferEnv", "DecodedObservation", "LambertBatchSolution", "LambertError", "LambertSolution", "ObservationScale", "OrbitTransferEnv",
     "OrbitalElements", "ReferenceTrajectory", "Scenario", "ScenarioFamily", "TerminalError",
     "cartesian_to_polar", "circular_state", "control_matrix", "decode_observation",
     "elements_from_polar", "encode_observation", "get_scenario", "gravity_terms",
-    "kepler_propagate", "lambert", "polar_from_elements", "polar_to_cartesian", "propagate", "reference_for_scenario",
+    "kepler_propagate", "lambert", "lambert_batch", "polar_from_elements", "polar_to_cartesian", "propagate", "reference_for_scenario",
     "state_derivative",
 ]

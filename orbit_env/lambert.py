@@ -837,8 +837,8 @@ def _safeguarded_newton_array(time_and_derivative, parameters, seeds, target, in
     def evaluate(values):
         scaled_time, slope = time_and_derivative(values, *parameters)
         r = scaled_time - target
-        bad = ~np.isfinite(r)
-        if bad.any():
+        if not np.isfinite(r).all():
+            bad = ~np.isfinite(r)
             raise LambertError(
                 f"sqrt(mu) * time of flight evaluated to a non-finite value for problems "
                 f"{_index_list(names[position[bad]])} (semimajor-axis variable x = "
@@ -917,11 +917,12 @@ def _as_positions(value: object, name: str) -> np.ndarray:
         raise LambertError(f"{name} must be planar positions of shape (n, 2), km; got {value!r}") from error
     if positions.ndim != 2 or positions.shape[1] != 2:
         raise LambertError(f"{name} must have shape (n, 2), km; got shape {positions.shape}")
-    bad = ~np.isfinite(positions).all(axis=1)
-    if bad.any():
+    if not np.isfinite(positions).all():
+        bad = ~np.isfinite(positions).all(axis=1)
         raise LambertError(f"{name} must be finite, km; problems {_index_list(np.flatnonzero(bad))} are not")
-    norms = np.hypot(positions[:, 0], positions[:, 1])
-    at_focus = norms < MIN_POSITION_NORM
+    # |r|^2 < MIN^2 (an overflow to inf is no false alarm, an underflow to 0 a right one).
+    with np.errstate(over="ignore", under="ignore"):
+        at_focus = positions[:, 0] ** 2 + positions[:, 1] ** 2 < MIN_POSITION_NORM**2
     if at_focus.any():
         raise LambertError(
             f"{name} is at the focus (|{name}| < {MIN_POSITION_NORM} km) for problems "
@@ -1072,13 +1073,22 @@ def _solve_batch(position1, position2, tof, mu, prograde, rtol, max_iterations, 
             limit, offset + elliptic,
         )
         a = hs + d
-        alpha0 = 2.0 * np.arctan2(np.sqrt(s), np.sqrt(2.0 * d))
-        beta = sg * 2.0 * np.arctan2(np.sqrt(smc), np.sqrt(c + 2.0 * d))
-        half_sum = np.where(upper, 0.5 * (alpha0 - beta), 0.5 * (alpha0 + beta))
+        # sin and cos of (alpha0 +/- beta)/2 from the half angles' own definitions,
+        # sin^2(alpha0/2) = s/2a, cos^2(alpha0/2) = 2d/2a, sin^2(beta0/2) = (s-c)/2a,
+        # cos^2(beta0/2) = (c+2d)/2a, by the angle-sum formulas: as accurate as the scalar
+        # solver's sin((alpha0 - beta)/2) (no sin(pi - x) either) and no np.sin, np.cos.
+        two_a = 2.0 * a
+        sin_half_alpha, cos_half_alpha = np.sqrt(s / two_a), np.sqrt(2.0 * d / two_a)
+        sin_half_beta, cos_half_beta = sg * np.sqrt(smc / two_a), np.sqrt((c + 2.0 * d) / two_a)
+        # Upper branch: (alpha + beta)/2 with alpha = 2 pi - alpha0 has the sin^2 and cos^2 of
+        # (alpha0 - beta)/2.
+        beta_sign = np.where(upper, -1.0, 1.0)
+        sin_half_sum = sin_half_alpha * cos_half_beta + beta_sign * cos_half_alpha * sin_half_beta
+        cos_half_sum = cos_half_alpha * cos_half_beta - beta_sign * sin_half_alpha * sin_half_beta
         semimajor_axis[elliptic] = a
         shape_scale[elliptic] = a
-        shape_factor_p[elliptic] = np.sin(half_sum) ** 2
-        shape_factor_e[elliptic] = np.cos(half_sum) ** 2
+        shape_factor_p[elliptic] = sin_half_sum**2
+        shape_factor_e[elliptic] = cos_half_sum**2
         iterations[elliptic] = steps
         branch[elliptic] = np.where(upper, _UPPER, _LOWER)
 
@@ -1094,6 +1104,8 @@ def _solve_batch(position1, position2, tof, mu, prograde, rtol, max_iterations, 
             _hyperbolic_time_scaled_array, (s, smc, sg), seeds, tgt, np.ones(hyperbolic.size, dtype=bool),
             rtol, max_iterations, parabolic_limit[hyperbolic], offset + hyperbolic,
         )
+        # Here the angles themselves, not the angle-sum formulas of the elliptic case: for fast
+        # transfers beyond pi sinh(alpha/2) and sinh(beta/2) are large and nearly cancel.
         alpha = 2.0 * np.arcsinh(np.sqrt(s / (2.0 * big_a)))
         beta = sg * 2.0 * np.arcsinh(np.sqrt(smc / (2.0 * big_a)))
         half_sum = 0.5 * (alpha + beta)

@@ -10,14 +10,14 @@ step (Gymnasium's "same-step" autoreset, SB3's convention), the observation they
 
 Two backends do the per-copy physics (thrust limit, RK4, delta-V): plain NumPy, always there, and
 an optional Numba kernel compiled from the same Python source, used when Numba is installed
-(``backend="auto"``). Both give identical numbers; everything else is NumPy.
+(``backend="auto"``; the kernel compiles at the first step of a process, ~2 s). Both give
+identical numbers; everything else is NumPy.
 
 Units: km, s, rad, km/s, rad/s, km/s^2, as in the single environment.
 """
 
 from __future__ import annotations
 
-import math
 import operator
 from typing import Any
 
@@ -139,7 +139,7 @@ def substeps_for(duration: np.ndarray, max_step: float) -> np.ndarray:
     return np.maximum(1, np.ceil(duration / max_step - 1e-9)).astype(np.int64)
 
 
-def step_counts(control_step: float, t_f, t_end) -> tuple[np.ndarray, np.ndarray]:
+def step_counts(control_step: float, t_f, t_end):
     """Control steps up to t_f and after it (the overrun), as :meth:`Scenario.step_end_times` counts."""
     t_f = np.asarray(t_f, dtype=np.float64)
     t_end = np.asarray(t_end, dtype=np.float64)
@@ -316,7 +316,10 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._seed(seed, indices)
         initial_states = None
         if "initial_state" in options:
-            initial_states = np.broadcast_to(np.asarray(options["initial_state"], dtype=np.float64), (n, 4))
+            given = np.asarray(options["initial_state"], dtype=np.float64)
+            if given.shape not in ((4,), (n, 4)):
+                raise ValueError(f"initial_state must have shape (4,) or ({n}, 4), got {given.shape}")
+            initial_states = np.broadcast_to(given, (n, 4))
         self._start_episodes(indices, initial_states)
         self._started = True
         observations = self._observations()
@@ -408,35 +411,39 @@ class BatchedOrbitTransferEnv(VectorEnv):
         """Begin a new episode on copies ``indices`` (the single environment's reset, per copy)."""
         base = self.base_scenario
         if isinstance(base, Scenario) and initial_states is None:
-            # Every copy flies the same scenario: set all of them at once.
-            self._set_episode(indices, base)
+            self._set_episodes(indices, [base])  # every copy flies the one scenario
             return
+        scenarios = []
         for i in indices.tolist():
             scenario = base.sample(self._copy_rngs[i]) if isinstance(base, ScenarioFamily) else base
             if initial_states is not None:
                 scenario = scenario.with_initial_state(initial_states[i])
-            self._set_episode(i, scenario)
+            scenarios.append(scenario)
+        self._set_episodes(indices, scenarios)
 
-    def _set_episode(self, index, scenario: Scenario) -> None:
-        n_before, n_after = step_counts(self._control_step, scenario.t_f, scenario.t_end)
-        self._x[:, index] = np.asarray(scenario.initial_state)[:, None] if np.ndim(index) else scenario.initial_state
-        self._target[:, index] = np.asarray(scenario.target_state)[:, None] if np.ndim(index) else scenario.target_state
-        self._t[index] = 0.0
-        self._step_index[index] = 0
-        self._t_f[index] = scenario.t_f
-        self._t_end[index] = scenario.t_end
-        self._n_before[index] = n_before
-        self._n_after[index] = n_after
-        self._n_steps[index] = int(n_before + n_after)
-        self._dv_ref[index] = fuel_reference(scenario)
-        self._escape_radius[index] = scenario.escape_radius
-        self._delta_v[index] = 0.0
-        self._thrust[:, index] = 0.0
-        if np.ndim(index):
-            for i in np.asarray(index).tolist():
-                self.scenarios[i] = scenario
-        else:
-            self.scenarios[index] = scenario
+    def _set_episodes(self, indices: np.ndarray, scenarios: list[Scenario]) -> None:
+        """Copies ``indices`` start flying ``scenarios``: one per copy, or one for all of them."""
+        if not indices.size:
+            return
+        # Per-copy values gathered first, then one array assignment each (not one per copy).
+        t_f = np.array([s.t_f for s in scenarios])
+        t_end = np.array([s.t_end for s in scenarios])
+        n_before, n_after = step_counts(self._control_step, t_f, t_end)
+        self._x[:, indices] = np.array([s.initial_state for s in scenarios]).T
+        self._target[:, indices] = np.array([s.target_state for s in scenarios]).T
+        self._t[indices] = 0.0
+        self._step_index[indices] = 0
+        self._t_f[indices] = t_f
+        self._t_end[indices] = t_end
+        self._n_before[indices] = n_before
+        self._n_after[indices] = n_after
+        self._n_steps[indices] = (n_before + n_after).astype(np.int64)
+        self._dv_ref[indices] = [fuel_reference(s) for s in scenarios]
+        self._escape_radius[indices] = [s.escape_radius for s in scenarios]
+        self._delta_v[indices] = 0.0
+        self._thrust[:, indices] = 0.0
+        for i, scenario in zip(indices.tolist(), scenarios * len(indices) if len(scenarios) == 1 else scenarios):
+            self.scenarios[i] = scenario
 
     def _end_codes(self) -> np.ndarray:
         """The single environment's ``_end_reason`` for every copy, as codes into END_REASONS."""

@@ -33,7 +33,8 @@ def test_tiny_training_run_produces_a_model_that_loads_and_acts(tmp_path):
     for name in ("config.yml", "command.txt", "model.zip", "vecnormalize.pkl"):
         assert (run / name).is_file(), name
     assert "train.py" in (run / "command.txt").read_text()
-    policy = PPOPolicy(run / "model.zip", run / "vecnormalize.pkl")
+    policy = PPOPolicy.from_run_folder(run, SCENARIOS["paper-geo"])
+    assert policy.control_step == 1.0 and policy.feature_scenario is not None
     env = OrbitTransferEnv("paper-geo", control_step=1.0)
     obs, _ = env.reset(seed=0)
     action, _ = policy.predict(obs)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import orbit_env  # noqa: F401  (registers the ids)
+from orbit_env import MU_EARTH as MU
 from orbit_env import SCENARIOS, OrbitTransferEnv
 from orbit_env.vector import (
     END_REASONS,
@@ -117,6 +118,14 @@ def test_reset_info_and_spaces_follow_the_single_env():
     np.testing.assert_array_equal(info["state"], np.tile(s_info["state"], (3, 1)))
 
 
+def test_gymnasium_vector_wrappers_accept_it():
+    env = gym.wrappers.vector.RecordEpisodeStatistics(BatchedOrbitTransferEnv("paper-geo", 2, control_step=5.0))
+    env.reset(seed=0)
+    for _ in range(40):
+        _, rewards, terminated, _, info = env.step(np.ones((2, 2)))
+    assert terminated.all() and info["_episode"].all() and info["episode"]["l"].tolist() == [40, 40]
+
+
 def test_family_draws_are_seeded_per_copy():
     num_envs = 3
     batched = BatchedOrbitTransferEnv("random-leo", num_envs)
@@ -188,6 +197,8 @@ def test_bad_arguments_raise():
         batched.reset(options={"reset_mask": np.array([1, 0])})
     with pytest.raises(ValueError, match="Earth's surface"):
         batched.reset(options={"initial_state": (6000.0, 0.0, 0.0, 1e-3)})
+    with pytest.raises(ValueError, match="initial_state"):
+        batched.reset(options={"initial_state": np.full((3, 4), 7000.0)})
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -216,6 +227,29 @@ def test_hypot_equals_math_hypot():
     np.testing.assert_array_equal(ours, [math.hypot(a, b) for a, b in zip(x.tolist(), y.tolist())])
     a_r, a_theta = limit_thrust(x, y, 1.0)
     assert np.all(np.hypot(a_r, a_theta) <= 1.0 + 1e-15)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_physics_step_with_mixed_substep_counts_equals_the_scalar_code(backend):
+    from orbit_env.dynamics import limit_thrust as scalar_limit, rk4_zoh, substeps_for as scalar_substeps
+    from orbit_env.vector import _physics_step_numba, _physics_step_numpy
+
+    step = _physics_step_numba if backend == "numba" else _physics_step_numpy
+    rng = np.random.default_rng(2)
+    n = 7
+    state = np.stack([rng.uniform(6700, 7400, n), rng.uniform(0, 3, n), rng.uniform(-0.1, 0.1, n), rng.uniform(1e-3, 1.2e-3, n)])
+    actions = rng.uniform(-2, 2, (n, 2))
+    duration = np.array([1.0, 0.3, 2.5, 10.0, 0.999999, 1.0000001, 3.0])
+    expected = []
+    for i in range(n):
+        a_r, a_theta = scalar_limit(actions[i, 0], actions[i, 1], 1.0)
+        u = (a_r * 9.8e-4, a_theta * 9.8e-4)
+        x = rk4_zoh(*state[:, i], *u, duration[i], scalar_substeps(duration[i], 1.0), MU)
+        expected.append((x, u, math.hypot(*u) * duration[i]))
+    u_r, u_theta, spent = step(state, actions, duration, 9.8e-4, 1.0, MU)
+    for i, (x, u, dv) in enumerate(expected):
+        np.testing.assert_array_equal(state[:, i], x)
+        assert (u_r[i], u_theta[i], spent[i]) == (*u, dv)
 
 
 def test_step_end_times_equal_the_scenario_grid():

@@ -17,6 +17,11 @@ orbit_env/PaperLEO-v0:
   ent_coef: 0.0
   normalize_observations: true
   normalize_rewards: true
+  # Dense potential-based shaping towards the target orbit, and the errors on a log scale in
+  # tolerance units (agents/wrappers.py, agents/features.py); a narrower initial action noise.
+  shaping_weight: 1.0
+  error_features: true
+  log_std_init: -1.0
   checkpoint_freq: 100000
   # 10 s control steps: 279 decisions per episode instead of 2782 (RK4 is exact enough at 10 s).
   env_kwargs:
@@ -24,7 +29,7 @@ orbit_env/PaperLEO-v0:
     terminal_weight: 0.1
 
 orbit_env/PaperGEO-v0:
-  n_timesteps: 1000000
+  n_timesteps: 2000000
   n_envs: 8
   policy: MlpPolicy
   net_arch: [64, 64]
@@ -38,6 +43,11 @@ orbit_env/PaperGEO-v0:
   ent_coef: 0.0
   normalize_observations: true
   normalize_rewards: true
+  # Dense potential-based shaping towards the target orbit, and the errors on a log scale in
+  # tolerance units (agents/wrappers.py, agents/features.py); a narrower initial action noise.
+  shaping_weight: 1.0
+  error_features: true
+  log_std_init: -1.0
   checkpoint_freq: 100000
   env_kwargs:
     control_step: 1.0
@@ -58,6 +68,11 @@ orbit_env/RandomLEO-v0:
   ent_coef: 0.0
   normalize_observations: true
   normalize_rewards: true
+  # Dense potential-based shaping towards the target orbit, and the errors on a log scale in
+  # tolerance units (agents/wrappers.py, agents/features.py); a narrower initial action noise.
+  shaping_weight: 1.0
+  error_features: true
+  log_std_init: -1.0
   checkpoint_freq: 200000
   env_kwargs:
     terminal_weight: 0.1
