@@ -66,7 +66,8 @@ Q_DIAG_PRINTED = (9.0e11, 7.4e-16, 3.53e-6, 8.0e-5)
 #: With 9e-11 the r channel has 3.1e-3 rad/s and damping 0.77: the orbital rate's scale
 #: (1.1e-3 rad/s), like the theta_dot channel (sqrt(8e-5) = 8.9e-3 rad/s), and the printed r_dot
 #: weight 3.53e-6 shapes it. With 9e11 the r channel would have 974 rad/s (a 1 ms time
-#: constant, with peaks of thousands of g to jump onto the Lambert arc), the r_dot weight
+#: constant: jumping onto the Lambert arc's r_dot at t = 0 takes ~974 x 0.03 km/s = 30 km/s^2,
+#: some 3000 g, and still 0.64 km/s^2 with :class:`PlateauEpsilon`'s ramp), the r_dot weight
 #: 3.53e-6 would be irrelevant beside 2 sqrt(9e11) = 1.9e6, and S_f's r-weight 1e-5 would be
 #: invisible. Flown in the environment (1 s zero-order hold, |u| <= 0.1 g) the 9e11 loop is
 #: unstable: it saturates at every step and misses the target by hundreds of km.
@@ -94,7 +95,8 @@ class PlateauEpsilon:
     both ends of the trajectory". Q weights the tracking error, so epsilon = 1 in the middle holds
     the craft on the Lambert coast arc, while a small epsilon at the ends lets it leave the
     initial orbit and merge with the final one over a while, instead of being yanked onto the
-    arc at t = 0 (a constant epsilon = 1 commands 1.4 times the thrust bound there).
+    arc at t = 0 (on Example 1 a constant epsilon = 1 commands 1.4 times the 0.1 g bound there;
+    this shape peaks at 0.6 of it).
 
     With s = t / t_f and the C^1 ramp h(x) = 3x^2 - 2x^3 on [0, 1] (0 below, 1 above)::
 
@@ -102,9 +104,10 @@ class PlateauEpsilon:
 
     symmetric about t_f / 2: floor at t = 0 and t_f, 1 on [ramp t_f, (1 - ramp) t_f].
 
-    The default ``ramp`` was chosen so that the delta-V of the paper's Example 1 is near the
-    printed 0.430523 km/s, because Fig. 3 is not numeric; delta-V grows with ``ramp`` by about
-    0.03 km/s per 0.1 (tests/test_fbl_lq.py reports it).
+    Parameters chosen so that delta-V is near the printed value (Table 3, 0.430523 km/s on
+    Example 1), because Fig. 3 is not numeric: ``ramp = 0.28, floor = 0`` gives 0.4296 km/s.
+    Delta-V grows with ``ramp`` by about 0.03 km/s per 0.1 (0.25 gives 0.4208, 0.31 gives
+    0.4385) and falls as ``floor`` rises (0.05 gives 0.4206); tests/test_fbl_lq.py reports it.
 
     Attributes:
         ramp: length of each ramp as a fraction of t_f, in (0, 0.5].
@@ -257,10 +260,14 @@ def solve_tracking(
         (atol_P if atol_P is not None else _default_atol_P(Q, S_f, R, t_f, rtol))[_UPPER],
         atol_w if atol_w is not None else np.full(4, 1e-20),
     ])
-    sol = solve_ivp(rhs, (t_f, 0.0), y_f, method="LSODA", dense_output=True, rtol=rtol, atol=atol)
+    # Integrate in the time to go, tau = t_f - t, from 0: the stiff boundary layer at t_f (1 ms
+    # wide with the printed 9e11) needs first steps finer than the float spacing of t near t_f.
+    sol = solve_ivp(lambda tau, y: -rhs(t_f - tau, y), (0.0, t_f), y_f, method="LSODA",
+                    dense_output=True, rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"backward Riccati sweep failed: {sol.message}")
-    return TrackingSolution(t_f, Q, S_f, R, desired, z_df, sol.sol, sol.nfev)
+    time_to_go = sol.sol
+    return TrackingSolution(t_f, Q, S_f, R, desired, z_df, lambda t: time_to_go(t_f - t), sol.nfev)
 
 
 def _default_atol_P(Q, S_f, R, t_f, rtol) -> np.ndarray:
@@ -291,7 +298,7 @@ def _unpack(upper: np.ndarray) -> np.ndarray:
 
 
 # -- the controller ------------------------------------------------------------------------------
-class LambertArc:
+class ReferenceArc:
     """z_d(t) and a_d(t) of a scenario's reference on [0, t_f], t_f included as the left limit.
 
     The scenario's reference switches to the final orbit at t_f itself; the tracked arc ends
@@ -373,13 +380,18 @@ class FeedbackLinearizationLQ(ReferenceController):
         return self.epsilon(t, self.scenario.t_f) * self.Q0
 
     def _sweep(self, scenario: Scenario) -> TrackingSolution:
-        desired = LambertArc(scenario)
+        desired = ReferenceArc(scenario)
         z_df = desired.target_state() if self.z_df is None else self.z_df
-        # w's scale: nu is wanted to ~1e-9 of the thrust bound; the position entries of w feed
-        # the rate entries at the orbital rate.
-        a_tol = 1e-9 * scenario.thrust_limit * np.array([1.0, 1.0 / scenario.length_scale])
-        rate = math.sqrt(scenario.mu / scenario.length_scale**3)
-        atol_w = np.concatenate([rate * a_tol, a_tol]) * np.tile(np.diag(self.R), 2)
+        # nu is wanted to 1e-9 of the thrust bound, so w's rate entries to R times that. Its
+        # position entries feed the rate entries, which decay at the closed loop's rate
+        # P22 / R (or the orbital rate, if slower): an error there reaches nu divided by it.
+        # (With the printed 9e11 a tighter bound only chases round-off: w's position entries
+        # integrate the difference of two nearly equal terms of size P12 a_d.)
+        a_tol = 1e-9 * scenario.thrust_limit * np.array([1.0, 1.0 / scenario.length_scale]) * np.diag(self.R)
+        steady = steady_riccati_scale(self.Q(0.5 * scenario.t_f), self.R)
+        rate = np.maximum(math.sqrt(scenario.mu / scenario.length_scale**3),
+                          np.diag(steady)[2:] / np.diag(self.R))
+        atol_w = np.concatenate([rate * a_tol, a_tol])
         return solve_tracking(scenario.t_f, self.Q, self.S_f, self.R, desired, z_df,
                               rtol=self.rtol, atol_w=atol_w)
 
