@@ -320,6 +320,18 @@ def bench_controllers(scenario_ids, baseline, control_steps: dict[str, float] | 
     return rows
 
 
+def bench_fuel_optimal(scenario: Scenario) -> dict[str, Any]:
+    """Wall time of one minimum-fuel solve from scratch (the cache bypassed)."""
+    try:
+        from baselines.fuel_optimal import fuel_optimal_solution
+    except ImportError as exc:
+        return {"scenario": scenario.name, "skipped": f"baselines.fuel_optimal unavailable: {exc}"}
+    start = time.perf_counter()
+    solution = fuel_optimal_solution(scenario, use_cache=False)
+    return {"scenario": scenario.name, "control_step_s": scenario.control_step,
+            "seconds": time.perf_counter() - start, "delta_v_km_s": solution.delta_v}
+
+
 def bench_ppo(scenario_id: str, batched_envs: int, rollout: int, rollouts: int, baseline: float,
               budget: float = 60.0) -> list[dict[str, Any]]:
     """PPO env-steps/s during learn(): steps / wall time of learn(), updates included.
@@ -445,6 +457,12 @@ def main(argv: list[str] | None = None) -> int:
                                               {"paper-geo": 2.0} if quick else None)
     _print_rows("reference controllers, one episode each (env-steps/s)", report["controllers"], "env_steps_per_s",
                 lambda r: f"{r['method']} {r.get('scenario', '')}")
+
+    report["fuel_optimal"] = bench_fuel_optimal(
+        SCENARIOS["paper-geo"].replace(control_step=2.0) if quick else SCENARIOS[args.scenario])
+    fo = report["fuel_optimal"]
+    print(f"\n== minimum-fuel floor solved from scratch (no cache)\n  {fo['scenario']}: "
+          + (f"{fo['seconds']:.1f} s, delta-V {fo['delta_v_km_s']:.6f} km/s" if "seconds" in fo else fo["skipped"]))
 
     report["ppo"] = bench_ppo(args.scenario, 16 if quick else 64, 32 if quick else 2048, 2, baseline)
     _print_rows("PPO learn(), MlpPolicy 64x64 (env-steps/s)", report["ppo"], "env_steps_per_s",

@@ -15,7 +15,8 @@ def test_quick_benchmark_writes_a_complete_report(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     report = json.loads(path.read_text())
     assert {"machine", "settings", "baseline", "single_env", "batched", "sb3_vec_env", "lambert", "controllers",
-            "ppo"} <= set(report)
+            "fuel_optimal", "ppo"} <= set(report)
+    assert report["fuel_optimal"]["seconds"] > 0 and report["fuel_optimal"]["delta_v_km_s"] > 0
     machine = report["machine"]
     assert machine["cores"] >= 1 and machine["cpu_model"] and machine["python"] and machine["numpy"]
     assert report["settings"]["quick"] is True

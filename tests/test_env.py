@@ -238,3 +238,20 @@ def test_rgb_array_render(env_id):
     colours = {tuple(c) for c in frame.reshape(-1, 3)[::7]}
     assert len(colours) >= 5
     env.close()
+
+
+def test_human_render_draws_in_a_window(monkeypatch):
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")  # no screen here: the window machinery runs on the off-screen backend
+    import matplotlib.pyplot as plt
+
+    env = gym.make("orbit_env/PaperGEO-v0", render_mode="human")
+    monkeypatch.setattr(plt, "pause", lambda interval: None)
+    env.reset(seed=0)
+    env.step(np.array([0.0, 1.0]))
+    renderer = env.unwrapped._renderer
+    assert renderer is not None and renderer._figure is not None
+    env.close()
+    assert env.unwrapped._renderer is None
