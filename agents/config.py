@@ -31,6 +31,7 @@ ALLOWED_KEYS: dict[str, type | tuple[type, ...]] = {
     "checkpoint_freq": int,
     "env_kwargs": dict,
     "shaping_weight": (int, float),
+    "shaping_towards": str,
     "error_features": bool,
     "log_std_init": (int, float),
 }

@@ -68,7 +68,8 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
             # Monitor inside the shaping, so episode returns logged are the environment's own.
             env = Monitor(gym.make(env_id, **env_kwargs), info_keywords=("success", "delta_v"))
             if shaping:
-                env = TargetDistanceShaping(env, weight=shaping, gamma=gamma)
+                env = TargetDistanceShaping(env, weight=shaping, gamma=gamma,
+                                            towards=str(config.get("shaping_towards", "target")))
             if features:
                 env = ErrorFeatures(env)
             env.reset(seed=seed + rank)

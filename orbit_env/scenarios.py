@@ -151,17 +151,7 @@ class Scenario:
         angle is free) and the velocity error the Cartesian velocity difference there.
         """
         x = [float(v) for v in state]
-        goal = [t if keep else s for t, s, keep in zip(self.target_state, x, self.enforced)]
-        r, theta, r_dot, theta_dot = x
-        rg, thetag, r_dotg, theta_dotg = goal
-        # Law of cosines in the form without cancellation: exact to round-off even at 1e-9 km.
-        position = math.sqrt((r - rg) ** 2 + 4.0 * r * rg * math.sin(0.5 * (theta - thetag)) ** 2)
-        # Velocities in Cartesian axes: (r_dot, r theta_dot) rotated by each point's polar angle.
-        vx = r_dot * math.cos(theta) - r * theta_dot * math.sin(theta)
-        vy = r_dot * math.sin(theta) + r * theta_dot * math.cos(theta)
-        vgx = r_dotg * math.cos(thetag) - rg * theta_dotg * math.sin(thetag)
-        vgy = r_dotg * math.sin(thetag) + rg * theta_dotg * math.cos(thetag)
-        velocity = math.hypot(vx - vgx, vy - vgy)
+        position, velocity = state_distance(x, self.target_state, self.enforced)
         components = tuple(s - t if keep else 0.0 for s, t, keep in zip(x, self.target_state, self.enforced))
         return TerminalError(
             position_km=position,
@@ -193,6 +183,27 @@ class Scenario:
     def replace(self, **changes) -> "Scenario":
         """A validated copy with some fields changed (``dataclasses.replace``)."""
         return _replace(self, **changes)
+
+
+def state_distance(state, goal, enforced=(True, True, True, True)) -> tuple[float, float]:
+    """Position (km) and velocity (km/s) distance from polar ``state`` to polar ``goal``.
+
+    Components of ``goal`` that are not ``enforced`` are replaced by the state's own values first,
+    so the position distance is Cartesian to the goal point (to its radius when the polar angle
+    is free) and the velocity distance is the Cartesian velocity difference there.
+    """
+    x = [float(v) for v in state]
+    goal = [float(t) if keep else s for t, s, keep in zip(goal, x, enforced)]
+    r, theta, r_dot, theta_dot = x
+    rg, thetag, r_dotg, theta_dotg = goal
+    # Law of cosines in the form without cancellation: exact to round-off even at 1e-9 km.
+    position = math.sqrt((r - rg) ** 2 + 4.0 * r * rg * math.sin(0.5 * (theta - thetag)) ** 2)
+    # Velocities in Cartesian axes: (r_dot, r theta_dot) rotated by each point's polar angle.
+    vx = r_dot * math.cos(theta) - r * theta_dot * math.sin(theta)
+    vy = r_dot * math.sin(theta) + r * theta_dot * math.cos(theta)
+    vgx = r_dotg * math.cos(thetag) - rg * theta_dotg * math.sin(thetag)
+    vgy = r_dotg * math.sin(thetag) + rg * theta_dotg * math.cos(thetag)
+    return position, math.hypot(vx - vgx, vy - vgy)
 
 
 @dataclass(frozen=True)

@@ -118,3 +118,40 @@ def test_no_shipped_model_is_a_clear_error_for_the_harness():
         pytest.skip("every scenario has a shipped model")
     with pytest.raises(ModelLoadError, match="no shipped PPO model"):
         shipped_policy(SCENARIOS[missing[0]])
+
+
+@pytest.mark.parametrize("towards", ["target", "reference"])
+def test_shaping_is_potential_based_and_telescopes(towards):
+    from agents.wrappers import TargetDistanceShaping
+
+    env = TargetDistanceShaping(OrbitTransferEnv("paper-leo", control_step=10.0), gamma=1.0, towards=towards)
+    _, info = env.reset(seed=0)
+    start_potential = env._potential
+    total, terminated = 0.0, False
+    rng = np.random.default_rng(0)
+    while not terminated:
+        _, _, terminated, _, info = env.step(rng.uniform(-1, 1, 2))
+        total += info["reward_shaping"]
+    # With gamma = 1 the shaping terms add up to Phi(terminal) - Phi(s0) = -Phi(s0).
+    assert total == pytest.approx(-start_potential, rel=1e-9)
+    with pytest.raises(ValueError, match="towards"):
+        TargetDistanceShaping(OrbitTransferEnv("paper-leo"), towards="moon")
+
+
+def test_error_features_extend_the_space_and_resolve_the_tolerance():
+    from agents.features import N_FEATURES, ErrorFeatures, error_features
+
+    env = ErrorFeatures(OrbitTransferEnv("paper-geo", control_step=1.0))
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (12 + N_FEATURES,) and env.observation_space.contains(obs)
+    base = env.unwrapped
+    # At the target every feature is 0; one tolerance off radially reads log(2).
+    target = np.array(base.scenario.target_state)
+    from orbit_env import encode_observation
+
+    at_target = encode_observation(target, target, 0.0, base.scenario.t_f, base.observation_scale)
+    np.testing.assert_allclose(error_features(at_target, base.observation_scale, base.scenario), 0.0, atol=1e-6)
+    off = target + [base.scenario.position_tolerance, 0.0, 0.0, 0.0]
+    features = error_features(encode_observation(off, target, 0.0, base.scenario.t_f, base.observation_scale),
+                              base.observation_scale, base.scenario)
+    assert features[0] == pytest.approx(np.log(2.0), rel=1e-3)
