@@ -33,7 +33,7 @@ METHODS: dict[str, str] = {
     "sliding_mode_strict": "baselines.sliding_mode:StrictSlidingModeController",
     "fuel_optimal": "baselines.fuel_optimal:FuelOptimalController",
 }
-#: Methods that solve a problem of their own and may not apply to every scenario.
+#: The scenarios with printed results (the families are for learning).
 PAPER_SCENARIOS = [name for name, s in SCENARIOS.items() if isinstance(s, Scenario)]
 ENTRY_POINT_GROUP = "orbit_env.methods"
 

@@ -3,7 +3,7 @@
 # Command-line overrides: python train.py --env ID --hyperparams learning_rate=1e-4 n_steps=512
 
 orbit_env/PaperLEO-v0:
-  n_timesteps: 2000000
+  n_timesteps: 4000000
   n_envs: 8
   policy: MlpPolicy
   net_arch: [64, 64]
@@ -20,6 +20,9 @@ orbit_env/PaperLEO-v0:
   # Dense potential-based shaping towards the target orbit, and the errors on a log scale in
   # tolerance units (agents/wrappers.py, agents/features.py); a narrower initial action noise.
   shaping_weight: 1.0
+  # Towards the reference x_d(t): the phase matters when theta is enforced (the target-orbit
+  # potential ignores it; seed 0 ended 76 km off with it, 19 km with this).
+  shaping_towards: reference
   error_features: true
   log_std_init: -1.0
   checkpoint_freq: 100000

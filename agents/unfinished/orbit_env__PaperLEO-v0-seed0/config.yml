@@ -1,0 +1,26 @@
+env_id: orbit_env/PaperLEO-v0
+seed: 0
+n_timesteps: 4000000
+n_envs: 8
+policy: MlpPolicy
+net_arch:
+- 64
+- 64
+learning_rate: 0.0003
+n_steps: 512
+batch_size: 256
+n_epochs: 10
+gamma: 0.999
+gae_lambda: 0.95
+clip_range: 0.2
+ent_coef: 0.0
+normalize_observations: true
+normalize_rewards: true
+shaping_weight: 1.0
+error_features: true
+log_std_init: -1.0
+checkpoint_freq: 100000
+env_kwargs:
+  control_step: 10.0
+  terminal_weight: 0.1
+shaping_towards: reference
