@@ -136,6 +136,7 @@ class shipped_policy:  # noqa: N801  (a factory that the harness calls like a cl
         name = scenario.name if isinstance(scenario, Scenario) else str(scenario)
         folder = shipped_model_dir(name)
         if not (folder / "model.zip").is_file():
-            raise ModelLoadError(f"no shipped PPO model for {name!r} (expected {folder / 'model.zip'}); "
+            expected = (folder / "model.zip").relative_to(MODELS_DIR.parents[1])
+            raise ModelLoadError(f"no shipped PPO model for {name!r} (expected {expected}); "
                                  "train one with python train.py, see the README")
         return PPOPolicy.from_run_folder(folder, scenario)
