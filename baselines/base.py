@@ -140,3 +140,14 @@ def saturate(thrust: np.ndarray, limit: float) -> np.ndarray:
     """Scale a thrust vector (km/s^2) down to magnitude ``limit`` if it is longer."""
     norm = float(np.hypot(thrust[0], thrust[1]))
     return thrust * (limit / norm) if norm > limit else thrust
+
+
+def nearest_step_index(step_starts: np.ndarray, t: float) -> int:
+    """Index of the control step whose start time (s) is nearest ``t`` (s).
+
+    Time-indexed plans use it: ``t`` arrives through a float32 observation, a few tenths of a
+    millisecond off the grid, so an exact lookup would land on the wrong step now and then.
+    """
+    later = min(int(np.searchsorted(step_starts, t)), step_starts.size - 1)
+    earlier = max(later - 1, 0)
+    return earlier if abs(step_starts[earlier] - t) <= abs(step_starts[later] - t) else later

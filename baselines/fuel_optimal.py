@@ -67,7 +67,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import ReferenceController
+from baselines.base import ReferenceController, nearest_step_index
 from baselines.units import CanonicalUnits
 from orbit_env import SCENARIOS, Scenario
 from orbit_env.dynamics import rk4_zoh, substeps_for
@@ -717,11 +717,7 @@ class FuelOptimalController(ReferenceController):
         """The planned thrust of the step that starts at ``t`` (s), km/s^2; zero from t_f on."""
         if t >= memory.scenario.t_f:
             return np.zeros(2)
-        # t arrives through a float32 observation: take the nearest step start.
-        starts = memory.step_starts
-        later = min(int(np.searchsorted(starts, t)), starts.size - 1)
-        earlier = max(later - 1, 0)
-        step = earlier if abs(starts[earlier] - t) <= abs(starts[later] - t) else later
+        step = nearest_step_index(memory.step_starts, t)
         return memory.controls[step]
 
 

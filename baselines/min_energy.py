@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_bvp
 
-from baselines.base import ReferenceController
+from baselines.base import ReferenceController, nearest_step_index
 from baselines.units import CanonicalUnits
 from orbit_env import Scenario
 
@@ -334,9 +334,5 @@ class MinimumEnergyController(ReferenceController):
         """The precomputed mean thrust of the step that starts at ``t`` (s), km/s^2; zero after t_f."""
         if t >= memory.solution.scenario.t_f:
             return np.zeros(2)
-        # t comes back from a float32 observation: take the nearest step start.
-        starts = memory.step_starts
-        later = min(int(np.searchsorted(starts, t)), starts.size - 1)
-        earlier = max(later - 1, 0)
-        step = earlier if abs(starts[earlier] - t) <= abs(starts[later] - t) else later
+        step = nearest_step_index(memory.step_starts, t)
         return memory.step_thrusts[step]
