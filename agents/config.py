@@ -17,6 +17,7 @@ ALLOWED_KEYS: dict[str, type | tuple[type, ...]] = {
     "policy": str,
     "net_arch": list,
     "learning_rate": (int, float),
+    "learning_rate_schedule": str,
     "n_steps": int,
     "batch_size": int,
     "n_epochs": int,
@@ -33,8 +34,19 @@ ALLOWED_KEYS: dict[str, type | tuple[type, ...]] = {
     "shaping_weight": (int, float),
     "shaping_towards": str,
     "error_features": bool,
+    "predicted_miss_features": bool,
     "log_std_init": (int, float),
+    "use_sde": bool,
+    "sde_sample_freq": int,
+    "action_mode": str,
 }
+
+
+def _choices() -> dict[str, tuple[str, ...]]:
+    from agents.wrappers import ACTION_MODES, SHAPING_TARGETS
+
+    return {"action_mode": ACTION_MODES, "shaping_towards": SHAPING_TARGETS,
+            "learning_rate_schedule": ("constant", "linear")}
 
 
 class ConfigError(ValueError):
@@ -50,6 +62,12 @@ def _check(config: dict[str, Any], where: str) -> dict[str, Any]:
             raise ConfigError(f"{where}: {key} must be {expected}, got a boolean")
         if not isinstance(value, expected):
             raise ConfigError(f"{where}: {key} must be of type {expected}, got {value!r}")
+    choices = _choices()
+    for key, allowed in choices.items():
+        if key in config and config[key] not in allowed:
+            raise ConfigError(f"{where}: {key} must be one of {allowed}, got {config[key]!r}")
+    if config.get("predicted_miss_features") and not config.get("error_features"):
+        raise ConfigError(f"{where}: predicted_miss_features needs error_features: true")
     return config
 
 

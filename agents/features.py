@@ -3,8 +3,13 @@
 The environment's observation normalizes errors by orbit-sized scales, so the 1 km / 1 m/s success
 tolerance is ~1e-4 of an entry: too fine for a small MLP to resolve. These features express the
 same errors in tolerance units, squashed by ``sign(e) log(1 + |e|)``, which keeps resolution at
-every scale from thousands of tolerances down to a fraction of one. Training and evaluation use the
-one function :func:`error_features`, so a model always sees what it was trained on.
+every scale from thousands of tolerances down to a fraction of one.
+
+With ``predicted=True`` four more features give the same errors of the state the spacecraft would
+reach at t_f if it coasted from now on (the zero-effort miss of guidance theory): what the
+terminal term will charge unless the policy acts, which the current errors show only after the
+orbit has carried them there. Training and evaluation use the one function
+:func:`error_features`, so a model always sees what it was trained on.
 """
 
 from __future__ import annotations
@@ -14,46 +19,71 @@ import numpy as np
 
 from orbit_env import ObservationScale, Scenario, decode_observation
 
-#: Number of features appended to the environment's observation.
-N_FEATURES = 4
+#: Number of features per error set (current, or predicted at t_f).
+N_ERRORS = 4
 
 
-def error_features(observation: np.ndarray, scale: ObservationScale, scenario: Scenario) -> np.ndarray:
-    """Signed-log errors [radial, along-track, r_dot, circumferential speed] in tolerance units.
+def n_features(predicted: bool) -> int:
+    """How many features :func:`error_features` appends."""
+    return 2 * N_ERRORS if predicted else N_ERRORS
 
-    ``observation`` has shape (..., 12); the result (..., 4), float32. Along-track error is
-    ``r_f * (theta - theta_f)`` (0 where the polar angle is free).
-    """
-    decoded = decode_observation(observation, scale)
-    error, target = decoded.error, decoded.target
-    state = decoded.state
-    along = target[..., 0] * error[..., 1] if scenario.enforced[1] else np.zeros_like(error[..., 1])
+
+def _tolerance_errors(state: np.ndarray, target: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """[radial, along-track, r_dot, circumferential speed] errors in tolerance units, shape (..., 4)."""
+    d_theta = state[..., 1] - target[..., 1]
+    along = target[..., 0] * d_theta if scenario.enforced[1] else np.zeros_like(d_theta)
     circumferential = state[..., 0] * state[..., 3] - target[..., 0] * target[..., 3]
-    raw = np.stack(
+    return np.stack(
         [
-            error[..., 0] / scenario.position_tolerance,
+            (state[..., 0] - target[..., 0]) / scenario.position_tolerance,
             along / scenario.position_tolerance,
-            error[..., 2] / scenario.velocity_tolerance,
+            (state[..., 2] - target[..., 2]) / scenario.velocity_tolerance,
             circumferential / scenario.velocity_tolerance,
         ],
         axis=-1,
     )
+
+
+def error_features(observation: np.ndarray, scale: ObservationScale, scenario: Scenario,
+                   *, predicted: bool = False) -> np.ndarray:
+    """Signed-log errors [radial, along-track, r_dot, circumferential speed] in tolerance units.
+
+    ``observation`` has shape (..., 12); the result (..., 4), or (..., 8) with ``predicted``
+    (then the last four are the errors of the coasted state at t_f), float32. Along-track error
+    is ``r_f * (theta - theta_f)`` (0 where the polar angle is free).
+    """
+    from agents.wrappers import coast_to
+
+    decoded = decode_observation(observation, scale)
+    # The scenario's exact target plus the error entries: those keep more absolute precision in
+    # float32 than the state entries do (~2.5 m at GEO radius).
+    target = np.broadcast_to(np.asarray(scenario.target_state, dtype=float), decoded.error.shape)
+    state = target + decoded.error
+    raw = _tolerance_errors(state, target, scenario)
+    if predicted:
+        flat_state = state.reshape(-1, 4)
+        to_go = (decoded.t_f - decoded.t).reshape(-1)
+        coasted = np.array([coast_to(x, dt, scenario) for x, dt in zip(flat_state, to_go)]).reshape(state.shape)
+        raw = np.concatenate([raw, _tolerance_errors(coasted, target, scenario)], axis=-1)
     return (np.sign(raw) * np.log1p(np.abs(raw))).astype(np.float32)
 
 
 class ErrorFeatures(gym.ObservationWrapper):
-    """Appends :func:`error_features` to each observation (the space grows by N_FEATURES)."""
+    """Appends :func:`error_features` to each observation (the space grows by :func:`n_features`)."""
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, *, predicted: bool = False):
         super().__init__(env)
+        self.predicted = bool(predicted)
         base = env.observation_space
+        count = n_features(self.predicted)
         bound = np.float32(50.0)  # log1p of 1e21 tolerances: never reached by a bounded state
         self.observation_space = gym.spaces.Box(
-            np.concatenate([base.low, np.full(N_FEATURES, -bound, np.float32)]),
-            np.concatenate([base.high, np.full(N_FEATURES, bound, np.float32)]),
+            np.concatenate([base.low, np.full(count, -bound, np.float32)]),
+            np.concatenate([base.high, np.full(count, bound, np.float32)]),
             dtype=np.float32,
         )
 
     def observation(self, observation):
         base = self.env.unwrapped
-        return np.concatenate([observation, error_features(observation, base.observation_scale, base.scenario)])
+        features = error_features(observation, base.observation_scale, base.scenario, predicted=self.predicted)
+        return np.concatenate([observation, features])

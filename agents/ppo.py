@@ -38,6 +38,10 @@ class PPOPolicy:
         vecnormalize_path: the VecNormalize pickle saved beside it, or None.
         control_step: the control step (s) the agent was trained with; the harness flies the
             scenario on that grid.
+        predicted_miss: whether the features include the coasted errors at t_f
+            (``error_features(..., predicted=True)``).
+        action_mode: how the model's outputs map to the environment's action
+            (``agents.wrappers.ACTION_MODES``); ``predict`` returns environment actions.
     """
 
     name = "ppo"
@@ -49,6 +53,8 @@ class PPOPolicy:
         *,
         control_step: float | None = None,
         feature_scenario: Scenario | None = None,
+        predicted_miss: bool = False,
+        action_mode: str = "cartesian",
     ):
         from stable_baselines3 import PPO
 
@@ -56,7 +62,9 @@ class PPOPolicy:
         if not model_path.is_file():
             raise ModelLoadError(f"no model file at {model_path}")
         try:
-            self.model = PPO.load(model_path, device="cpu")
+            # The schedules are only needed to train on: acting must not depend on unpickling them.
+            self.model = PPO.load(model_path, device="cpu",
+                                  custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
         except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError, pickle.UnpicklingError) as exc:
             raise ModelLoadError(f"cannot load the PPO model {model_path}: {exc}") from exc
         self.normalization = None
@@ -73,6 +81,12 @@ class PPOPolicy:
         self.control_step = control_step
         # A model trained with agents.features.ErrorFeatures needs them at evaluation too.
         self.feature_scenario = feature_scenario
+        self.predicted_miss = bool(predicted_miss)
+        from agents.wrappers import ACTION_MODES
+
+        if action_mode not in ACTION_MODES:
+            raise ModelLoadError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        self.action_mode = action_mode
         if self.feature_scenario is not None:
             from orbit_env import ObservationScale
 
@@ -87,7 +101,9 @@ class PPOPolicy:
         step = (config.get("env_kwargs") or {}).get("control_step")
         flown = scenario.replace(control_step=step) if step else scenario
         return cls(folder / "model.zip", norm if norm.is_file() else None, control_step=step,
-                   feature_scenario=flown if config.get("error_features") else None)
+                   feature_scenario=flown if config.get("error_features") else None,
+                   predicted_miss=bool(config.get("predicted_miss_features", False)),
+                   action_mode=str(config.get("action_mode", "cartesian")))
 
     def predict(self, observation, state: Any = None, episode_start=None, deterministic: bool = True):
         """Action(s) for raw observation(s) of shape (12,) or (n, 12)."""
@@ -95,10 +111,16 @@ class PPOPolicy:
         if self.feature_scenario is not None:
             from agents.features import error_features
 
-            obs = np.concatenate([obs, error_features(obs, self._feature_scale, self.feature_scenario)], axis=-1)
+            obs = np.concatenate([obs, error_features(obs, self._feature_scale, self.feature_scenario,
+                                                    predicted=self.predicted_miss)], axis=-1)
         if self.normalization is not None and self.normalization.norm_obs:
             obs = self.normalization.normalize_obs(obs)
-        return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        if self.action_mode == "throttle_steering":
+            from agents.wrappers import throttle_steering_to_thrust
+
+            action = throttle_steering_to_thrust(action)
+        return action, state
 
 
 def shipped_model_dir(scenario_id: str) -> Path:

@@ -9,6 +9,11 @@ A run folder (``--log-dir``) holds everything needed to understand and continue 
 * ``checkpoints/``: ``step_<n>.zip`` and ``step_<n>_vecnormalize.pkl`` every ``checkpoint_freq``
   steps, and ``latest.json`` naming the newest complete pair; each file is written to a temporary
   name and renamed, so a run killed mid-write never leaves a truncated checkpoint behind;
+* ``evaluations.csv``: at every checkpoint, one deterministic episode on the scenario (no
+  shaping): delta-V, terminal errors, success;
+* ``best/``: ``model.zip``, ``vecnormalize.pkl`` and ``evaluation.json`` of the best of those
+  evaluations (a success beats a miss; then the lower delta-V; among misses, the lower terminal
+  penalty), as SB3's EvalCallback keeps a best model;
 * ``model.zip`` and ``vecnormalize.pkl``: the final model and its normalization statistics;
 * ``tb/``: TensorBoard logs.
 """
@@ -56,12 +61,14 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
     import orbit_env  # noqa: F401  (registers the ids)
 
     from agents.features import ErrorFeatures
-    from agents.wrappers import TargetDistanceShaping
+    from agents.wrappers import TargetDistanceShaping, ThrottleSteeringActions
 
     env_kwargs = dict(config.get("env_kwargs", {}))
     shaping = float(config.get("shaping_weight", 0.0))
     gamma = float(config.get("gamma", 0.99))
     features = bool(config.get("error_features", False))
+    predicted = bool(config.get("predicted_miss_features", False))
+    action_mode = str(config.get("action_mode", "cartesian"))
 
     def factory(rank: int):
         def build():
@@ -71,7 +78,9 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
                 env = TargetDistanceShaping(env, weight=shaping, gamma=gamma,
                                             towards=str(config.get("shaping_towards", "target")))
             if features:
-                env = ErrorFeatures(env)
+                env = ErrorFeatures(env, predicted=predicted)
+            if action_mode == "throttle_steering":
+                env = ThrottleSteeringActions(env)
             env.reset(seed=seed + rank)
             return env
 
@@ -89,7 +98,89 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
     return venv
 
 
-def _checkpoint_callback(run_dir: Path, every: int):
+class LinearSchedule:
+    """Learning rate falling linearly from ``initial`` to 0 over the run (SB3's progress_remaining).
+
+    A class rather than a closure so the saved model pickles it by reference.
+    """
+
+    def __init__(self, initial: float):
+        self.initial = float(initial)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
+
+
+def _evaluation_env(env_id: str, config: dict[str, Any]):
+    """One environment as the policy sees it in training, without shaping (the true reward)."""
+    import gymnasium as gym
+
+    from agents.features import ErrorFeatures
+    from agents.wrappers import ThrottleSteeringActions
+
+    env = gym.make(env_id, **dict(config.get("env_kwargs", {})))
+    if config.get("error_features", False):
+        env = ErrorFeatures(env, predicted=bool(config.get("predicted_miss_features", False)))
+    if config.get("action_mode", "cartesian") == "throttle_steering":
+        env = ThrottleSteeringActions(env)
+    return env
+
+
+def evaluate_model(model, env, vec_normalize) -> dict[str, Any]:
+    """One deterministic episode: delta-V (km/s), terminal errors (km, km/s), success, penalty."""
+    import numpy as np
+
+    obs, _ = env.reset(seed=0)
+    while True:
+        if vec_normalize is not None:
+            obs = vec_normalize.normalize_obs(obs)
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(np.asarray(action))
+        if terminated or truncated:
+            break
+    scenario = env.unwrapped.scenario
+    error = info["terminal_error"]
+    return {
+        "num_timesteps": int(model.num_timesteps),
+        "delta_v_km_s": float(info["delta_v"]),
+        "position_km": float(error["position_km"]),
+        "velocity_km_s": float(error["velocity_km_s"]),
+        "success": bool(info["success"]),
+        "terminal_penalty": error["position_km"] / scenario.position_tolerance
+        + error["velocity_km_s"] / scenario.velocity_tolerance,
+    }
+
+
+def _better(candidate: dict, best: dict | None) -> bool:
+    if best is None or candidate["success"] != best["success"]:
+        return best is None or candidate["success"]
+    key = "delta_v_km_s" if candidate["success"] else "terminal_penalty"
+    return candidate[key] < best[key]
+
+
+def record_evaluation(run_dir: Path, model, env, vec_normalize) -> dict[str, Any]:
+    """Evaluate, append to ``evaluations.csv`` and keep ``best/`` up to date (atomically)."""
+    result = evaluate_model(model, env, vec_normalize)
+    table = run_dir / "evaluations.csv"
+    columns = ("num_timesteps", "delta_v_km_s", "position_km", "velocity_km_s", "success")
+    new = not table.exists()
+    with open(table, "a") as fh:
+        if new:
+            fh.write(",".join(columns) + "\n")
+        fh.write(",".join(str(result[c]) for c in columns) + "\n")
+    best_dir = run_dir / "best"
+    best_file = best_dir / "evaluation.json"
+    best = json.loads(best_file.read_text()) if best_file.exists() else None
+    if _better(result, best):
+        best_dir.mkdir(parents=True, exist_ok=True)
+        _atomic_save_model(model, best_dir / "model.zip")
+        if vec_normalize is not None:
+            _atomic_save_normalization(vec_normalize, best_dir / "vecnormalize.pkl")
+        _atomic_write_text(best_file, json.dumps(result, indent=1))
+    return result
+
+
+def _checkpoint_callback(run_dir: Path, every: int, eval_env=None):
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -105,7 +196,10 @@ def _checkpoint_callback(run_dir: Path, every: int):
 
         def _on_step(self) -> bool:
             if self.num_timesteps >= self._next:
-                save_checkpoint(self.model, run_dir, self.training_env if isinstance(self.training_env, VecNormalize) else None)
+                vec_normalize = self.training_env if isinstance(self.training_env, VecNormalize) else None
+                save_checkpoint(self.model, run_dir, vec_normalize)
+                if eval_env is not None:
+                    record_evaluation(run_dir, self.model, eval_env, vec_normalize)
                 self._next += every
             return True
 
@@ -140,6 +234,14 @@ def latest_checkpoint(run_dir: Path) -> dict | None:
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"corrupt checkpoint manifest {path}: {exc}") from exc
     return manifest
+
+
+def _schedules(config: dict[str, Any]) -> dict[str, Any]:
+    """PPO's learning_rate argument for the config's learning_rate_schedule."""
+    rate = float(config.get("learning_rate", 3e-4))
+    if config.get("learning_rate_schedule", "constant") == "linear":
+        return {"learning_rate": LinearSchedule(rate)}
+    return {"learning_rate": rate}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -203,11 +305,12 @@ def train(args: argparse.Namespace) -> Path:
         folder = run_dir / "checkpoints"
         if manifest.get("vecnormalize"):
             venv = VecNormalize.load(str(folder / manifest["vecnormalize"]), venv.venv if isinstance(venv, VecNormalize) else venv)
-        model = PPO.load(folder / manifest["model"], env=venv, tensorboard_log=str(run_dir / "tb"))
+        model = PPO.load(folder / manifest["model"], env=venv, tensorboard_log=str(run_dir / "tb"),
+                         custom_objects=_schedules(config))
         print(f"resuming {run_dir} from step {model.num_timesteps}")
     else:
-        ppo_keys = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
-                    "clip_range", "ent_coef", "vf_coef", "max_grad_norm")
+        ppo_keys = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
+                    "clip_range", "ent_coef", "vf_coef", "max_grad_norm", "use_sde", "sde_sample_freq")
         model = PPO(
             config.get("policy", "MlpPolicy"),
             venv,
@@ -218,20 +321,23 @@ def train(args: argparse.Namespace) -> Path:
                            "log_std_init": float(config.get("log_std_init", 0.0))},
             device="cpu",
             **{k: config[k] for k in ppo_keys if k in config},
+            **_schedules(config),
         )
+    eval_env = _evaluation_env(args.env, config)
     remaining = total - int(model.num_timesteps)
     started = time.perf_counter()
     if remaining > 0:
         model.learn(
             total_timesteps=remaining,
             reset_num_timesteps=manifest is None,
-            callback=_checkpoint_callback(run_dir, int(config.get("checkpoint_freq", 100_000))),
+            callback=_checkpoint_callback(run_dir, int(config.get("checkpoint_freq", 100_000)), eval_env),
             progress_bar=not args.no_progress_bar,
             tb_log_name="ppo",
         )
     elapsed = time.perf_counter() - started
     vec_normalize = venv if isinstance(venv, VecNormalize) else None
     save_checkpoint(model, run_dir, vec_normalize)
+    record_evaluation(run_dir, model, eval_env, vec_normalize)
     _atomic_save_model(model, run_dir / "model.zip")
     if vec_normalize is not None:
         _atomic_save_normalization(vec_normalize, run_dir / "vecnormalize.pkl")

@@ -2,27 +2,40 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
+import math
 
+import gymnasium as gym
+import numpy as np
+
+from orbit_env.dynamics import rk4_zoh, substeps_for
+from orbit_env.kepler import kepler_propagate
 from orbit_env.scenarios import state_distance
 
-#: What the shaping potential measures the distance to: the target orbit (polar angle free), or
-#: the scenario's reference trajectory at the current time (phase included).
-SHAPING_TARGETS = ("target", "reference")
+#: What the shaping potential measures: the distance to the target orbit now (polar angle free),
+#: to the scenario's reference trajectory at the current time (phase included), or the terminal
+#: error the spacecraft would end with if it coasted from here to t_f (the zero-effort miss).
+SHAPING_TARGETS = ("target", "reference", "coast")
 
 
 class TargetDistanceShaping(gym.Wrapper):
-    """Potential-based reward shaping towards the target orbit (Ng, Harada & Russell 1999).
+    """Potential-based reward shaping towards the target (Ng, Harada & Russell 1999).
 
     Adds ``gamma * Phi(s') - Phi(s)`` to each reward, with
-    ``Phi(s) = -weight * terminal_weight * (radius_error / position_tolerance +
-    velocity_error / velocity_tolerance)`` measured against the target with the polar angle
-    treated as free: the distance from the current state to the final orbit, in the units of the
-    environment's terminal term. With ``towards="reference"`` the distance is to the reference
-    trajectory's state x_d(t) at the current time instead, which carries the phase. Potential-based shaping does not change which policies are
-    optimal; it gives a dense signal where the terminal term alone is sparse. The potential of a
-    terminal state is 0, so an episode's shaping terms add up to ``-Phi(s_0)`` less the
-    discounting. The term goes to ``info["reward_shaping"]``.
+    ``Phi(s) = -weight * terminal_weight * (d_position / position_tolerance +
+    d_velocity / velocity_tolerance)``, in the units of the environment's terminal term. What the
+    distances measure (``towards``):
+
+    * ``"target"``: the current state to the final orbit (polar angle free);
+    * ``"reference"``: the current state to the reference trajectory x_d(t) (phase included);
+    * ``"coast"``: the scenario's own terminal error of the state reached by coasting from here
+      to t_f (the zero-effort miss of guidance theory). It does not change while the engine is
+      off and at t_f it is the terminal error itself, so each step is credited with what its
+      thrust did to the predicted miss, phase and radius drift included.
+
+    Potential-based shaping does not change which policies are optimal; it gives a dense signal
+    where the terminal term alone is sparse. The potential of a terminal state is 0, so an
+    episode's shaping terms add up to ``-Phi(s_0)`` less the discounting (exactly, for
+    ``gamma = 1``). The term goes to ``info["reward_shaping"]``.
     """
 
     def __init__(self, env: gym.Env, weight: float = 1.0, gamma: float = 0.99, *, towards: str = "target"):
@@ -37,7 +50,10 @@ class TargetDistanceShaping(gym.Wrapper):
     def _phi(self, state, t: float) -> float:
         base = self.env.unwrapped
         scenario = base.scenario
-        if self.towards == "reference":
+        if self.towards == "coast":
+            error = scenario.terminal_error(coast_to(state, scenario.t_f - t, scenario))
+            position, velocity = error.position_km, error.velocity_km_s
+        elif self.towards == "reference":
             # Distance to where the reference trajectory x_d(t) is now (phase included).
             position, velocity = state_distance(state, base.reference.state(t), scenario.enforced)
         else:
@@ -59,3 +75,45 @@ class TargetDistanceShaping(gym.Wrapper):
         self._potential = potential
         info["reward_shaping"] = shaping
         return obs, reward + shaping, terminated, truncated, info
+
+
+def coast_to(state, duration: float, scenario) -> tuple[float, float, float, float]:
+    """The polar state after coasting ``duration`` s from ``state`` (Kepler; RK4 where Kepler cannot)."""
+    if duration == 0.0:
+        return tuple(float(v) for v in state)
+    try:
+        return tuple(float(v) for v in kepler_propagate(state, duration, scenario.mu))
+    except (ValueError, RuntimeError):
+        # Near-parabolic orbits (rare, far from any target): integrate the coast instead.
+        return rk4_zoh(*state, 0.0, 0.0, duration, substeps_for(abs(duration), scenario.max_integration_step), scenario.mu)
+
+
+#: How the policy's two outputs map to the environment's thrust command.
+ACTION_MODES = ("cartesian", "throttle_steering")
+
+
+def throttle_steering_to_thrust(action):
+    """Environment action [u_r, u_theta] / thrust_limit for a policy action [throttle, steering].
+
+    Both inputs in [-1, 1] (clipped): throttle ``(a0 + 1) / 2`` in [0, 1] of the thrust bound, so
+    a saturated output means exactly off or exactly full (bang-bang is the fuel-optimal shape);
+    steering ``pi * a1``, the thrust direction from the local horizontal (prograde) towards the
+    radial outward direction. Magnitude and direction are separate outputs: in the Cartesian
+    mode a radial command also throttles the circumferential thrust through the magnitude bound,
+    and the agent learns to use one for the other. Shape (..., 2) in, (..., 2) out, float32.
+    """
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    throttle = 0.5 * (a[..., 0] + 1.0)
+    steering = math.pi * a[..., 1]
+    return np.stack([throttle * np.sin(steering), throttle * np.cos(steering)], axis=-1).astype(np.float32)
+
+
+class ThrottleSteeringActions(gym.ActionWrapper):
+    """The policy acts with [throttle, steering] (see :func:`throttle_steering_to_thrust`)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+    def action(self, action):
+        return throttle_steering_to_thrust(action)

@@ -338,21 +338,31 @@ def bench_ppo(scenario_id: str, batched_envs: int, rollout: int, rollouts: int, 
 
     SB3's defaults (n_epochs=10, batch_size=64) except n_steps = rollout / num_envs, so every
     configuration collects ``rollout`` steps per update; ``rollouts`` updates, at most
-    ``budget`` s each run.
+    ``budget`` s each run. The last configuration is the environment stack ``train.py`` builds
+    from the YAML entry of the scenario's id (shaping, error features, control step,
+    normalization), so its cost is measured too.
     """
     try:
         import torch
         from stable_baselines3 import PPO
         from stable_baselines3.common.vec_env import DummyVecEnv
 
+        from agents.config import load_config
+        from agents.train import make_vec_env
         from agents.vec_env import OrbitVecEnv
     except ImportError as error:
         return [{"skipped": f"torch / stable-baselines3 not importable: {error}"}]
+    from orbit_env import ENV_IDS
+
     makers = {
         f"OrbitVecEnv (batched, N={batched_envs})": lambda: OrbitVecEnv(scenario_id, batched_envs),
         "OrbitVecEnv (batched, N=8)": lambda: OrbitVecEnv(scenario_id, 8),
         "DummyVecEnv (8 single envs)": lambda: DummyVecEnv([lambda: OrbitTransferEnv(scenario_id) for _ in range(8)]),
     }
+    env_id = ENV_IDS.get(scenario_id)
+    if env_id is not None:
+        config = load_config(env_id)
+        makers[f"train.py stack for {env_id} (8 envs)"] = lambda: make_vec_env(env_id, config, 8, 0)
     from stable_baselines3.common.callbacks import BaseCallback
 
     class StopAfter(BaseCallback):

@@ -30,9 +30,15 @@ def test_tiny_training_run_produces_a_model_that_loads_and_acts(tmp_path):
     result = _train(tmp_path / "run", "--timesteps", "256", "--seed", "3", *TINY)
     assert result.returncode == 0, result.stderr
     run = tmp_path / "run"
-    for name in ("config.yml", "command.txt", "model.zip", "vecnormalize.pkl"):
+    for name in ("config.yml", "command.txt", "model.zip", "vecnormalize.pkl", "evaluations.csv",
+                 "best/model.zip", "best/vecnormalize.pkl", "best/evaluation.json"):
         assert (run / name).is_file(), name
     assert "train.py" in (run / "command.txt").read_text()
+    # The final evaluation is the last row: a deterministic episode of the true (unshaped) task.
+    header, *rows = (run / "evaluations.csv").read_text().splitlines()
+    assert header.startswith("num_timesteps,delta_v_km_s") and rows
+    last = dict(zip(header.split(","), rows[-1].split(",")))
+    assert float(last["delta_v_km_s"]) >= 0.0 and last["success"] in ("True", "False")
     policy = PPOPolicy.from_run_folder(run, SCENARIOS["paper-geo"])
     assert policy.control_step == 1.0 and policy.feature_scenario is not None
     env = OrbitTransferEnv("paper-geo", control_step=1.0)
@@ -80,6 +86,10 @@ def test_bad_config_key_and_value_give_clear_errors(tmp_path):
         load_config("orbit_env/PaperGEO-v0", bad)
     with pytest.raises(ConfigError, match="no entry"):
         load_config("orbit_env/Nowhere-v0")
+    with pytest.raises(ConfigError, match="action_mode must be one of"):
+        apply_overrides(load_config("orbit_env/PaperGEO-v0"), ["action_mode=polar"])
+    with pytest.raises(ConfigError, match="needs error_features"):
+        apply_overrides(load_config("orbit_env/PaperGEO-v0"), ["error_features=false", "predicted_miss_features=true"])
     result = _train(tmp_path / "run", "--config", str(bad), "--timesteps", "64")
     assert result.returncode == 2 and "unknown key 'n_envz'" in result.stderr
     result = _train(tmp_path / "fresh", "--resume")
@@ -120,7 +130,7 @@ def test_no_shipped_model_is_a_clear_error_for_the_harness():
         shipped_policy(SCENARIOS[missing[0]])
 
 
-@pytest.mark.parametrize("towards", ["target", "reference"])
+@pytest.mark.parametrize("towards", ["target", "reference", "coast"])
 def test_shaping_is_potential_based_and_telescopes(towards):
     from agents.wrappers import TargetDistanceShaping
 
@@ -139,11 +149,11 @@ def test_shaping_is_potential_based_and_telescopes(towards):
 
 
 def test_error_features_extend_the_space_and_resolve_the_tolerance():
-    from agents.features import N_FEATURES, ErrorFeatures, error_features
+    from agents.features import ErrorFeatures, error_features, n_features
 
     env = ErrorFeatures(OrbitTransferEnv("paper-geo", control_step=1.0))
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (12 + N_FEATURES,) and env.observation_space.contains(obs)
+    assert obs.shape == (12 + n_features(False),) and env.observation_space.contains(obs)
     base = env.unwrapped
     # At the target every feature is 0; one tolerance off radially reads log(2).
     target = np.array(base.scenario.target_state)
@@ -155,3 +165,60 @@ def test_error_features_extend_the_space_and_resolve_the_tolerance():
     features = error_features(encode_observation(off, target, 0.0, base.scenario.t_f, base.observation_scale),
                               base.observation_scale, base.scenario)
     assert features[0] == pytest.approx(np.log(2.0), rel=1e-3)
+
+
+def test_coast_potential_is_the_terminal_error_of_the_coasted_state():
+    from agents.wrappers import TargetDistanceShaping
+
+    env = TargetDistanceShaping(OrbitTransferEnv("paper-geo", control_step=1.0), gamma=1.0, towards="coast")
+    env.reset(seed=0)
+    base = env.unwrapped
+    start = env._potential
+    # Coasting leaves the predicted miss where it is: no shaping reward for an idle engine.
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.zeros(2))
+        assert info["reward_shaping"] == pytest.approx(0.0, abs=1e-9 * abs(start))
+    # Thrusting towards the target's speed lowers the predicted miss: a positive shaping reward.
+    _, _, _, _, info = env.step(np.array([0.0, 1.0]))
+    assert info["reward_shaping"] > 0.0
+    # Flown to t_f with the engine off, the potential one step before the end predicts the
+    # environment's terminal penalty (one idle step is what is left to coast).
+    while base._step_index < len(base._times) - 1:
+        env.step(np.zeros(2))
+    predicted = env._potential
+    _, reward, terminated, _, info = env.step(np.zeros(2))
+    assert terminated and info["reward_terminal"] == pytest.approx(predicted, rel=1e-6)
+
+
+def test_predicted_miss_features_are_the_coasted_errors():
+    from agents.features import ErrorFeatures, n_features
+    from agents.wrappers import coast_to
+
+    env = ErrorFeatures(OrbitTransferEnv("paper-leo", control_step=10.0), predicted=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (12 + n_features(True),) and env.observation_space.contains(obs)
+    scenario = env.unwrapped.scenario
+    coasted = coast_to(scenario.initial_state, scenario.t_f, scenario)
+    expected_radial = (coasted[0] - scenario.target_state[0]) / scenario.position_tolerance
+    assert obs[12 + 4] == pytest.approx(np.sign(expected_radial) * np.log1p(abs(expected_radial)), rel=1e-5)
+    # At t_f there is nothing left to coast: the predicted errors are the current ones.
+    while True:
+        obs, _, terminated, _, _ = env.step(np.zeros(2))
+        if terminated:
+            break
+    np.testing.assert_allclose(obs[12:16], obs[16:20], rtol=1e-5, atol=1e-5)
+
+
+def test_throttle_steering_actions_map_to_bounded_thrust():
+    from agents.wrappers import ThrottleSteeringActions, throttle_steering_to_thrust
+
+    # Off, full prograde, full radial outward, half retrograde; out-of-range inputs are clipped.
+    thrust = throttle_steering_to_thrust([[-1.0, 0.3], [1.0, 0.0], [1.0, 0.5], [0.0, 1.0], [5.0, -0.5]])
+    np.testing.assert_allclose(thrust, [[0, 0], [0, 1], [1, 0], [0, -0.5], [-1, 0]], atol=1e-7)
+    rng = np.random.default_rng(1)
+    norms = np.linalg.norm(throttle_steering_to_thrust(rng.uniform(-3, 3, (1000, 2))), axis=-1)
+    assert norms.max() <= 1.0 + 1e-6
+    env = ThrottleSteeringActions(OrbitTransferEnv("paper-geo", control_step=1.0))
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
+    np.testing.assert_allclose(info["thrust"], [0.0, env.unwrapped.scenario.thrust_limit], atol=1e-12)

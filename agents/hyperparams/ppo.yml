@@ -32,7 +32,7 @@ orbit_env/PaperLEO-v0:
     terminal_weight: 0.1
 
 orbit_env/PaperGEO-v0:
-  n_timesteps: 2000000
+  n_timesteps: 1000000
   n_envs: 8
   policy: MlpPolicy
   net_arch: [64, 64]
@@ -40,15 +40,21 @@ orbit_env/PaperGEO-v0:
   n_steps: 512
   batch_size: 256
   n_epochs: 10
-  gamma: 0.995
+  # Undiscounted: every episode lasts t_f, the time to go is observed, and the objective is the
+  # episode's total; with gamma = 1 the shaping below is exactly policy-invariant.
+  gamma: 1.0
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   normalize_observations: true
-  normalize_rewards: true
-  # Dense potential-based shaping towards the target orbit, and the errors on a log scale in
-  # tolerance units (agents/wrappers.py, agents/features.py); a narrower initial action noise.
+  # Off: with VecNormalize's reward scaling every variant tried settled 40-60 km below GEO
+  # (README, "How the learning problem is shaped"); the rewards are already O(1) per step.
+  normalize_rewards: false
+  # Potential-based shaping on the zero-effort miss: the terminal error the spacecraft would end
+  # with if it coasted from here to t_f (agents/wrappers.py).
   shaping_weight: 1.0
+  shaping_towards: coast
+  # The errors on a log scale in tolerance units (agents/features.py); a narrower action noise.
   error_features: true
   log_std_init: -1.0
   checkpoint_freq: 100000
