@@ -93,14 +93,16 @@ class PPOPolicy:
             self._feature_scale = ObservationScale.for_scenario(feature_scenario)
 
     @classmethod
-    def from_run_folder(cls, folder: str | Path, scenario: Scenario) -> "PPOPolicy":
-        """The final model of a ``train.py`` run folder, set up as it was trained for ``scenario``."""
+    def from_run_folder(cls, folder: str | Path, scenario: Scenario, *, best: bool = False) -> "PPOPolicy":
+        """The final model of a ``train.py`` run folder (or, with ``best``, its ``best/`` one),
+        set up as it was trained for ``scenario``."""
         folder = Path(folder)
         config = _trained_config(folder)
-        norm = folder / "vecnormalize.pkl"
+        models = folder / "best" if best else folder
+        norm = models / "vecnormalize.pkl"
         step = (config.get("env_kwargs") or {}).get("control_step")
         flown = scenario.replace(control_step=step) if step else scenario
-        return cls(folder / "model.zip", norm if norm.is_file() else None, control_step=step,
+        return cls(models / "model.zip", norm if norm.is_file() else None, control_step=step,
                    feature_scenario=flown if config.get("error_features") else None,
                    predicted_miss=bool(config.get("predicted_miss_features", False)),
                    action_mode=str(config.get("action_mode", "cartesian")))

@@ -3,30 +3,38 @@
 # Command-line overrides: python train.py --env ID --hyperparams learning_rate=1e-4 n_steps=512
 
 orbit_env/PaperLEO-v0:
-  n_timesteps: 4000000
+  n_timesteps: 3000000
   n_envs: 8
   policy: MlpPolicy
   net_arch: [64, 64]
   learning_rate: 3.0e-4
+  # Falling linearly to 0: with a constant rate seed 0 reached 1.0 km / 1.4 m/s at 1.1M steps
+  # and wandered back out to 21 km by 1.7M.
+  learning_rate_schedule: linear
   n_steps: 512
   batch_size: 256
   n_epochs: 10
-  gamma: 0.999
+  # Undiscounted: every episode lasts t_f, the time to go is observed, and the objective is the
+  # episode's total; with gamma = 1 the shaping below is exactly policy-invariant.
+  gamma: 1.0
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   normalize_observations: true
-  normalize_rewards: true
-  # Dense potential-based shaping towards the target orbit, and the errors on a log scale in
-  # tolerance units (agents/wrappers.py, agents/features.py); a narrower initial action noise.
+  # Off: the rewards are O(1) per step already, and on GEO VecNormalize's reward scaling sent
+  # every variant tried 40-60 km below the target (README, "How the learning problem is shaped").
+  normalize_rewards: false
+  # Potential-based shaping on the zero-effort miss: the terminal error the spacecraft would end
+  # with if it coasted from here to t_f (agents/wrappers.py).
   shaping_weight: 1.0
-  # Towards the reference x_d(t): the phase matters when theta is enforced (the target-orbit
-  # potential ignores it; seed 0 ended 76 km off with it, 19 km with this).
-  shaping_towards: reference
+  shaping_towards: coast
+  # The errors on a log scale in tolerance units, now and (predicted) at t_f if coasting
+  # (agents/features.py): over the 2,400 s coast the current errors say little about the arrival.
   error_features: true
+  predicted_miss_features: true
   log_std_init: -1.0
   checkpoint_freq: 100000
-  # 10 s control steps: 279 decisions per episode instead of 2782 (RK4 is exact enough at 10 s).
+  # 10 s control steps: 279 decisions per episode instead of 2782 (RK4 sub-steps keep the physics).
   env_kwargs:
     control_step: 10.0
     terminal_weight: 0.1
@@ -37,6 +45,7 @@ orbit_env/PaperGEO-v0:
   policy: MlpPolicy
   net_arch: [64, 64]
   learning_rate: 3.0e-4
+  learning_rate_schedule: linear
   n_steps: 512
   batch_size: 256
   n_epochs: 10
@@ -63,25 +72,28 @@ orbit_env/PaperGEO-v0:
     terminal_weight: 0.1
 
 orbit_env/RandomLEO-v0:
+  # The paper-LEO recipe on the random circle-to-circle family; not yet trained or tuned.
   n_timesteps: 5000000
   n_envs: 8
   policy: MlpPolicy
   net_arch: [64, 64]
   learning_rate: 3.0e-4
+  learning_rate_schedule: linear
   n_steps: 512
   batch_size: 256
   n_epochs: 10
-  gamma: 0.999
+  gamma: 1.0
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
   normalize_observations: true
-  normalize_rewards: true
-  # Dense potential-based shaping towards the target orbit, and the errors on a log scale in
-  # tolerance units (agents/wrappers.py, agents/features.py); a narrower initial action noise.
+  normalize_rewards: false
   shaping_weight: 1.0
+  shaping_towards: coast
   error_features: true
+  predicted_miss_features: true
   log_std_init: -1.0
   checkpoint_freq: 200000
   env_kwargs:
+    control_step: 10.0
     terminal_weight: 0.1

@@ -1,0 +1,87 @@
+"""Summarize ``train.py`` run folders: each seed's final (and best) model on the strict task.
+
+``python -m agents.report runs/geo-seed0 runs/geo-seed1 ...`` flies each run's final model, and
+its ``best/`` model where there is one, deterministically through the evaluation harness on the
+scenario it was trained for, and prints a Markdown table (ΔV, ÷ floor, terminal errors, success,
+steps, wall time) with the mean and spread over the runs: the README's seed tables come from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+from pathlib import Path
+
+import yaml
+
+from orbit_env import ENV_IDS, SCENARIOS
+
+
+def _scenario_id(env_id: str) -> str:
+    for scenario_id, registered in ENV_IDS.items():
+        if registered == env_id:
+            return scenario_id
+    raise SystemExit(f"no scenario is registered as {env_id!r}")
+
+
+def _wall_time(folder: Path) -> tuple[int, float]:
+    """(final step count, total seconds over all invocations) from ``training_time.txt``."""
+    steps, seconds = 0, 0.0
+    for line in (folder / "training_time.txt").read_text().splitlines():
+        count, _, rest = line.partition(" steps, ")
+        steps, seconds = int(count), seconds + float(rest.split(" s")[0])
+    return steps, seconds
+
+
+def summarize(folders: list[Path], best: bool = False) -> list[dict]:
+    """One row per run folder: the strict-protocol episode of its final (or best) model."""
+    from agents.ppo import PPOPolicy
+    from baselines.evaluate import fuel_optimal_floor
+    from baselines.harness import run_episode
+
+    rows = []
+    for folder in folders:
+        config = yaml.safe_load((folder / "config.yml").read_text())
+        scenario = SCENARIOS[_scenario_id(config["env_id"])]
+        policy = PPOPolicy.from_run_folder(folder, scenario, best=best)
+        flown = scenario.replace(control_step=policy.control_step) if policy.control_step else scenario
+        result = run_episode(policy, flown)
+        floor = fuel_optimal_floor(scenario)
+        steps, seconds = _wall_time(folder)
+        rows.append({
+            "run": folder.name, "seed": config.get("seed"), "delta_v_km_s": result.delta_v_km_s,
+            "ratio_to_floor": result.delta_v_km_s / floor if floor else None,
+            "position_km": result.terminal_error["position_km"],
+            "velocity_m_s": 1000.0 * result.terminal_error["velocity_km_s"],
+            "success": result.success, "steps": steps, "seconds": seconds,
+        })
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = ["| seed | ΔV km/s | ÷ floor | position error | velocity error | success | steps | wall time |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        ratio = f"{row['ratio_to_floor']:.4f}" if row["ratio_to_floor"] else "—"
+        lines.append(f"| {row['seed']} | {row['delta_v_km_s']:.6f} | {ratio} | {row['position_km']:.3f} km | "
+                     f"{row['velocity_m_s']:.3f} m/s | {'yes' if row['success'] else 'no'} | "
+                     f"{row['steps']:,} | {row['seconds']:.0f} s |")
+    dv = [row["delta_v_km_s"] for row in rows]
+    spread = statistics.stdev(dv) if len(dv) > 1 else 0.0
+    wins = sum(row["success"] for row in rows)
+    lines.append(f"\nΔV over {len(rows)} runs: {statistics.mean(dv):.6f} ± {spread:.6f} km/s (mean ± sample "
+                 f"standard deviation); success {wins}/{len(rows)}.")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agents.report", description=__doc__.split("\n\n")[0])
+    parser.add_argument("folders", nargs="+", type=Path, help="train.py run folders (--log-dir)")
+    parser.add_argument("--best", action="store_true", help="score each run's best/ model instead of its final one")
+    args = parser.parse_args(argv)
+    print(markdown(summarize(args.folders, best=args.best)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
