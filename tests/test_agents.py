@@ -47,6 +47,16 @@ def test_tiny_training_run_produces_a_model_that_loads_and_acts(tmp_path):
     assert action.shape == (2,) and np.all(np.isfinite(action))
     batch, _ = policy.predict(np.stack([obs, obs]))
     assert batch.shape == (2, 2)
+    # The seed-table report flies the final and the best model through the harness.
+    from agents.report import markdown, summarize
+    from baselines.evaluate import fuel_optimal_floor
+
+    floor = fuel_optimal_floor(SCENARIOS["paper-geo"])
+    for best in (False, True):
+        (row,) = summarize([run], best=best)
+        assert row["seed"] == 3 and row["steps"] >= 256 and row["delta_v_km_s"] >= 0.0
+        assert row["ratio_to_floor"] == pytest.approx(row["delta_v_km_s"] / floor, rel=1e-12)
+    assert "| 3 |" in markdown([row]) and "success 0/1" in markdown([dict(row, success=False)])
 
 
 def test_a_killed_run_resumes_with_its_step_count(tmp_path):
