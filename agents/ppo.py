@@ -157,7 +157,7 @@ class shipped_policy:  # noqa: N801  (a factory that the harness calls like a cl
         return scenario.replace(control_step=step) if step else scenario
 
     def __new__(cls, scenario: Scenario) -> PPOPolicy:
-        name = scenario.name if isinstance(scenario, Scenario) else str(scenario)
+        name = scenario if isinstance(scenario, str) else scenario.name  # a Scenario or a family
         folder = shipped_model_dir(name)
         if not (folder / "model.zip").is_file():
             expected = (folder / "model.zip").relative_to(MODELS_DIR.parents[1])
