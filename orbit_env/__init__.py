@@ -15,6 +15,7 @@ from gymnasium.envs.registration import register, registry
 
 from orbit_env.constants import G0, MU_EARTH, OMEGA_EARTH, R_EARTH
 from orbit_env.dynamics import control_matrix, gravity_terms, propagate, state_derivative
+from orbit_env.errors import OrbitEnvInputError, ResetNeeded
 from orbit_env.env import (
     OBSERVATION_NAMES,
     DecodedObservation,
@@ -55,7 +56,8 @@ if "orbit_env/OrbitTransfer-v0" not in registry:
 __all__ = [
     "ENV_IDS", "G0", "MU_EARTH", "OMEGA_EARTH", "R_EARTH", "SCENARIOS", "OBSERVATION_NAMES",
     "BatchedOrbitTransferEnv", "DecodedObservation", "LambertBatchSolution", "LambertError", "LambertSolution", "ObservationScale", "OrbitTransferEnv",
-    "OrbitalElements", "ReferenceTrajectory", "Scenario", "ScenarioFamily", "TerminalError",
+    "OrbitEnvInputError", "OrbitalElements", "ReferenceTrajectory", "ResetNeeded", "Scenario", "ScenarioFamily",
+    "TerminalError",
     "cartesian_to_polar", "circular_state", "control_matrix", "decode_observation",
     "elements_from_polar", "encode_observation", "get_scenario", "gravity_terms",
     "kepler_propagate", "lambert", "lambert_batch", "polar_from_elements", "polar_to_cartesian", "propagate", "reference_for_scenario",

@@ -10,9 +10,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from orbit_env import errors
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import limit_thrust, rk4_zoh, substeps_for
-from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike, get_scenario
+from orbit_env.errors import OrbitEnvInputError, ResetNeeded
+from orbit_env.scenarios import SCENARIOS, Scenario, ScenarioFamily, ScenarioLike, _polar_state, get_scenario
 
 #: Names of the observation entries, in order (see OrbitTransferEnv's docstring for the units).
 OBSERVATION_NAMES = (
@@ -167,7 +169,8 @@ class OrbitTransferEnv(gym.Env):
     | 0   | radial thrust u_r / thrust_limit | -1 | 1 | km/s^2 |
     | 1   | circumferential thrust u_theta / thrust_limit | -1 | 1 | km/s^2 |
 
-    Actions with NaN or infinite entries, or of a shape other than (2,), raise ``ValueError``.
+    Actions with NaN or infinite entries, of a shape other than (2,), or not real numbers (strings,
+    complex, dicts) raise :class:`~orbit_env.errors.OrbitEnvInputError` (a ``ValueError``).
 
     ## Observation Space
     ``Box(low, high, (12,), float32)`` with finite bounds derived from the scenario. With
@@ -202,15 +205,22 @@ class OrbitTransferEnv(gym.Env):
     ## Starting State
     The scenario's ``initial_state`` (a family draws a new scenario each reset from the seeded
     ``np_random``); ``reset(options={"initial_state": [r, theta, r_dot, theta_dot]})`` starts from
-    another state, with the reference trajectory solved anew.
+    another state, with the reference trajectory solved anew. That state must lie inside the
+    bounds the observation space was built for (r below the escape radius, the speed and polar
+    angle bounds), or ``reset`` raises :class:`~orbit_env.errors.OrbitEnvInputError`.
 
     ## Episode End
     Termination: at the scenario's end time ``t_f + overrun`` (the observation holds the time to
     go, so this is part of the task, not a truncation); on a crash (r <= R_EARTH); on escape
-    (r > escape_radius); or, as a guard, when the state leaves the observation bounds.
+    (r > escape_radius, the smaller of the episode's and the one the observation bounds were built
+    for); or, as a guard, when the state leaves the observation bounds.
     ``info["end_reason"]`` says which ("final_time", "crash", "escape", "out_of_bounds"), and the
     last ``info`` holds ``terminal_error`` (dict, km and km/s) and ``success``. There is no
-    truncation.
+    truncation. ``step`` after the end (or before the first ``reset``) raises
+    :class:`~orbit_env.errors.ResetNeeded` (a ``RuntimeError`` and Gymnasium's ``ResetNeeded``).
+    Should the integration ever diverge (a non-finite state or reward, possible only where
+    ``max_integration_step`` is far too long for the trajectory), ``step`` raises
+    :class:`~orbit_env.errors.OrbitEnvInputError` rather than return NaN.
 
     ## Info
     Every step: ``state`` (physical polar state, float64), ``t`` (s), ``delta_v`` (km/s spent so
@@ -220,7 +230,9 @@ class OrbitTransferEnv(gym.Env):
     ``gym.make("orbit_env/OrbitTransfer-v0", scenario="paper-leo", control_step=None,
     terminal_weight=0.1, render_mode=None)``: ``scenario`` is a registered id, a Scenario or a
     ScenarioFamily; ``control_step`` (s) overrides the scenario's; ``render_mode`` is
-    ``"rgb_array"`` or ``"human"``.
+    ``"rgb_array"`` or ``"human"``. Invalid arguments raise
+    :class:`~orbit_env.errors.OrbitEnvInputError`, naming the argument, the value and what is
+    allowed (the ranges are in :mod:`orbit_env.errors`).
 
     ## Version History
     * v0: initial version.
@@ -236,13 +248,13 @@ class OrbitTransferEnv(gym.Env):
         terminal_weight: float = 0.1,
         render_mode: str | None = None,
     ) -> None:
-        base = get_scenario(scenario)
+        base = _base_scenario(scenario)
         if control_step is not None:
-            base = base.replace(control_step=control_step) if isinstance(base, Scenario) else _replace_family(base, control_step)
-        if not (math.isfinite(terminal_weight) and terminal_weight >= 0.0):
-            raise ValueError(f"terminal_weight must be finite and >= 0, got {terminal_weight!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+            step = errors.real_number(control_step, "control_step", "s", low=0.0, low_inclusive=False)
+            base = _with_control_step(base, step)
+        terminal_weight = errors.real_number(terminal_weight, "terminal_weight", low=0.0, high=errors.MAX_TERMINAL_WEIGHT)
+        if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in self.metadata["render_modes"]):
+            raise OrbitEnvInputError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.base_scenario = base
         self.terminal_weight = float(terminal_weight)
         self.render_mode = render_mode
@@ -252,21 +264,28 @@ class OrbitTransferEnv(gym.Env):
         self.observation_space = spaces.Box(self._bounds.obs_low, self._bounds.obs_high, dtype=np.float32)
         self.scenario: Scenario | None = None
         self._renderer = None
+        # step() raises ResetNeeded while this is set: before the first reset, after the end.
+        self._ended = True
 
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        seed = errors.seed(seed)
+        options = errors.options_mapping(options, ("initial_state",))
+        initial_state = None
+        if "initial_state" in options:
+            initial_state = _polar_state("options['initial_state']", options["initial_state"])
         super().reset(seed=seed)
-        options = options or {}
-        unknown = set(options) - {"initial_state"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: ['initial_state']")
+        # A failed reset leaves no episode to step on.
+        self._ended = True
         if isinstance(self.base_scenario, ScenarioFamily):
             scenario = self.base_scenario.sample(self.np_random)
         else:
             scenario = self.base_scenario
-        if "initial_state" in options:
-            scenario = scenario.with_initial_state(options["initial_state"])
+        if initial_state is not None:
+            check_initial_state(initial_state, self._bounds, "options['initial_state']")
+            scenario = scenario.with_initial_state(initial_state)
         self.scenario = scenario
+        self._escape_radius = min(scenario.escape_radius, self._bounds.escape_radius)
         self.reference = scenario.reference_trajectory
         self._target = scenario.target_state
         self._mu = scenario.mu
@@ -280,27 +299,37 @@ class OrbitTransferEnv(gym.Env):
         self._delta_v = 0.0
         self._last_thrust = (0.0, 0.0)
         self._path = [scenario.initial_state]
+        observation = self._observation()
+        if not self.observation_space.contains(observation):
+            raise OrbitEnvInputError(
+                f"the initial state {scenario.initial_state} gives an observation outside the observation "
+                f"space (entries {_outside_entries(observation, self.observation_space)})"
+            )
+        self._ended = False
         if self.render_mode == "human":
             self.render()
-        return self._observation(), self._info(0.0, 0.0)
+        return observation, self._info(0.0, 0.0)
 
     def step(self, action):
-        if self.scenario is None:
-            raise RuntimeError("call reset() before step()")
-        if self._step_index >= len(self._times):
-            raise RuntimeError("the episode has ended; call reset()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got {a.shape}")
-        a_r, a_theta = float(a[0]), float(a[1])
+        if self._ended:
+            raise ResetNeeded("call reset() before step()" if self.scenario is None
+                              else "the episode has ended; call reset() before step()")
+        # Fast path for the usual float array of shape (2,); anything else is validated first.
+        if type(action) is not np.ndarray or action.dtype.kind != "f" or action.shape != (2,):
+            action = _as_action(action)
+        a_r, a_theta = float(action[0]), float(action[1])
         if not (math.isfinite(a_r) and math.isfinite(a_theta)):
-            raise ValueError(f"action must be finite, got {action!r}")
+            raise OrbitEnvInputError(f"action must be finite, got {action!r}")
         # Bound the normalized command first: a huge finite action cannot overflow that way.
         a_r, a_theta = limit_thrust(a_r, a_theta, 1.0)
         u_r, u_theta = a_r * self._thrust_limit, a_theta * self._thrust_limit
         t_next = self._times[self._step_index]
         duration = t_next - self._t
-        self._x = rk4_zoh(*self._x, u_r, u_theta, duration, substeps_for(duration, self._max_step), self._mu)
+        start = self._x
+        self._x = x = rk4_zoh(*start, u_r, u_theta, duration, substeps_for(duration, self._max_step), self._mu)
+        if not math.isfinite(x[0] + x[1] + x[2] + x[3]):  # one check catches NaN and inf anywhere
+            self._ended = True
+            raise OrbitEnvInputError(_divergence_message(self.scenario, start, (u_r, u_theta), duration, x))
         self._t = t_next
         self._step_index += 1
         spent = math.hypot(u_r, u_theta) * duration
@@ -309,15 +338,22 @@ class OrbitTransferEnv(gym.Env):
         if self.render_mode is not None:
             self._path.append(self._x)
 
-        reason = self._end_reason()
-        terminated = reason is not None
-        reward_fuel = -spent / self._dv_ref
-        reward_terminal = 0.0
-        info_extra = None
-        if terminated:
-            error = self.scenario.terminal_error(self._x)
-            reward_terminal = terminal_reward(self.scenario, error, self.terminal_weight)
-            info_extra = {"end_reason": reason, "terminal_error": error.as_dict(), "success": error.success}
+        try:  # float ** 2 raises OverflowError (instead of giving inf) for a state gone huge
+            reason = self._end_reason()
+            terminated = reason is not None
+            reward_fuel = -spent / self._dv_ref
+            reward_terminal = 0.0
+            info_extra = None
+            if terminated:
+                self._ended = True
+                error = self.scenario.terminal_error(self._x)
+                reward_terminal = terminal_reward(self.scenario, error, self.terminal_weight)
+                if not math.isfinite(reward_terminal):
+                    raise OverflowError
+                info_extra = {"end_reason": reason, "terminal_error": error.as_dict(), "success": error.success}
+        except OverflowError:
+            self._ended = True
+            raise OrbitEnvInputError(_divergence_message(self.scenario, start, (u_r, u_theta), duration, x)) from None
         observation = self._observation()
         if terminated and reason != "final_time":
             observation = np.clip(observation, self.observation_space.low, self.observation_space.high)
@@ -332,7 +368,7 @@ class OrbitTransferEnv(gym.Env):
         r, theta, r_dot, theta_dot = self._x
         if not r > R_EARTH:  # also catches a NaN radius
             return "crash"
-        if r > self.scenario.escape_radius:
+        if r > self._escape_radius:
             return "escape"
         if (r_dot * r_dot + (r * theta_dot) ** 2 > self._bounds.speed_sq
                 or not self._bounds.theta_low <= theta <= self._bounds.theta_high):
@@ -360,7 +396,7 @@ class OrbitTransferEnv(gym.Env):
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
         if self.scenario is None:
-            raise RuntimeError("call reset() before render()")
+            raise ResetNeeded("call reset() before render()")
         from orbit_env.rendering import OrbitRenderer
 
         if self._renderer is None or self._renderer.scenario is not self.scenario:
@@ -394,10 +430,77 @@ def terminal_reward(scenario: Scenario, error, terminal_weight: float) -> float:
     )
 
 
-def _replace_family(family: ScenarioFamily, control_step: float) -> ScenarioFamily:
+def _base_scenario(scenario: object) -> ScenarioLike:
+    """The ``scenario`` argument (a registered id, a Scenario or a ScenarioFamily), checked."""
+    if isinstance(scenario, (Scenario, ScenarioFamily)):
+        return scenario
+    if not isinstance(scenario, str) or scenario not in SCENARIOS:
+        raise OrbitEnvInputError(
+            f"unknown scenario {scenario!r}; scenario must be a Scenario, a ScenarioFamily or one of "
+            f"{sorted(SCENARIOS)}"
+        )
+    return get_scenario(scenario)
+
+
+def _with_control_step(base: ScenarioLike, control_step: float) -> ScenarioLike:
+    """``base`` with another control step, validated by the Scenario (or family) itself."""
     import dataclasses
 
-    return dataclasses.replace(family, control_step=control_step)
+    try:
+        return base.replace(control_step=control_step) if isinstance(base, Scenario) else dataclasses.replace(
+            base, control_step=control_step)
+    except OrbitEnvInputError:
+        raise
+    except (ValueError, TypeError, ArithmeticError) as error:  # a family's own checks
+        raise OrbitEnvInputError(f"control_step = {control_step!r} s: {error}") from error
+
+
+def _as_action(action: object) -> np.ndarray:
+    """A non-fast-path action as a float64 array of shape (2,), or OrbitEnvInputError."""
+    a = errors.real_array(action, "action")
+    if a.shape != (2,):
+        raise OrbitEnvInputError(f"action must have shape (2,), got {a.shape}: {errors.describe(action)}")
+    return a
+
+
+def check_initial_state(state, bounds: "_StateBounds", name: str) -> None:
+    """Raise OrbitEnvInputError unless polar ``state`` lies inside the observation's state bounds.
+
+    The observation space is built once, from the base scenario; a reset option that starts
+    elsewhere must stay inside it: r below the escape radius it was built for, speed below its
+    speed bound, theta inside its angle bounds.
+    """
+    r, theta, r_dot, theta_dot = state
+    if not r < bounds.escape_radius:
+        raise OrbitEnvInputError(
+            f"{name}: r = {r!r} km is at or beyond this environment's escape radius {bounds.escape_radius!r} km "
+            "(the observation bounds are built for it)"
+        )
+    if not r_dot * r_dot + (r * theta_dot) ** 2 <= bounds.speed_sq:
+        raise OrbitEnvInputError(
+            f"{name}: speed hypot(r_dot, r * theta_dot) = {math.hypot(r_dot, r * theta_dot)!r} km/s exceeds this "
+            f"environment's speed bound {math.sqrt(bounds.speed_sq)!r} km/s"
+        )
+    if not bounds.theta_low <= theta <= bounds.theta_high:
+        raise OrbitEnvInputError(
+            f"{name}: theta = {theta!r} rad is outside this environment's angle bounds "
+            f"[{bounds.theta_low!r}, {bounds.theta_high!r}] rad"
+        )
+
+
+def _outside_entries(observation: np.ndarray, space: spaces.Box) -> str:
+    with np.errstate(invalid="ignore"):
+        bad = ~((observation >= space.low) & (observation <= space.high))
+    return ", ".join(f"{OBSERVATION_NAMES[i]} = {observation[i]!r} not in [{space.low[i]}, {space.high[i]}]"
+                     for i in np.flatnonzero(bad))
+
+
+def _divergence_message(scenario: Scenario, start, thrust, duration: float, end) -> str:
+    return (
+        f"the RK4 integration diverged: a control step of {duration!r} s from state {tuple(start)} with thrust "
+        f"{tuple(thrust)} km/s^2 ended at {tuple(end)}; max_integration_step = {scenario.max_integration_step!r} s "
+        "is too long for this trajectory (shorten it)"
+    )
 
 
 @dataclass(frozen=True)
@@ -414,6 +517,8 @@ class _StateBounds:
     theta_high: float
     obs_low: np.ndarray
     obs_high: np.ndarray
+    #: km; the escape radius the observation bounds are built for (episodes end beyond it).
+    escape_radius: float
 
     @classmethod
     def for_scenario(cls, scenario: ScenarioLike, scale: ObservationScale) -> "_StateBounds":
@@ -447,4 +552,17 @@ class _StateBounds:
         low = np.array(
             [0.0, theta_low, -vr, -rate, -r_hi, -d_theta, -2 * vr, -2 * rate, -1.0, -1.0, 0.0, -1.0], dtype=np.float32
         )
-        return cls(speed_sq=v_max * v_max, theta_low=theta_low, theta_high=theta_high, obs_low=low, obs_high=high)
+        if not (np.isfinite(high).all() and np.isfinite(low).all()):
+            raise OrbitEnvInputError(
+                f"scenario {scenario.name!r}: its scales give observation bounds beyond float32 "
+                f"(high = {high.tolist()}); shorten t_f or lower the thrust bound"
+            )
+        if isinstance(scenario, Scenario):
+            rt, _, r_dott, theta_dott = scenario.target_state
+            if not r_dott * r_dott + (rt * theta_dott) ** 2 <= v_max * v_max:
+                raise OrbitEnvInputError(
+                    f"scenario {scenario.name!r}: target speed {math.hypot(r_dott, rt * theta_dott)!r} km/s exceeds "
+                    f"the speed any episode can reach, {v_max!r} km/s (the observation bounds are built on it)"
+                )
+        return cls(speed_sq=v_max * v_max, theta_low=theta_low, theta_high=theta_high, obs_low=low, obs_high=high,
+                   escape_radius=r_escape)

@@ -43,7 +43,11 @@ point, where asin(sqrt(s / 2a)) loses half the digits. The triangle identities
 (s - r1)(s - r2) = r1 r2 sin^2(theta/2) and s (s - c) = r1 r2 cos^2(theta/2) avoid cancellation in
 s - c near theta = pi, and x - sin x, sinh x - x use series for small x. The f-g velocities
 divide by g ~ sin(theta), so their relative error grows like eps / |sin(theta)| as r1 and r2
-approach collinearity; within 1e-10 rad of 0 or pi the problem is rejected.
+approach collinearity, and near theta = pi also with the radius ratio: measured against a
+60-digit solution, the velocity at the far end errs by ~0.05 eps (r_far / r_near) / |theta - pi|
+(11 % at |theta - pi| = 1e-10 rad, r2/r1 = 1e6). A problem is rejected within
+1e-10 rad x max(r1/r2, r2/r1) of 0, pi or 2 pi, which keeps the velocities' relative error
+below ~2e-6 (the bound the unscaled 1e-10 rad gave at r1 = r2).
 
 Units: km, s, rad, km/s; mu in km^3/s^2. Motion is counter-clockwise (angular momentum +z) when
 prograde, clockwise otherwise. Every failure raises :class:`LambertError`.
@@ -52,20 +56,21 @@ prograde, clockwise otherwise. Every failure raises :class:`LambertError`.
 from __future__ import annotations
 
 import math
-import operator
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from orbit_env import errors
 from orbit_env.constants import MU_EARTH
 
 __all__ = ["BRANCHES", "LambertBatchSolution", "LambertError", "LambertSolution", "lambert", "lambert_batch"]
 
-#: Transfer angles closer than this to 0, pi or 2 pi are rejected, rad: r1 and r2 are then
-#: collinear with the focus, the transfer plane is undefined and g = r1 r2 sin(theta)/sqrt(mu p)
-#: vanishes, so the f-g velocities do not exist.
+#: Transfer angles closer than this times max(r1/r2, r2/r1) to 0, pi or 2 pi are rejected, rad:
+#: r1 and r2 are then collinear with the focus, the transfer plane is undefined and
+#: g = r1 r2 sin(theta)/sqrt(mu p) vanishes, so the f-g velocities do not exist, or lose more
+#: than ~6 digits (the error grows with the radius ratio; see the module docstring).
 COLLINEAR_ANGLE_TOLERANCE = 1e-10
 
 #: Smallest accepted position norm, km. Below it the position is the focus itself for any
@@ -91,8 +96,16 @@ _PARABOLIC_AXIS_FACTOR = 1e20
 _GEOMETRIC_BISECTION_RATIO = 4.0
 
 
-class LambertError(ValueError):
-    """Lambert's problem has no solution for the inputs, or the solver failed on them."""
+class LambertError(errors.OrbitEnvInputError):
+    """Lambert's problem has no solution for the inputs, or the solver failed on them.
+
+    A :class:`~orbit_env.errors.OrbitEnvInputError` (so a ``ValueError``).
+    """
+
+
+def _collinear_tolerance(radius1, radius2):
+    """Smallest accepted distance of the transfer angle from 0, pi, 2 pi, rad (floats or arrays)."""
+    return COLLINEAR_ANGLE_TOLERANCE * np.maximum(radius1 / radius2, radius2 / radius1)
 
 
 @dataclass(frozen=True)
@@ -352,13 +365,37 @@ def _safeguarded_newton(
 # --------------------------------------------------------------------------------------------
 
 
-def _as_position(value: object, name: str) -> np.ndarray:
+def _real_array(value: object, name: str, what: str) -> np.ndarray:
+    """``value`` as a float64 array of real numbers (no strings, bools, complex), or LambertError."""
     try:
-        position = np.array(value, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise LambertError(
-            f"{name} must be a planar position of 2 floats, km; got {value!r}"
-        ) from error
+        return np.array(errors.real_array(value, name), dtype=float)
+    except errors.OrbitEnvInputError:
+        raise LambertError(f"{name} must be {what}; got {errors.describe(value)}") from None
+
+
+def _as_prograde(value: object, n: int | None = None) -> bool | np.ndarray:
+    """The direction of motion: a bool (``n`` None), or a bool or bool array of shape (n,).
+
+    Only real booleans are accepted (``prograde="False"`` is an error, not True): the scalar and
+    batched solvers take the same values.
+    """
+    directions = np.asarray(value) if isinstance(value, (bool, np.bool_, np.ndarray, list, tuple)) else None
+    shapes = ((),) if n is None else ((), (n,))
+    if directions is None or directions.dtype != bool or directions.shape not in shapes:
+        allowed = "True or False" if n is None else f"a bool or a bool array of shape ({n},)"
+        raise LambertError(f"prograde must be {allowed}; got {errors.describe(value)}")
+    return bool(directions) if n is None else np.array(np.broadcast_to(directions, (n,)))
+
+
+def _as_iteration_limit(value: object) -> int:
+    try:
+        return errors.integer(value, "max_iterations", low=1)
+    except errors.OrbitEnvInputError as error:
+        raise LambertError(str(error).replace("must be an integer", "must be an integer >= 1")) from None
+
+
+def _as_position(value: object, name: str) -> np.ndarray:
+    position = _real_array(value, name, "a planar position of 2 real numbers, km")
     if position.shape != (2,):
         raise LambertError(
             f"{name} must have shape (2,), km; got shape {position.shape}: {value!r}"
@@ -376,12 +413,10 @@ def _as_position(value: object, name: str) -> np.ndarray:
 
 def _as_positive_finite(value: object, name: str, unit: str) -> float:
     try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as error:
-        raise LambertError(
-            f"{name} must be a positive finite number, {unit}; got {value!r}"
-        ) from error
-    if not math.isfinite(number) or number <= 0.0:
+        number = errors.real_number(value, name)
+    except errors.OrbitEnvInputError:
+        raise LambertError(f"{name} must be a positive finite number, {unit}; got {errors.describe(value)}") from None
+    if number <= 0.0:
         raise LambertError(f"{name} must be positive and finite, {unit}; got {number!r}")
     return number
 
@@ -428,13 +463,8 @@ def lambert(
     rtol = _as_positive_finite(rtol, "rtol", "dimensionless")
     if rtol >= 1.0:
         raise LambertError(f"rtol must be below 1; got {rtol!r}")
-    try:
-        max_iterations = operator.index(max_iterations)
-    except TypeError as error:
-        raise LambertError(f"max_iterations must be an integer; got {max_iterations!r}") from error
-    if max_iterations < 1:
-        raise LambertError(f"max_iterations must be >= 1; got {max_iterations!r}")
-    prograde = bool(prograde)
+    max_iterations = _as_iteration_limit(max_iterations)
+    prograde = _as_prograde(prograde)
 
     try:
         return _solve(position1, position2, tof, mu, prograde, rtol, max_iterations)
@@ -472,12 +502,13 @@ def _solve(
     distance_to_collinear = min(
         transfer_angle, abs(transfer_angle - math.pi), _TWO_PI - transfer_angle
     )
-    if distance_to_collinear < COLLINEAR_ANGLE_TOLERANCE:
+    collinear_tolerance = float(_collinear_tolerance(radius1, radius2))
+    if not distance_to_collinear >= collinear_tolerance:
         raise LambertError(
             f"r1 = {position1.tolist()} km and r2 = {position2.tolist()} km are collinear with the "
-            f"focus (transfer angle {transfer_angle!r} rad is within "
-            f"{COLLINEAR_ANGLE_TOLERANCE} rad of 0 or pi): the transfer plane and the f-g "
-            "velocities are undefined"
+            f"focus (transfer angle {transfer_angle!r} rad is within {collinear_tolerance:.3g} rad of "
+            f"0 or pi, {COLLINEAR_ANGLE_TOLERANCE} rad x the radius ratio): the transfer plane and "
+            "the f-g velocities are undefined or inaccurate"
         )
 
     # Half-angle functions from unit vectors, |u1 - u2| = 2 sin(theta/2) and
@@ -911,10 +942,7 @@ def _safeguarded_newton_array(time_and_derivative, parameters, seeds, target, in
 
 
 def _as_positions(value: object, name: str) -> np.ndarray:
-    try:
-        positions = np.array(value, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise LambertError(f"{name} must be planar positions of shape (n, 2), km; got {value!r}") from error
+    positions = _real_array(value, name, "planar positions of shape (n, 2) (real numbers), km")
     if positions.ndim != 2 or positions.shape[1] != 2:
         raise LambertError(f"{name} must have shape (n, 2), km; got shape {positions.shape}")
     if not np.isfinite(positions).all():
@@ -970,9 +998,11 @@ def lambert_batch(
     if position2.shape[0] != n:
         raise LambertError(f"r1 and r2 must hold as many positions; got {n} and {position2.shape[0]}")
     try:
-        times = np.array(np.broadcast_to(np.asarray(tof, dtype=float), (n,)))
-    except (TypeError, ValueError) as error:
-        raise LambertError(f"tof must be a number or an array of shape ({n},), s; got {tof!r}") from error
+        times = np.array(np.broadcast_to(_real_array(tof, "tof", f"a number or an array of shape ({n},), s"), (n,)))
+    except ValueError as error:  # LambertError, or a shape that does not broadcast
+        if isinstance(error, LambertError):
+            raise
+        raise LambertError(f"tof must be a number or an array of shape ({n},), s; got {errors.describe(tof)}") from None
     bad_time = ~(np.isfinite(times) & (times > 0.0))
     if bad_time.any():
         raise LambertError(f"tof must be positive and finite, s; problems {_index_list(np.flatnonzero(bad_time))} are not")
@@ -980,16 +1010,8 @@ def lambert_batch(
     rtol = _as_positive_finite(rtol, "rtol", "dimensionless")
     if rtol >= 1.0:
         raise LambertError(f"rtol must be below 1; got {rtol!r}")
-    try:
-        max_iterations = operator.index(max_iterations)
-    except TypeError as error:
-        raise LambertError(f"max_iterations must be an integer; got {max_iterations!r}") from error
-    if max_iterations < 1:
-        raise LambertError(f"max_iterations must be >= 1; got {max_iterations!r}")
-    directions = np.asarray(prograde)
-    if directions.dtype != bool or directions.shape not in ((), (n,)):
-        raise LambertError(f"prograde must be a bool or a bool array of shape ({n},); got {prograde!r}")
-    directions = np.array(np.broadcast_to(directions, (n,)))
+    max_iterations = _as_iteration_limit(max_iterations)
+    directions = _as_prograde(prograde, n)
     # Overflow and 0/0 become inf/nan here and are reported as LambertError by the checks below.
     with np.errstate(all="ignore"):
         if n <= _BATCH_CHUNK:
@@ -1022,13 +1044,13 @@ def _solve_batch(position1, position2, tof, mu, prograde, rtol, max_iterations, 
     distance_to_collinear = np.minimum(
         np.minimum(transfer_angle, np.abs(transfer_angle - math.pi)), _TWO_PI - transfer_angle
     )
-    collinear = distance_to_collinear < COLLINEAR_ANGLE_TOLERANCE
+    collinear = ~(distance_to_collinear >= _collinear_tolerance(radius1, radius2))
     if collinear.any():
         raise LambertError(
             f"r1 and r2 are collinear with the focus (transfer angle within "
-            f"{COLLINEAR_ANGLE_TOLERANCE} rad of 0 or pi) for problems "
+            f"{COLLINEAR_ANGLE_TOLERANCE} rad x the radius ratio of 0 or pi) for problems "
             f"{_index_list(offset + np.flatnonzero(collinear))}: the transfer plane and the f-g velocities "
-            "are undefined"
+            "are undefined or inaccurate"
         )
 
     ux1, uy1 = x1 / radius1, y1 / radius1

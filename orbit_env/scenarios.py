@@ -34,24 +34,47 @@ ESCAPE_RADIUS_FACTOR = 5.0
 
 
 def _finite(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return value
+    """``value`` as a finite float (a real number: not a string, bool, complex or None)."""
+    from orbit_env.errors import real_number
+
+    return real_number(value, name)
 
 
 def _polar_state(name: str, values) -> tuple[float, float, float, float]:
+    """A validated polar state [r, theta, r_dot, theta_dot] (km, rad, km/s, rad/s) as floats.
+
+    Four finite real numbers with R_EARTH < r <= MAX_RADIUS, |theta| <= MAX_ABS_ANGLE and speed
+    hypot(r_dot, r theta_dot) <= MAX_SPEED (see :mod:`orbit_env.errors`).
+    """
+    from orbit_env import errors
+
+    shape_text = f"{name} must be 4 numbers [r, theta, r_dot, theta_dot] (real; km, rad, km/s, rad/s)"
+    if isinstance(values, (str, bytes, dict)):
+        raise errors.OrbitEnvInputError(f"{shape_text}; got {errors.describe(values)}")
     try:
-        state = tuple(float(v) for v in values)
-    except TypeError as exc:
-        raise ValueError(f"{name} must be 4 numbers [r, theta, r_dot, theta_dot], got {values!r}") from exc
-    if len(state) != 4:
-        raise ValueError(f"{name} must be 4 numbers [r, theta, r_dot, theta_dot], got {values!r}")
-    for component, value in zip(STATE_NAMES, state):
-        _finite(f"{name}.{component}", value)
-    if state[0] <= R_EARTH:
-        raise ValueError(
-            f"{name}: radius {state[0]} km is at or below the Earth's surface ({R_EARTH} km)"
+        items = list(values)
+    except TypeError:
+        raise errors.OrbitEnvInputError(f"{shape_text}; got {errors.describe(values)}") from None
+    if len(items) != 4:
+        raise errors.OrbitEnvInputError(f"{shape_text}; got {len(items)} entries: {errors.describe(values)}")
+    units = ("km", "rad", "km/s", "rad/s")
+    state = tuple(errors.real_number(v, f"{name}.{c}", u) for v, c, u in zip(items, STATE_NAMES, units))
+    r, theta, r_dot, theta_dot = state
+    if r <= R_EARTH:
+        raise errors.OrbitEnvInputError(
+            f"{name}: radius {r} km is at or below the Earth's surface ({R_EARTH} km)"
+        )
+    if r > errors.MAX_RADIUS:
+        raise errors.OrbitEnvInputError(f"{name}.r must be <= {errors.MAX_RADIUS} km; got {r!r}")
+    if abs(theta) > errors.MAX_ABS_ANGLE:
+        raise errors.OrbitEnvInputError(
+            f"{name}.theta must be in [-{errors.MAX_ABS_ANGLE}, {errors.MAX_ABS_ANGLE}] rad; got {theta!r}"
+        )
+    speed = math.hypot(r_dot, r * theta_dot)
+    if not speed <= errors.MAX_SPEED:
+        raise errors.OrbitEnvInputError(
+            f"{name}: speed hypot(r_dot, r * theta_dot) = {speed!r} km/s exceeds {errors.MAX_SPEED} km/s "
+            f"(r_dot = {r_dot!r} km/s, theta_dot = {theta_dot!r} rad/s)"
         )
     return state
 
@@ -95,31 +118,79 @@ class Scenario:
     description: str = ""
 
     def __post_init__(self) -> None:
-        # Normalize containers to tuples of floats so the frozen dataclass hashes and compares.
+        # Every field is checked against the ranges of orbit_env.errors, so that an episode built
+        # on a valid Scenario can only produce finite observations and rewards; a bad field
+        # raises OrbitEnvInputError naming it, its value and what is allowed.
+        from orbit_env import errors
+
         set_ = object.__setattr__
+        if not isinstance(self.name, str):
+            raise errors.OrbitEnvInputError(f"name must be a str; got {errors.describe(self.name)}")
+        if not isinstance(self.description, str):
+            raise errors.OrbitEnvInputError(f"description must be a str; got {errors.describe(self.description)}")
+        # Normalize containers to tuples of floats so the frozen dataclass hashes and compares.
         set_(self, "initial_state", _polar_state("initial_state", self.initial_state))
         set_(self, "target_state", _polar_state("target_state", self.target_state))
-        enforced = tuple(bool(v) for v in self.enforced)
+        enforced_text = "enforced must be 4 booleans [r, theta, r_dot, theta_dot], at least one True"
+        if isinstance(self.enforced, (str, bytes)):
+            raise errors.OrbitEnvInputError(f"{enforced_text}; got {errors.describe(self.enforced)}")
+        try:
+            enforced = tuple(errors.boolean(v, "enforced") for v in self.enforced)
+        except TypeError:
+            raise errors.OrbitEnvInputError(f"{enforced_text}; got {errors.describe(self.enforced)}") from None
+        except errors.OrbitEnvInputError as error:
+            raise errors.OrbitEnvInputError(f"{enforced_text}; got {self.enforced!r} ({error})") from None
         if len(enforced) != 4 or not any(enforced):
-            raise ValueError(f"enforced must be 4 booleans, at least one True, got {self.enforced!r}")
+            raise errors.OrbitEnvInputError(f"{enforced_text}; got {self.enforced!r}")
         set_(self, "enforced", enforced)
         for name in ("t_f", "thrust_limit", "control_step", "max_integration_step",
                      "position_tolerance", "velocity_tolerance", "mu"):
-            if not _finite(name, getattr(self, name)) > 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-            set_(self, name, float(getattr(self, name)))
-        if not _finite("overrun", self.overrun) >= 0.0:
-            raise ValueError(f"overrun must be >= 0, got {self.overrun!r}")
-        set_(self, "overrun", float(self.overrun))
+            set_(self, name, errors.real_number(getattr(self, name), name, low=0.0, low_inclusive=False))
+        set_(self, "overrun", errors.real_number(self.overrun, "overrun", "s", low=0.0))
+        mu_low, mu_high = errors.MU_RANGE
+        errors.real_number(self.mu, "mu", "km^3/s^2", low=mu_low, high=mu_high)
+        errors.real_number(self.thrust_limit, "thrust_limit", "km/s^2", high=errors.MAX_THRUST_LIMIT)
+        errors.real_number(self.position_tolerance, "position_tolerance", "km", low=errors.MIN_POSITION_TOLERANCE)
+        errors.real_number(self.velocity_tolerance, "velocity_tolerance", "km/s", low=errors.MIN_VELOCITY_TOLERANCE)
         if self.control_step > self.t_f:
-            raise ValueError(f"control_step ({self.control_step} s) exceeds t_f ({self.t_f} s)")
-        if self.reference not in REFERENCE_KINDS:
-            raise ValueError(f"reference must be one of {REFERENCE_KINDS}, got {self.reference!r}")
+            raise errors.OrbitEnvInputError(f"control_step ({self.control_step} s) exceeds t_f ({self.t_f} s)")
+        # RK4 sub-steps longer than a tenth of the fastest orbit's time unit at the crash radius,
+        # sqrt(R_EARTH^3 / mu) (806 s for the Earth), are no integration of these dynamics.
+        longest_substep = 0.1 * math.sqrt(R_EARTH**3 / self.mu)
+        if self.max_integration_step > longest_substep:
+            raise errors.OrbitEnvInputError(
+                f"max_integration_step must be <= 0.1 sqrt(R_EARTH^3 / mu) = {longest_substep:.6g} s; "
+                f"got {self.max_integration_step!r}"
+            )
+        # The time grid is built in memory and every step runs its sub-steps: bound both.
+        step_ratio = self.t_f / self.control_step + self.overrun / self.control_step
+        n_steps = (math.ceil(self.t_f / self.control_step - 1e-9) + math.ceil(self.overrun / self.control_step - 1e-9)
+                   if step_ratio <= 2.0 * errors.MAX_STEPS_PER_EPISODE else math.inf)
+        if n_steps > errors.MAX_STEPS_PER_EPISODE:
+            raise errors.OrbitEnvInputError(
+                f"t_f + overrun = {self.t_f + self.overrun!r} s at control_step = {self.control_step!r} s is "
+                f"{step_ratio:.4g} control steps; at most MAX_STEPS_PER_EPISODE = {errors.MAX_STEPS_PER_EPISODE:,} "
+                "per episode are allowed (lengthen control_step or shorten t_f)"
+            )
+        substep_ratio = self.control_step / self.max_integration_step
+        if substep_ratio - 1e-9 > errors.MAX_SUBSTEPS_PER_STEP:
+            raise errors.OrbitEnvInputError(
+                f"control_step = {self.control_step!r} s at max_integration_step = {self.max_integration_step!r} s "
+                f"is {substep_ratio:.4g} RK4 sub-steps per control step; at most MAX_SUBSTEPS_PER_STEP = "
+                f"{errors.MAX_SUBSTEPS_PER_STEP:,} are allowed (lengthen max_integration_step)"
+            )
+        if not isinstance(self.reference, str) or self.reference not in REFERENCE_KINDS:
+            raise errors.OrbitEnvInputError(f"reference must be one of {REFERENCE_KINDS}, got {self.reference!r}")
         if self.initial_state[3] == 0.0:
-            raise ValueError("initial_state: theta_dot = 0 is rectilinear motion, not an orbit")
+            raise errors.OrbitEnvInputError("initial_state: theta_dot = 0 is rectilinear motion, not an orbit")
         # Build the reference now, so an impossible geometry (say, a Lambert problem with no
         # solution) is reported when the scenario is defined rather than at the first reset.
-        self.reference_trajectory  # noqa: B018
+        try:
+            self.reference_trajectory  # noqa: B018
+        except errors.OrbitEnvInputError:
+            raise
+        except (ValueError, ArithmeticError, RuntimeError) as error:
+            raise errors.OrbitEnvInputError(f"scenario {self.name!r} has no reference trajectory: {error}") from error
 
     @property
     def t_end(self) -> float:
