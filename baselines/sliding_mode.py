@@ -1,4 +1,9 @@
-"""Sliding-mode control with a boundary layer (Lee & Cochran 1997, Section V and Table 2).
+"""Sliding-mode control with a boundary layer (Lee & Cochran 1997, Section V, Eqs. 33-42, Table 2).
+
+The paper's law on the scenario's reference (:class:`SlidingModeController`), the same law on a
+planned bounded-thrust reference that meets the target at t_f (:class:`StrictSlidingModeController`,
+:func:`plan_finite_burns`), and the rule that gives any scenario its gains (:func:`derived_parameters`:
+Table 2 transported by similarity, capped for the control step's zero-order hold).
 
 Per channel i of Eq. (43), x_ddot = f(X) + B(X) u with x = [r, theta]:
 
@@ -6,50 +11,10 @@ Per channel i of Eq. (43), x_ddot = f(X) + B(X) u with x = [r, theta]:
     x_ddot_cmd,i = x_ddot_d,i - lambda_i d/dt(x~_i) - k_i sat(s_i / Phi_i),     (Eqs. 37-38, 42)
     u = B(X)^-1 (x_ddot_cmd - f(X)),   then |u| <= thrust_limit,
 
-with f and B known exactly, so F = 0 and k_i = eta_i (Eq. 40), and the paper's sgn(s/Phi) taken as
-s/Phi inside the boundary layer |s| < Phi.
-
-Units of the channels. The paper does not state them; the radial channel can only be km, km/s,
-km/s^2. For the circumferential channel both readings were flown (with a prototype of this law),
-and the one kept is the one under which Table 2 is a consistent design:
-
-* arc length (kept): s_2 = r (theta~_dot + lambda_2 theta~) in km/s, Phi_2 in km/s, eta_2 in km/s^2.
-  Then eta and Phi of both channels are the same kinds of quantity and of sensible size: eta_2 is
-  0.0046 g and 3.1 g against bounds of 0.1 g and 1 g (3.1 g > 1 g is what keeps Example 2's kick
-  at the bound until |s_2| < Phi_2), Phi_2 is 14 m/s and 50 m/s against initial |s_2| of 161 m/s
-  and 1368 m/s, so the switching term acts and the layer is crossed at the end of each burn. The
-  in-layer bandwidths eta/Phi of the two channels are alike within each example (1.8e-3 and
-  3.2e-3 /s; 0.14 and 0.6 /s). And since B = 1 for this channel, "k multiplies the channel
-  acceleration" and "k multiplies the thrust" are the same thing: that ambiguity disappears.
-* rad: Phi_2 = 0.014 and 0.05 rad/s would be 12 and 690 times the orbital rate itself, and
-  |s_2| / Phi_2 stays below 2e-3 in both examples: the layer is never left. With k multiplying the
-  thrust, eta_2 and Phi_2 then have no effect at all (doubling or halving them changes nothing),
-  and without the -lambda_2 theta~_dot term below Example 2's kick never happens (0.03 km/s spent
-  by t_f, the rate error untouched);
-  with k multiplying the angular acceleration, eta_2 = 0.03 rad/s^2 is 1265 km/s^2 of thrust.
-
-The printed totals do not separate the readings (each variant that flies at all lands within
-0.2 % of every other), so the choice rests on the magnitudes above.
-
-The polar angle free (``scenario.enforced[1]`` False, as in the paper protocol): the angular
-position error is dropped from the surface, s_2 = r theta~_dot, while Eq. (38) keeps its
--lambda_2 theta~_dot term; that is Eqs. (37)-(38) with theta~ set to zero, the reference angle
-re-anchored to the measured one at every step ("solved as an angular position-free problem by
-manipulating the parameters"). Inside the layer the rate error then decays at
-lambda_2 + eta_2/Phi_2. Dropping that term too (s_2 = r theta~_dot with only the switching term)
-leaves Example 1's rate error relaxing at eta_2/Phi_2 alone, and the radial channel then fights
-the mismatched centrifugal term for hours: about 1.6 km/s, nearly five times the printed total. Keeping
-theta~ in the surface instead makes Example 2 chase the 95 km it falls behind during the kick:
-about 1.73 km/s against the printed 1.383.
-
-Two controllers:
-
-* :class:`SlidingModeController`, the paper's: it tracks the scenario's reference (the Lambert
-  orbit, then the final orbit after t_f; or the final orbit from t = 0 in Example 2). Run it on
-  :func:`paper_protocol_scenario` to reproduce the paper's runs.
-* :class:`StrictSlidingModeController`: the same law tracking a reference that a bounded thrust
-  can fly, planned once per episode (:func:`plan_finite_burns`), so that every enforced final
-  condition is met at t_f.
+with f and B known exactly, so F = 0 and k_i = eta_i (Eq. 40); the circumferential channel works
+in arc length (s_2 = r (theta~_dot + lambda_2 theta~), km/s), and with the polar angle free
+s_2 = r theta~_dot. Why these readings, the similarity rule, the step guard and the planner:
+docs/paper-notes.md, section "Sliding mode".
 
 Units: km, s, rad, km/s, rad/s, km/s^2.
 """
@@ -65,8 +30,13 @@ import numpy as np
 from baselines.base import ReferenceController, saturate
 from orbit_env import Scenario, decode_observation, get_scenario, kepler_propagate
 from orbit_env.dynamics import rk4_zoh, substeps_for
+from orbit_env.scenarios import paper_geo, paper_leo
 
-# -- Table 2 --------------------------------------------------------------------------------------
+# -- the parameters: Table 2, transported to any scenario, checked against the control step -----
+
+
+class SlidingModeStepError(ValueError):
+    """Sliding-mode rates too fast for the control step's zero-order hold (see ZOH_RATE_STEP_LIMIT)."""
 
 
 @dataclass(frozen=True)
@@ -74,11 +44,11 @@ class SlidingModeParameters:
     """Sliding-surface and switching parameters of the two channels (Table 2).
 
     Attributes:
-        lambda_r: slope of the radial surface s_1 = r~_dot + lambda_r r~, 1/s.
+        lambda_r: slope of the radial surface s_1 = r~_dot + lambda_r r~ (Eq. 33), 1/s.
         lambda_theta: slope of the circumferential surface, 1/s.
-        eta_r: radial switching gain k_1 = eta_1, km/s^2.
+        eta_r: radial switching gain k_1 = eta_1 (Eqs. 34, 40), km/s^2.
         eta_theta: circumferential switching gain k_2 = eta_2 (arc-length channel), km/s^2.
-        phi_r: radial boundary-layer thickness, km/s.
+        phi_r: radial boundary-layer thickness (Eq. 41), km/s.
         phi_theta: circumferential boundary-layer thickness (arc-length channel), km/s.
     """
 
@@ -110,8 +80,15 @@ class SlidingModeParameters:
             rates.extend([self.lambda_theta, self.eta_theta / self.phi_theta])
         return 1.0 / min(rates)
 
+    def rate_step_products(self, control_step: float) -> dict[str, float]:
+        """(lambda + eta/Phi) * control_step of each channel ("r", "theta"), dimensionless."""
+        return {
+            "r": (self.lambda_r + self.eta_r / self.phi_r) * control_step,
+            "theta": (self.lambda_theta + self.eta_theta / self.phi_theta) * control_step,
+        }
 
-#: Table 2 of Lee & Cochran (1997), by the scenario that is each example.
+
+#: Table 2 of Lee & Cochran (1997), by the example it belongs to.
 TABLE2: dict[str, SlidingModeParameters] = {
     # Example 1, LEO 6778 -> 7378 km, |u| <= 0.1 g.
     "paper-leo": SlidingModeParameters(
@@ -124,20 +101,215 @@ TABLE2: dict[str, SlidingModeParameters] = {
 }
 
 
-def table2_parameters(scenario: Scenario | str) -> SlidingModeParameters:
-    """Table 2's column for ``scenario`` (paper-leo: Example 1, paper-geo: Example 2).
+@dataclass(frozen=True)
+class PaperExample:
+    """One of the paper's examples: its scenario (the physics) and its Table 2 column."""
+
+    name: str
+    scenario: Scenario
+    parameters: SlidingModeParameters
+
+
+#: The example each reference kind transports Table 2 from: a "lambert" scenario is shaped like
+#: Example 1 (two burns joining a coast arc), a "final_orbit" one like Example 2 (one kick).
+PAPER_EXAMPLES: dict[str, PaperExample] = {
+    "lambert": PaperExample("paper-leo", paper_leo(), TABLE2["paper-leo"]),
+    "final_orbit": PaperExample("paper-geo", paper_geo(), TABLE2["paper-geo"]),
+}
+
+#: Largest (lambda + eta/Phi) * control_step allowed in either channel.
+#:
+#: Why: inside the boundary layer the feedback-linearized channel is the double integrator
+#: e'' = -a e' - b e with a = lambda + eta/Phi and b = lambda eta/Phi (Eqs. 37-42 with F = 0).
+#: The environment holds the thrust over each control step h (zero-order hold), which makes it
+#: the map with characteristic polynomial z^2 - (2 - a h - b h^2/2) z + (1 - a h + b h^2/2).
+#: By Jury's test it is stable iff a h < 2, and for a h <= 1 both poles are real and in [0, 1)
+#: (its discriminant is (a h + b h^2/2)^2 - 4 b h^2 >= 0 because b <= a^2/4): the error then
+#: decays step by step without changing sign, as the continuous loop does, instead of ringing at
+#: the step rate (the chattering the boundary layer is there to remove). With the angle free the
+#: circumferential channel is first order, e' = -a e, pole 1 - a h: the same two limits. 1 keeps a
+#: factor of 2 from instability. Table 2 on its own grids uses 0.10 (Example 1, 1 s) and 0.21
+#: (Example 2, 0.1 s); its Example 2 column on a 10 s grid would be 21.
+ZOH_RATE_STEP_LIMIT = 1.0
+#: Round-off allowed on ZOH_RATE_STEP_LIMIT (a capped channel lands on the limit itself).
+_RATE_STEP_SLACK = 1e-9
+
+
+@dataclass(frozen=True)
+class SimilarityScales:
+    """The scales Table 2 is transported by (:func:`transported_parameters`).
+
+    Attributes:
+        delta_v: the reference's impulsive delta-V, km/s (the velocity scale: the jump the
+            surfaces see at each impulse of the reference).
+        thrust: the thrust bound, km/s^2 (the acceleration scale).
+    """
+
+    delta_v: float
+    thrust: float
+
+    @property
+    def burn_time(self) -> float:
+        """delta_v / thrust, s: the time scale (the impulsive delta-V burnt at the bound)."""
+        return self.delta_v / self.thrust
+
+
+def similarity_scales(scenario: Scenario) -> SimilarityScales:
+    """The velocity, acceleration and time scales of ``scenario`` (km/s, km/s^2, s).
 
     Raises:
-        ValueError: for any other scenario; pass ``parameters=`` to the controller instead.
+        ValueError: when the reference's impulsive delta-V is 0 (the start is already on the
+            target orbit): there is no velocity scale to transport Table 2 by.
     """
-    name = scenario if isinstance(scenario, str) else scenario.name
-    try:
-        return TABLE2[name]
-    except KeyError:
+    delta_v = float(scenario.reference_trajectory.impulsive_delta_v)
+    if not delta_v > 0.0:
         raise ValueError(
-            f"Table 2 has sliding-mode parameters for {sorted(TABLE2)} only, not {name!r}; "
-            "pass parameters=SlidingModeParameters(...) explicitly"
-        ) from None
+            f"scenario {scenario.name!r}: the reference's impulsive delta-V is {delta_v!r} km/s; "
+            "transporting Table 2 needs a delta-V > 0: pass parameters=SlidingModeParameters(...)"
+        )
+    return SimilarityScales(delta_v=delta_v, thrust=float(scenario.thrust_limit))
+
+
+def transported_parameters(scenario: Scenario) -> SlidingModeParameters:
+    """Table 2 transported to ``scenario`` by similarity (before the control-step cap).
+
+    The rule: the example of the same reference kind (:data:`PAPER_EXAMPLES`) keeps its
+    dimensionless parameters lambda * T, eta / u_max and Phi / dV, with dV the reference's
+    impulsive delta-V, u_max the thrust bound and T = dV / u_max. Inside the controller the
+    tracking error obeys Eqs. (37)-(42) with f cancelled, double integrators driven by a thrust
+    of at most u_max from velocity jumps of size dV; in the units (dV, u_max, T) those equations
+    are the same for every scenario, so the example's closed loop is reproduced up to the terms
+    feedback linearization leaves (the gravity gradient, of relative size n T, n the orbital rate).
+    On the example itself every ratio is exactly 1, so Table 2 comes back bit for bit.
+
+    Raises:
+        ValueError: see :func:`similarity_scales`.
+    """
+    example = PAPER_EXAMPLES[scenario.reference]
+    own, reference = similarity_scales(scenario), similarity_scales(example.scenario)
+    rate = reference.burn_time / own.burn_time
+    acceleration = own.thrust / reference.thrust
+    speed = own.delta_v / reference.delta_v
+    p = example.parameters
+    return SlidingModeParameters(
+        lambda_r=p.lambda_r * rate,
+        lambda_theta=p.lambda_theta * rate,
+        eta_r=p.eta_r * acceleration,
+        eta_theta=p.eta_theta * acceleration,
+        phi_r=p.phi_r * speed,
+        phi_theta=p.phi_theta * speed,
+    )
+
+
+def limit_to_control_step(
+    parameters: SlidingModeParameters, control_step: float, limit: float = ZOH_RATE_STEP_LIMIT
+) -> SlidingModeParameters:
+    """``parameters`` with each channel's rates capped so (lambda + eta/Phi) * control_step <= limit.
+
+    A channel over the limit has lambda and eta/Phi scaled by the same factor limit / product:
+    lambda shrinks and Phi widens, eta is kept, so the switching gain (and the bang-bang burn at
+    the bound outside the layer) is unchanged and only the in-layer rates slow down.
+
+    Args:
+        parameters: the parameters to cap.
+        control_step: the environment's control step, s.
+        limit: the largest product, dimensionless (default ZOH_RATE_STEP_LIMIT).
+    """
+    products = parameters.rate_step_products(control_step)
+    values = dict(vars(parameters))
+    for channel, product in products.items():
+        if product > limit:
+            factor = limit / product
+            values[f"lambda_{channel}"] *= factor
+            values[f"phi_{channel}"] /= factor
+    return SlidingModeParameters(**values)
+
+
+def check_control_step(
+    parameters: SlidingModeParameters, control_step: float, limit: float = ZOH_RATE_STEP_LIMIT
+) -> None:
+    """Refuse ``parameters`` whose rates the zero-order hold of ``control_step`` (s) cannot follow.
+
+    Raises:
+        SlidingModeStepError: when (lambda + eta/Phi) * control_step exceeds ``limit`` in a
+            channel; the message names the parameter that contributes more, its value, the
+            control step and the largest value allowed with the others held.
+    """
+    for channel, product in parameters.rate_step_products(control_step).items():
+        if product <= limit * (1.0 + _RATE_STEP_SLACK):
+            continue
+        lam = getattr(parameters, f"lambda_{channel}")
+        eta = getattr(parameters, f"eta_{channel}")
+        phi = getattr(parameters, f"phi_{channel}")
+        budget = limit / control_step  # the largest lambda + eta/Phi, 1/s
+        if lam >= eta / phi:
+            name, value, largest, unit = f"lambda_{channel}", lam, budget - eta / phi, "1/s"
+        else:
+            name, value, largest, unit = f"eta_{channel}", eta, (budget - lam) * phi, "km/s^2"
+        allowed = (
+            f"{name} <= {largest:.6g} {unit} with the others as given"
+            if largest > 0.0
+            else f"both terms smaller, e.g. lambda_{channel} <= {0.5 * budget:.6g} 1/s and "
+            f"eta_{channel} <= {0.5 * budget * phi:.6g} km/s^2"
+        )
+        raise SlidingModeStepError(
+            f"{name} = {value:.6g} {unit} is too fast for the control step: "
+            f"(lambda_{channel} + eta_{channel}/phi_{channel}) * control_step = "
+            f"({lam:.6g} + {eta / phi:.6g}) 1/s * {control_step:g} s = {product:.6g}, above the "
+            f"zero-order-hold limit {limit:g} (ZOH_RATE_STEP_LIMIT); allowed: {allowed}, or a "
+            f"control step <= {limit / (lam + eta / phi):.6g} s, or parameters=None for the "
+            "derived ones"
+        )
+
+
+def derived_parameters(scenario: Scenario) -> SlidingModeParameters:
+    """The sliding-mode parameters of any scenario: Table 2 transported, capped for the step.
+
+    :func:`transported_parameters` then :func:`limit_to_control_step` with the scenario's
+    control step. On the paper's two scenarios (recognized by their physics, whatever their name)
+    this is Table 2 exactly.
+
+    Raises:
+        ValueError: see :func:`similarity_scales`.
+    """
+    return limit_to_control_step(transported_parameters(scenario), scenario.control_step)
+
+
+def paper_example_of(scenario: Scenario) -> PaperExample | None:
+    """The paper example whose physics ``scenario`` has, or None.
+
+    Physics: initial and target states, t_f, thrust bound, mu and reference kind. The name, the
+    enforced components, the overrun, the tolerances and the time grid do not count.
+    """
+    example = PAPER_EXAMPLES.get(scenario.reference)
+    if example is None:
+        return None
+    e = example.scenario
+    same = (
+        scenario.initial_state == e.initial_state
+        and scenario.target_state == e.target_state
+        and scenario.t_f == e.t_f
+        and scenario.thrust_limit == e.thrust_limit
+        and scenario.mu == e.mu
+    )
+    return example if same else None
+
+
+def table2_parameters(scenario: Scenario | str) -> SlidingModeParameters:
+    """Table 2's column for a scenario with the physics of one of the paper's examples.
+
+    Raises:
+        ValueError: for any other scenario; :func:`derived_parameters` gives its parameters.
+    """
+    scenario = get_scenario(scenario)
+    example = paper_example_of(scenario) if isinstance(scenario, Scenario) else None
+    if example is None:
+        raise ValueError(
+            f"scenario {getattr(scenario, 'name', scenario)!r} has the physics of neither of the "
+            f"paper's examples {[e.name for e in PAPER_EXAMPLES.values()]}, so Table 2 has no column "
+            "for it; derived_parameters(scenario) transports one"
+        )
+    return example.parameters
 
 
 # -- the paper protocol ---------------------------------------------------------------------------
@@ -156,7 +328,8 @@ def paper_protocol_scenario(
 
     Args:
         scenario: a Scenario or registered id.
-        parameters: the sliding-mode parameters the overrun is sized for (default Table 2's).
+        parameters: the sliding-mode parameters the overrun is sized for (default
+            :func:`derived_parameters`, Table 2's on the paper's scenarios).
         overrun: seconds past t_f; by default the duration of the reference's burn at t_f at full
             thrust plus OVERRUN_TIME_CONSTANTS times the slowest in-layer time constant, rounded
             up to whole control steps.
@@ -169,7 +342,7 @@ def paper_protocol_scenario(
     if not isinstance(scenario, Scenario):
         raise ValueError(f"paper_protocol_scenario needs one Scenario, not a family ({scenario.name!r})")
     if overrun is None:
-        parameters = parameters or table2_parameters(scenario)
+        parameters = parameters or derived_parameters(scenario)
         reference = scenario.reference_trajectory
         final_burn = sum(
             float(np.linalg.norm(dv))
@@ -203,7 +376,12 @@ class SlidingModeController(ReferenceController):
         scenario: the scenario (or id) it flies; build it on the *same* Scenario the environment
             runs (e.g. ``paper_protocol_scenario("paper-leo")``), since the observation's time
             scale depends on the episode length.
-        parameters: sliding-mode parameters; by default Table 2's column for the scenario.
+        parameters: sliding-mode parameters; by default :func:`derived_parameters` (Table 2 on
+            the paper's scenarios, transported by similarity to any other).
+
+    Raises:
+        SlidingModeStepError: when given ``parameters`` are too fast for the scenario's control
+            step (:func:`check_control_step`).
 
     The polar angle enters the circumferential surface only where the scenario enforces it
     (``scenario.enforced[1]``). Thrust is returned in km/s^2, bounded in magnitude by
@@ -214,7 +392,11 @@ class SlidingModeController(ReferenceController):
 
     def __init__(self, scenario: Scenario | str, parameters: SlidingModeParameters | None = None) -> None:
         super().__init__(scenario)
-        self.parameters = parameters if parameters is not None else table2_parameters(self.scenario)
+        if parameters is None:
+            parameters = derived_parameters(self.scenario)
+        else:
+            check_control_step(parameters, self.scenario.control_step)
+        self.parameters = parameters
         self._last_episode: _Episode | None = None
 
     @classmethod
@@ -301,6 +483,20 @@ HOLD_TIME_CONSTANTS = 1.0
 #: scenario's tolerances.
 _PLAN_TOLERANCE_FRACTION = 1e-4
 _PLAN_MAX_ITER = 20
+#: A damped Newton step is halved at most this many times before the solve counts as stalled.
+_PLAN_MAX_HALVINGS = 8
+#: No Newton step takes a duration or the coast below this fraction of its present value.
+_BOUNDARY_KEEP = 0.1
+#: The thrust continuation starts where the impulses' burns fill 1/_CONTINUATION_FILL of the window...
+_CONTINUATION_FILL = 20.0
+#: ...steps the thrust down by this ratio at first (squared back after each success)...
+_CONTINUATION_FIRST_RATIO = 2.0
+#: ...and gives up when a failing step has been refined below this ratio.
+_CONTINUATION_MIN_RATIO = 1.05
+#: Newton iterations per continuation stage (each starts next to its solution).
+_CONTINUATION_MAX_ITER = 10
+#: A failed plan whose coast is below this fraction of the window is reported as "do not fit".
+_FULL_WINDOW_FRACTION = 0.02
 
 
 class FiniteBurnReference:
@@ -361,65 +557,81 @@ class FiniteBurnReference:
         return np.asarray(x_d, dtype=float), xdd_d
 
 
-def plan_finite_burns(
-    scenario: Scenario,
-    parameters: SlidingModeParameters | None = None,
-    thrust_fraction: float = PLANNED_THRUST_FRACTION,
-    hold: float | None = None,
-) -> FiniteBurnReference:
-    """A bounded-thrust trajectory from the initial state that meets the enforced target at t_f.
+class BurnPlanError(ValueError):
+    """:func:`plan_finite_burns` found no bounded-thrust plan (a subclass says why)."""
 
-    One finite burn replaces each impulse of the scenario's reference: the burn at t = 0 starts
-    at 0, the burn at t_f ends ``hold`` seconds before t_f. Each burn has thrust magnitude
-    ``thrust_fraction * thrust_limit`` in a polar direction alpha(t) = alpha_0 + alpha_1 tau
-    (tau from -1 to 1 across the burn, alpha from the local horizontal towards +r) and a duration;
-    these are found by Newton's method with the minimum-norm step, started from the impulses
-    (alpha_0 along each impulse, alpha_1 = 0, duration |dv| / thrust), until the enforced final
-    components are within a small fraction of the scenario's tolerances.
 
-    Args:
-        scenario: the scenario (its enforced components are the conditions).
-        parameters: the tracking controller's parameters; they size the default ``hold``.
-        thrust_fraction: planned thrust over the bound, in (0, 1].
-        hold: coasting time after the last burn, s; default HOLD_TIME_CONSTANTS / min(lambda).
+class BurnsDoNotFitError(BurnPlanError):
+    """The burns the target needs do not fit, without overlapping, in [0, t_f - hold]."""
 
-    Raises:
-        ValueError: when the burns do not fit in [0, t_f - hold] or Newton does not converge.
+
+class BurnPlanDivergedError(BurnPlanError):
+    """Newton's method on the burn parameters did not converge (and the thrust continuation failed)."""
+
+
+@dataclass
+class _NewtonRun:
+    """How one Newton solve on the burn parameters ended."""
+
+    z: np.ndarray
+    converged: bool
+    iterations: int
+    residual: np.ndarray  # enforced final errors, km and km/s
+    reason: str  # "converged", "stalled" (no step reduced the residual) or "iterations"
+    coast: float  # coasting time left in the window, s
+
+
+class _BurnPlanner:
+    """The burns of :func:`plan_finite_burns` as a function of their parameters, and Newton on them.
+
+    Parameters z, three per burn: alpha_0, alpha_1 (rad) and the duration d (s). The burn at
+    t = 0 occupies [0, d], the burn at t_f occupies [W - d, W], W = t_f - hold (a burn anchored at
+    the start and one at the end; the reference's impulses are at 0 and t_f).
     """
-    if not 0.0 < thrust_fraction <= 1.0:
-        raise ValueError(f"thrust_fraction must be in (0, 1], got {thrust_fraction!r}")
-    parameters = parameters or table2_parameters(scenario)
-    if hold is None:
-        hold = HOLD_TIME_CONSTANTS / min(parameters.lambda_r, parameters.lambda_theta)
-    mu, t_f = scenario.mu, scenario.t_f
-    accel = thrust_fraction * scenario.thrust_limit
-    # The environment's grid up to t_f (a step ends exactly there); the plan coasts after it.
-    times = np.array([0.0] + [t for t in scenario.step_end_times() if t <= scenario.t_f])
-    steps = np.diff(times)
-    substeps = [substeps_for(h, scenario.max_integration_step) for h in steps]
-    x0 = tuple(scenario.initial_state)
-    target = np.asarray(scenario.target_state)
-    enforced = np.asarray(scenario.enforced)
 
-    reference = scenario.reference_trajectory
-    guesses = []  # per burn: (anchored at the start?, alpha_0, duration)
-    for t_burn, dv in zip(reference.burn_times, reference.burn_delta_v):
-        theta = float(reference.state(min(t_burn, t_f))[1])
-        radial = dv[0] * math.cos(theta) + dv[1] * math.sin(theta)
-        along = -dv[0] * math.sin(theta) + dv[1] * math.cos(theta)
-        guesses.append((t_burn < 0.5 * t_f, math.atan2(radial, along), math.hypot(radial, along) / accel))
-    z = np.array([v for _, alpha, duration in guesses for v in (alpha, 0.0, duration)])
-    anchored = [start for start, _, _ in guesses]
+    def __init__(self, scenario: Scenario, thrust_fraction: float, hold: float) -> None:
+        self.scenario = scenario
+        self.thrust = thrust_fraction * scenario.thrust_limit
+        self.hold = hold
+        self.window = scenario.t_f - hold
+        # The environment's grid up to t_f (a step ends exactly there); the plan coasts after it.
+        self.times = np.array([0.0] + [t for t in scenario.step_end_times() if t <= scenario.t_f])
+        self.steps = np.diff(self.times)
+        self.substeps = [substeps_for(h, scenario.max_integration_step) for h in self.steps]
+        self.enforced = np.asarray(scenario.enforced)
+        tolerances = np.array([scenario.position_tolerance, scenario.position_tolerance,
+                               scenario.velocity_tolerance, scenario.velocity_tolerance])
+        self.scale = tolerances[self.enforced]
+        reference = scenario.reference_trajectory
+        self.anchored_at_start = []
+        self.impulses = []  # per burn: (alpha along the impulse, rad; |dv|, km/s)
+        for t_burn, dv in zip(reference.burn_times, reference.burn_delta_v):
+            theta = float(reference.state(min(t_burn, scenario.t_f))[1])
+            radial = dv[0] * math.cos(theta) + dv[1] * math.sin(theta)
+            along = -dv[0] * math.sin(theta) + dv[1] * math.cos(theta)
+            self.anchored_at_start.append(t_burn < 0.5 * scenario.t_f)
+            self.impulses.append((math.atan2(radial, along), math.hypot(radial, along)))
+        self.durations = np.arange(2, 3 * len(self.impulses), 3)
+        # Finite-difference steps: rad for the angles, s for the durations.
+        self.fd_step = np.array([1e-6, 1e-6, 1e-3] * len(self.impulses))
 
-    def windows(z):
-        out = []
-        for i, start_anchored in enumerate(anchored):
-            duration = z[3 * i + 2]
-            out.append((0.0, duration) if start_anchored else (t_f - hold - duration, t_f - hold))
-        return out
+    def impulse_guess(self, thrust: float) -> np.ndarray:
+        """alpha_0 along each impulse, alpha_1 = 0, duration |dv| / thrust."""
+        return np.array([v for alpha, dv in self.impulses for v in (alpha, 0.0, dv / thrust)])
 
-    def fly(z):
-        burns = windows(z)
+    def windows(self, z) -> list[tuple[float, float]]:
+        """(start, end) of each burn, s."""
+        return [(0.0, z[i]) if start else (self.window - z[i], self.window)
+                for i, start in zip(self.durations, self.anchored_at_start)]
+
+    def coast(self, z) -> float:
+        """Time in [0, W] left between (or after) the burns, s; > 0 keeps them apart."""
+        return self.window - float(np.sum(z[self.durations]))
+
+    def fly(self, z, thrust: float):
+        """The burns' windows, per-step thrusts (km/s^2) and states flown by the environment's RK4."""
+        times, steps = self.times, self.steps
+        burns = self.windows(z)
         thrusts = np.zeros((len(steps), 2))
         for i, (start, end) in enumerate(burns):
             alpha_0, alpha_1 = z[3 * i], z[3 * i + 1]
@@ -434,57 +646,206 @@ def plan_finite_burns(
                 tau = 2.0 * (0.5 * (lo + hi) - start) / (end - start) - 1.0
                 alpha = alpha_0 + alpha_1 * tau
                 share = (hi - lo) / steps[k]
-                thrusts[k] += share * accel * np.array([math.sin(alpha), math.cos(alpha)])
+                thrusts[k] += share * thrust * np.array([math.sin(alpha), math.cos(alpha)])
+        mu = self.scenario.mu
         states = np.empty((len(times), 4))
-        states[0] = x0
-        x = x0
-        for k, (h, m) in enumerate(zip(steps, substeps)):
+        states[0] = x = tuple(self.scenario.initial_state)
+        for k, (h, m) in enumerate(zip(steps, self.substeps)):
             x = rk4_zoh(*x, thrusts[k, 0], thrusts[k, 1], h, m, mu)
             states[k + 1] = x
         return burns, thrusts, states
 
-    def residual(states):
+    def residual(self, states) -> np.ndarray:
+        """Enforced final errors [r, r_f theta, r_dot, r_f theta_dot] (km, km, km/s, km/s)."""
+        target = self.scenario.target_state
         r, theta, r_dot, theta_dot = states[-1]
         r_f = target[0]
         d_theta = (theta - target[1] + math.pi) % (2.0 * math.pi) - math.pi
-        # Positions in km, velocities in km/s; the Newton step solves these exactly, so their
-        # relative scaling matters only to the stopping test below.
+        # Positions in km, velocities in km/s: the Newton step solves them exactly, so their
+        # relative scaling matters only to the stopping test and the line search's merit.
         full = np.array([r - r_f, r_f * d_theta, r_dot - target[2], r_f * (theta_dot - target[3])])
-        return full[enforced]
+        return full[self.enforced]
 
-    scale = np.array(
-        [scenario.position_tolerance, scenario.position_tolerance,
-         scenario.velocity_tolerance, scenario.velocity_tolerance]
-    )[enforced]
-    # Finite-difference steps: rad for the angles, s for the durations.
-    h = np.array([1e-6, 1e-6, 1e-3] * len(anchored))
-    for _ in range(_PLAN_MAX_ITER):
-        burns, thrusts, states = fly(z)
-        _check_windows(burns, t_f, hold)
-        f = residual(states)
-        if np.all(np.abs(f) <= _PLAN_TOLERANCE_FRACTION * scale):
-            return FiniteBurnReference(times, states, thrusts, burns, mu, scenario.max_integration_step)
-        jacobian = np.empty((len(f), len(z)))
-        for j in range(len(z)):
-            dz = np.zeros_like(z)
-            dz[j] = h[j]
-            jacobian[:, j] = (residual(fly(z + dz)[2]) - f) / h[j]
-        # Columns scaled to comparable units (durations over their nominal value) before the
-        # minimum-norm step, so that it trades angle and duration changes evenly.
-        col = np.where(np.arange(len(z)) % 3 == 2, np.maximum(np.abs(z), 1.0), 1.0)
-        z = z - col * (np.linalg.pinv(jacobian * col) @ f)
-    raise ValueError(f"plan_finite_burns: Newton did not converge for {scenario.name!r} (final errors {f})")
+    def converged(self, f) -> bool:
+        return bool(np.all(np.abs(f) <= _PLAN_TOLERANCE_FRACTION * self.scale))
+
+    def merit(self, f) -> float:
+        """Size of the final errors in units of the tolerances (the line search's measure)."""
+        return float(np.linalg.norm(f / self.scale))
+
+    def boundary_step(self, z, dz) -> float:
+        """Largest step length <= 1 that keeps every duration and the coast above
+        _BOUNDARY_KEEP of their present values: the parameters never leave the domain where
+        the burns are disjoint and inside [0, W], so no start time can go negative."""
+        length = 1.0
+        margins = [(float(z[i]), float(dz[i])) for i in self.durations]
+        margins.append((self.coast(z), -float(np.sum(dz[self.durations]))))
+        for value, change in margins:
+            if change < 0.0 and value + change < _BOUNDARY_KEEP * value:
+                length = min(length, (1.0 - _BOUNDARY_KEEP) * value / -change)
+        return length
+
+    def newton(self, z, thrust: float, max_iter: int = _PLAN_MAX_ITER) -> _NewtonRun:
+        """Damped Newton from ``z`` with the minimum-norm step (more parameters than conditions).
+
+        Each step is the full Newton step when it reduces the merit, else halved until it does
+        (at most _PLAN_MAX_HALVINGS times), and never longer than :meth:`boundary_step`.
+        """
+        z = np.array(z, dtype=float)
+        f = self.residual(self.fly(z, thrust)[2])
+        merit = self.merit(f)
+        for iteration in range(max_iter + 1):
+            if self.converged(f):
+                return _NewtonRun(z, True, iteration, f, "converged", self.coast(z))
+            if iteration == max_iter:
+                break
+            jacobian = np.empty((len(f), len(z)))
+            for j in range(len(z)):
+                dz = np.zeros_like(z)
+                dz[j] = self.fd_step[j]
+                jacobian[:, j] = (self.residual(self.fly(z + dz, thrust)[2]) - f) / self.fd_step[j]
+            # Columns scaled to comparable units (durations over their present value) before the
+            # minimum-norm step, so that it trades angle and duration changes evenly.
+            col = np.ones(len(z))
+            col[self.durations] = np.maximum(np.abs(z[self.durations]), 1.0)
+            dz = -col * (np.linalg.pinv(jacobian * col) @ f)
+            length = self.boundary_step(z, dz)
+            for _ in range(_PLAN_MAX_HALVINGS + 1):
+                trial = z + length * dz
+                f_trial = self.residual(self.fly(trial, thrust)[2])
+                if self.merit(f_trial) < merit:
+                    break
+                length *= 0.5
+            else:
+                return _NewtonRun(z, False, iteration + 1, f, "stalled", self.coast(z))
+            z, f, merit = trial, f_trial, self.merit(f_trial)
+        return _NewtonRun(z, False, max_iter, f, "iterations", self.coast(z))
+
+    def describe(self, run: _NewtonRun, thrust: float) -> str:
+        burns = ", ".join(f"[{a:.1f}, {b:.1f}]" for a, b in self.windows(run.z))
+        how = {"stalled": f"stalled at iteration {run.iterations} (no step along the Newton direction, "
+                          f"halved {_PLAN_MAX_HALVINGS} times, reduced the final errors)",
+               "iterations": f"did not converge in {run.iterations} iterations"}[run.reason]
+        return (f"Newton {how}: final errors {np.array2string(run.residual, precision=4)} (km, km/s; "
+                f"needed {_PLAN_TOLERANCE_FRACTION:g} x the tolerances), burns {burns} s at "
+                f"{thrust:.4g} km/s^2 ({thrust / self.scenario.thrust_limit:.3g} x the bound)")
 
 
-def _check_windows(burns, t_f: float, hold: float) -> None:
-    edges = sorted(burns)
-    if edges[0][0] < 0.0 or edges[-1][1] > t_f - hold + 1e-9 or any(
-        a[1] > b[0] for a, b in zip(edges, edges[1:])
-    ) or any(end <= start for start, end in edges):
-        raise ValueError(
-            f"plan_finite_burns: burns {edges} do not fit in [0, t_f - hold] = [0, {t_f - hold:.1f}] s "
-            "without overlapping; raise the thrust fraction or shorten the hold"
+def plan_finite_burns(
+    scenario: Scenario,
+    parameters: SlidingModeParameters | None = None,
+    thrust_fraction: float = PLANNED_THRUST_FRACTION,
+    hold: float | None = None,
+) -> FiniteBurnReference:
+    """A bounded-thrust trajectory from the initial state that meets the enforced target at t_f.
+
+    One finite burn replaces each impulse of the scenario's reference: the burn at t = 0 starts
+    at 0, the burn at t_f ends ``hold`` seconds before t_f. Each burn has thrust magnitude
+    ``thrust_fraction * thrust_limit`` in a polar direction alpha(t) = alpha_0 + alpha_1 tau
+    (tau from -1 to 1 across the burn, alpha from the local horizontal towards +r) and a duration.
+    They are found by a damped Newton method with the minimum-norm step (:class:`_BurnPlanner`),
+    until the enforced final components are within _PLAN_TOLERANCE_FRACTION of the scenario's
+    tolerances. Steps are shortened so that the burns stay disjoint inside [0, t_f - hold] (no
+    duration or start time can go negative) and halved until they reduce the final errors.
+
+    Newton starts from the impulses (alpha_0 along each impulse, alpha_1 = 0, duration
+    |dv| / thrust). Long burns move the burns' centres far from the impulse times and lose to
+    gravity, and that guess can then be too poor: the plan is then found by continuation in the
+    thrust, solved first at a thrust high enough for the burns to fill 1/_CONTINUATION_FILL of
+    the window (nearly impulsive, where the guess is good), then at thrusts stepped down to the
+    planned one, each from the previous solution, the step shrunk where a solve fails.
+
+    Args:
+        scenario: the scenario (its enforced components are the conditions).
+        parameters: the tracking controller's parameters; they size the default ``hold``
+            (default :func:`derived_parameters`).
+        thrust_fraction: planned thrust over the bound, in (0, 1].
+        hold: coasting time after the last burn, s, in [0, t_f); default
+            HOLD_TIME_CONSTANTS / min(lambda).
+
+    Raises:
+        BurnsDoNotFitError: when the burns the target needs crowd out the coast in
+            [0, t_f - hold] (at the planned thrust, or at a higher one on the way down).
+        BurnPlanDivergedError: when Newton does not converge, directly and by continuation; the
+            message gives the iteration, the final errors and the burns where it stopped.
+        ValueError: for a ``thrust_fraction`` or ``hold`` out of range.
+    """
+    if not 0.0 < thrust_fraction <= 1.0:
+        raise ValueError(f"thrust_fraction must be in (0, 1], got {thrust_fraction!r}")
+    parameters = parameters or derived_parameters(scenario)
+    if hold is None:
+        hold = HOLD_TIME_CONSTANTS / min(parameters.lambda_r, parameters.lambda_theta)
+    if not 0.0 <= hold < scenario.t_f:
+        raise ValueError(f"hold must be in [0, t_f) = [0, {scenario.t_f:g}) s, got {hold!r}")
+    planner = _BurnPlanner(scenario, thrust_fraction, hold)
+    thrust = planner.thrust
+
+    def plan(z) -> FiniteBurnReference:
+        burns, thrusts, states = planner.fly(z, thrust)
+        return FiniteBurnReference(planner.times, states, thrusts, burns, scenario.mu,
+                                   scenario.max_integration_step)
+
+    guess = planner.impulse_guess(thrust)
+    if planner.coast(guess) > 0.0:
+        direct = planner.newton(guess, thrust)
+        if direct.converged:
+            return plan(direct.z)
+        direct_note = f"from the impulses: {planner.describe(direct, thrust)}"
+    else:
+        direct_note = (f"the impulses' burn times at {thrust_fraction:g} x the bound already fill "
+                       f"{float(np.sum(guess[planner.durations])):.1f} s of the {planner.window:.1f} s window")
+
+    # Continuation in the thrust: multiplier m on the planned thrust, from nearly impulsive down to 1.
+    m = max(2.0, _CONTINUATION_FILL * float(np.sum(guess[planner.durations])) / planner.window)
+    run = planner.newton(planner.impulse_guess(m * thrust), m * thrust)
+    if not run.converged:
+        raise BurnPlanDivergedError(
+            f"plan_finite_burns for {scenario.name!r}: no plan even with nearly impulsive burns "
+            f"(thrust {m:.3g} x the planned one): {planner.describe(run, m * thrust)}; "
+            f"{direct_note}"
         )
+    ratio = _CONTINUATION_FIRST_RATIO
+    previous = None  # (log m, z) of the solution before ``run``, for the secant predictor
+    while m > 1.0:
+        m_next = max(1.0, m / ratio)
+        if previous is None:
+            # The same delta-V at the lower thrust: durations grow by m / m_next.
+            z = run.z.copy()
+            z[planner.durations] *= m / m_next
+        else:
+            # Secant predictor in log m through the last two solutions.
+            log_m, z_before = previous
+            slope = (run.z - z_before) / (math.log(m) - log_m)
+            z = run.z + slope * (math.log(m_next) - math.log(m))
+            z[planner.durations] = np.maximum(z[planner.durations], run.z[planner.durations])
+        if planner.coast(z) <= 0.0:
+            z[planner.durations] *= (1.0 - _BOUNDARY_KEEP) * planner.window / float(np.sum(z[planner.durations]))
+        attempt = planner.newton(z, m_next * thrust, max_iter=_CONTINUATION_MAX_ITER)
+        if attempt.converged:
+            previous = (math.log(m), run.z)
+            m, run = m_next, attempt
+            ratio = min(ratio * ratio, _CONTINUATION_FIRST_RATIO)
+            continue
+        ratio = math.sqrt(ratio)
+        # A window the last solution already fills does not empty at lower thrust: refining the
+        # step further cannot help.
+        full = run.coast < _FULL_WINDOW_FRACTION * planner.window
+        if ratio >= _CONTINUATION_MIN_RATIO and not full:
+            continue
+        where = (f"the thrust continuation stopped at {m:.4g} x the planned thrust "
+                 f"({m * thrust_fraction:.4g} x the bound), solved there with the burns taking "
+                 f"{planner.window - run.coast:.1f} s of the window; the next thrust down, "
+                 f"{m_next:.4g} x: {planner.describe(attempt, m_next * thrust)}")
+        if full or attempt.coast < _FULL_WINDOW_FRACTION * planner.window:
+            raise BurnsDoNotFitError(
+                f"plan_finite_burns for {scenario.name!r}: the burns do not fit in [0, t_f - hold] = "
+                f"[0, {planner.window:.1f}] s without overlapping: {where}. A higher thrust_fraction "
+                f"(now {thrust_fraction:g}), a shorter hold (now {hold:.3g} s) or a longer t_f may make "
+                "room; the minimum-fuel solver (baselines.fuel_optimal) tells whether the transfer is "
+                "feasible at all"
+            )
+        raise BurnPlanDivergedError(f"plan_finite_burns for {scenario.name!r}: {where}; {direct_note}")
+    return plan(run.z)
 
 
 class StrictSlidingModeController(SlidingModeController):

@@ -8,15 +8,27 @@ import pytest
 from baselines.harness import run_episode
 from baselines.paper import PRINTED_DELTA_V
 from baselines.sliding_mode import (
+    PAPER_EXAMPLES,
     PLANNED_THRUST_FRACTION,
     TABLE2,
+    ZOH_RATE_STEP_LIMIT,
+    BurnPlanError,
+    BurnsDoNotFitError,
     SlidingModeController,
     SlidingModeParameters,
+    SlidingModeStepError,
     StrictSlidingModeController,
+    _BurnPlanner,
+    check_control_step,
+    derived_parameters,
+    paper_example_of,
     paper_protocol_scenario,
     plan_finite_burns,
+    similarity_scales,
+    table2_parameters,
+    transported_parameters,
 )
-from orbit_env import SCENARIOS, OrbitTransferEnv
+from orbit_env import G0, MU_EARTH, SCENARIOS, OrbitTransferEnv, Scenario, circular_state
 
 PAPER = ("paper-leo", "paper-geo")
 
@@ -221,23 +233,17 @@ def test_planned_reference_is_feasible_and_reaches_the_target(name):
     assert abs(xdd_d[0]) < 1e-9
 
 
-def test_planned_burns_that_do_not_fit_are_refused():
-    with pytest.raises(ValueError, match="do not fit"):
-        plan_finite_burns(SCENARIOS["paper-geo"], thrust_fraction=0.5)
-
-
 # -- construction and the predictor interface -----------------------------------------------------
-def test_parameters_come_from_table2_or_must_be_given():
+def test_parameters_are_derived_or_given_and_checked():
     assert SlidingModeController("paper-leo").parameters == TABLE2["paper-leo"]
     assert StrictSlidingModeController("paper-geo").parameters == TABLE2["paper-geo"]
     other = SCENARIOS["paper-leo"].replace(name="my-leo")
-    with pytest.raises(ValueError, match="Table 2"):
-        SlidingModeController(other)
-    with pytest.raises(ValueError):
+    assert SlidingModeController(other).parameters == TABLE2["paper-leo"]
+    with pytest.raises(ValueError, match="one Scenario"):
         SlidingModeController("random-leo")
     given = SlidingModeParameters(0.1, 0.05, 1e-4, 1e-4, 0.1, 0.01)
     assert SlidingModeController(other, parameters=given).parameters is given
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="eta_r"):
         SlidingModeParameters(0.1, 0.05, -1e-4, 1e-4, 0.1, 0.01)
 
 
@@ -276,3 +282,221 @@ def test_predict_single_and_batched(cls):
     np.testing.assert_array_equal(actions[0], first)
     np.testing.assert_array_equal(actions[2], first)
     np.testing.assert_allclose(actions[1], later, atol=1e-6)
+
+
+# -- Table 2 for any scenario: the similarity rule ------------------------------------------------
+LEO, GEO = SCENARIOS["paper-leo"], SCENARIOS["paper-geo"]
+#: Relative round-off allowed where the rule's arithmetic is compared with a closed form.
+RULE_RTOL = 1e-12
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_rule_reproduces_table2_exactly_on_the_paper_scenarios(name):
+    scenario = SCENARIOS[name]
+    for variant in (scenario, scenario.replace(name="renamed"), paper_protocol_scenario(scenario)):
+        assert transported_parameters(variant) == TABLE2[name]  # float equality, not approx
+        assert derived_parameters(variant) == TABLE2[name]
+        assert table2_parameters(variant) == TABLE2[name]
+        assert paper_example_of(variant).name == name
+
+
+def test_rule_recognizes_the_physics_not_the_name():
+    # Same name, half the thrust: the Lambert reference and its delta-V are unchanged, the time
+    # scale T = dV / u_max doubles, so lambda and eta halve and Phi stays.
+    half = LEO.replace(thrust_limit=0.05 * G0)
+    assert half.name == "paper-leo" and paper_example_of(half) is None
+    with pytest.raises(ValueError, match="neither of the paper's examples"):
+        table2_parameters(half)
+    p, table = derived_parameters(half), TABLE2["paper-leo"]
+    for name in ("lambda_r", "lambda_theta", "eta_r", "eta_theta"):
+        assert getattr(p, name) == pytest.approx(0.5 * getattr(table, name), rel=RULE_RTOL)
+    assert (p.phi_r, p.phi_theta) == (table.phi_r, table.phi_theta)
+
+
+@pytest.mark.parametrize("kind", ["lambert", "final_orbit"])
+def test_rule_keeps_the_examples_dimensionless_parameters(kind):
+    example = PAPER_EXAMPLES[kind]
+    if kind == "lambert":
+        scenario = Scenario(name="other", initial_state=circular_state(6900.0), target_state=circular_state(7400.0, 3.02836),
+                            t_f=2900.0, thrust_limit=0.07 * G0)
+    else:
+        scenario = GEO.replace(initial_state=(42164.0, math.pi, 0.0, 5.0e-5), thrust_limit=0.6 * G0)
+    own, ref = similarity_scales(scenario), similarity_scales(example.scenario)
+    assert own.delta_v != pytest.approx(ref.delta_v, rel=1e-3) and own.thrust != ref.thrust
+    p, q = transported_parameters(scenario), example.parameters
+    for channel in ("r", "theta"):
+        lam, eta, phi = (getattr(p, f"{n}_{channel}") for n in ("lambda", "eta", "phi"))
+        lam0, eta0, phi0 = (getattr(q, f"{n}_{channel}") for n in ("lambda", "eta", "phi"))
+        assert lam * own.burn_time == pytest.approx(lam0 * ref.burn_time, rel=RULE_RTOL)
+        assert eta / own.thrust == pytest.approx(eta0 / ref.thrust, rel=RULE_RTOL)
+        assert phi / own.delta_v == pytest.approx(phi0 / ref.delta_v, rel=RULE_RTOL)
+
+
+# -- the control step: the zero-order-hold guard ---------------------------------------------------
+def _zoh_poles(lam_h: float, k_h: float) -> np.ndarray:
+    """Poles of e'' = -(lambda + k) e' - lambda k e under a zero-order hold of one step h,
+    from the exact discretization of the double integrator (x = [e, e'], u held over h)."""
+    a, b = lam_h + k_h, lam_h * k_h  # in units of 1/h and 1/h^2
+    transition = np.array([[1.0, 1.0], [0.0, 1.0]]) - np.outer([0.5, 1.0], [b, a])
+    return np.linalg.eigvals(transition)
+
+
+def test_zoh_limit_is_where_the_discrete_loop_stops_decaying_monotonically():
+    # The limit's justification, checked: with (lambda + k) h <= 1 both poles are real and in
+    # [0, 1) (monotone decay, like the continuous loop); between 1 and 2 one pole is negative
+    # (the error flips sign every step); past 2 the loop is unstable.
+    grid = np.linspace(0.05, 0.95, 19)  # both rates > 0 (a zero rate is a pole at exactly 1)
+    for share in grid:  # lambda h = share * total, k h = the rest
+        for total in (0.05, 0.5, ZOH_RATE_STEP_LIMIT):
+            poles = _zoh_poles(share * total, (1.0 - share) * total)
+            assert np.all(np.abs(poles.imag) < 1e-12) and np.all(poles.real >= -1e-12) and np.all(poles.real < 1.0)
+    assert np.min(_zoh_poles(1.5, 0.0).real) < 0.0 and np.max(np.abs(_zoh_poles(1.5, 0.0))) < 1.0
+    assert np.max(np.abs(_zoh_poles(2.1, 0.0))) > 1.0
+    assert np.max(np.abs(_zoh_poles(1.05, 1.05))) > 1.0
+
+
+def test_table2_sits_well_inside_the_limit_on_its_own_grids():
+    for name in PAPER:
+        products = TABLE2[name].rate_step_products(SCENARIOS[name].control_step)
+        assert max(products.values()) < 0.25 * ZOH_RATE_STEP_LIMIT
+
+
+GEO_10S = GEO.replace(control_step=10.0, max_integration_step=10.0)
+
+
+def test_derived_parameters_are_capped_for_a_coarse_grid():
+    # Table 2's Example 2 column on a 10 s grid has (lambda_1 + eta_1/Phi_1) dt = 21.4.
+    assert TABLE2["paper-geo"].rate_step_products(10.0)["r"] > 20.0
+    p, table = derived_parameters(GEO_10S), TABLE2["paper-geo"]
+    products = p.rate_step_products(GEO_10S.control_step)
+    for channel in ("r", "theta"):
+        assert products[channel] == pytest.approx(ZOH_RATE_STEP_LIMIT, rel=1e-12)
+        # Only the rates slow down: eta (the switching authority) is kept, Phi widens.
+        assert getattr(p, f"eta_{channel}") == getattr(table, f"eta_{channel}")
+        assert getattr(p, f"phi_{channel}") > getattr(table, f"phi_{channel}")
+    check_control_step(p, GEO_10S.control_step)  # the derived ones pass the guard
+
+
+@pytest.mark.parametrize("cls", [SlidingModeController, StrictSlidingModeController])
+def test_explicit_parameters_too_fast_for_the_step_are_refused(cls):
+    with pytest.raises(SlidingModeStepError, match=r"lambda_r = 2 1/s .* 10 s .* lambda_r <= ") as info:
+        cls(GEO_10S, parameters=TABLE2["paper-geo"])
+    assert isinstance(info.value, ValueError) and "ZOH_RATE_STEP_LIMIT" in str(info.value)
+    # Example 1's column on a 10 s grid is just over (1.0175): the message gives the largest lambda.
+    leo_10s = LEO.replace(control_step=10.0, max_integration_step=10.0)
+    with pytest.raises(SlidingModeStepError, match=r"lambda_r <= 0\.09825 1/s"):
+        cls(leo_10s, parameters=TABLE2["paper-leo"])
+
+
+@pytest.mark.parametrize("protocol", ["paper", "strict"])
+def test_no_runaway_burn_on_a_coarse_grid(protocol):
+    # Table 2's Example 2 column on this grid burnt 176 km/s: lambda_1 dt = 20 overshoots every step.
+    cls = SlidingModeController if protocol == "paper" else StrictSlidingModeController
+    scenario = cls.scenario_for_protocol(GEO_10S, protocol)
+    result = run_episode(cls(scenario), scenario)
+    assert result.success, result.terminal_error
+    assert result.delta_v_km_s < 1.002 * GEO.reference_trajectory.impulsive_delta_v
+
+
+# -- the strict planner on scenarios nobody tuned for ---------------------------------------------
+_A_BAR = 7078.0  # km, the intermediate circle of the inward mirror of Example 1
+#: Scenarios the parameters were never tuned on, each with its thrust-bounded minimum-fuel
+#: delta-V (km/s) from baselines.fuel_optimal.solve_fuel_optimal on this project's machine
+#: (local optima of a nonconvex problem: the ratio below is against the best one found), or None
+#: where that solver raised.
+UNTUNED = {
+    # (i) the inward mirror of Example 1 (its time reverse: the same floor).
+    "inward-7378-6778": (Scenario(
+        name="inward-7378-6778", initial_state=circular_state(7378.0),
+        target_state=circular_state(6778.0, math.sqrt(MU_EARTH / _A_BAR**3) * LEO.t_f),
+        t_f=LEO.t_f, thrust_limit=0.1 * G0, control_step=1.0, max_integration_step=1.0), 0.340669),
+    # (ii) another LEO raise, another angle and time.
+    "leo-6900-7400": (Scenario(
+        name="leo-6900-7400", initial_state=circular_state(6900.0), target_state=circular_state(7400.0, 3.02836),
+        t_f=2900.0, thrust_limit=0.1 * G0, control_step=1.0, max_integration_step=1.0), None),
+    # (iii) Example 1 at half the thrust (burns twice as long), under the paper's own name.
+    "paper-leo-0.05g": (LEO.replace(thrust_limit=0.05 * G0), 0.373554),
+    # (iv) Example 1 on a 10 s grid (Table 2's lambda_1 dt would be 1.0175: capped).
+    "paper-leo-10s": (LEO.replace(control_step=10.0, max_integration_step=10.0), 0.340681),
+    # (v) the apogee kick with 300 s, with another initial rate, and on a 10 s grid.
+    "paper-geo-300s": (GEO.replace(t_f=300.0), 1.368087),
+    "paper-geo-rate-5e-5": (GEO.replace(initial_state=(42164.0, math.pi, 0.0, 5.0e-5)), 0.966491),
+    "paper-geo-10s": (GEO_10S, 1.368089),
+}
+#: The aim: the strict variant within this factor of the minimum-fuel floor.
+FLOOR_FACTOR = 1.05
+#: Feasible transfers where the planned family (two burns at 95 % of the bound, each steered
+#: linearly in time) falls short: burns of 900-1100 s, a third of an orbit, where the floor's
+#: steering turns far from linear (floors from solve_fuel_optimal as above). A delta-V-minimizing
+#: SQP over the same family (tried, not shipped) still ends at 2.08 on the near-pi case and
+#: cannot fit the descent below 1.05 x the bound: it is the family, not the Newton method.
+HARD = {
+    "descent-7386-6727": (Scenario(
+        name="descent-7386-6727", initial_state=circular_state(7386.0), target_state=circular_state(6727.0, 2.7297),
+        t_f=2396.5, thrust_limit=0.1 * G0, control_step=10.0, max_integration_step=10.0), 1.811706),
+    "near-pi-7192-7007": (Scenario(
+        name="near-pi-7192-7007", initial_state=circular_state(7192.0), target_state=circular_state(7007.0, 2.9972),
+        t_f=3113.0, thrust_limit=0.1 * G0, control_step=10.0, max_integration_step=10.0), 1.768889),
+}
+_HARD_MARKS = {
+    "descent-7386-6727": pytest.mark.xfail(
+        raises=BurnsDoNotFitError, strict=True,
+        reason="floor 1.812 km/s (burns 0-1074 s, 1623-2396 s); two linearly steered burns at 0.95 of "
+        "the bound need the whole 2340 s window"),
+    "near-pi-7192-7007": pytest.mark.xfail(
+        raises=AssertionError, strict=True,
+        reason="succeeds at 2.348 km/s, 1.33 x the floor 1.769 km/s: linear steering over 1200 s burns"),
+}
+
+
+def _run_untuned(name):
+    scenario, floor = {**UNTUNED, **HARD}[name]
+    return _fly(StrictSlidingModeController, scenario), scenario, floor
+
+
+@pytest.fixture(scope="module")
+def untuned_runs():
+    return {name: _run_untuned(name) for name in UNTUNED}
+
+
+@pytest.mark.parametrize("name", list(UNTUNED) + [pytest.param(n, marks=_HARD_MARKS[n]) for n in HARD])
+def test_strict_variant_succeeds_on_untuned_scenarios(untuned_runs, name):
+    (result, actions), scenario, floor = untuned_runs[name] if name in untuned_runs else _run_untuned(name)
+    assert result.success, result.terminal_error
+    assert np.all(np.hypot(actions[:, 0], actions[:, 1]) <= 1.0 + 1e-6)
+    assert result.delta_v_t_f_km_s > scenario.reference_trajectory.impulsive_delta_v
+    if floor is not None:
+        assert result.delta_v_t_f_km_s <= FLOOR_FACTOR * floor
+
+
+def test_paper_law_on_an_untuned_scenario_ends_on_the_final_orbit():
+    scenario = paper_protocol_scenario(UNTUNED["inward-7378-6778"][0])
+    result = run_episode(SlidingModeController(scenario), scenario)
+    assert result.success, result.terminal_error
+    assert result.delta_v_km_s < 1.05 * scenario.reference_trajectory.impulsive_delta_v
+
+
+def test_planner_steps_never_leave_the_burn_domain():
+    # Whatever the Newton direction, the step taken keeps every duration and the coast positive:
+    # no burn can start before 0 or overlap the other.
+    planner = _BurnPlanner(LEO, PLANNED_THRUST_FRACTION, 20.0)
+    rng = np.random.default_rng(0)
+    z = planner.impulse_guess(planner.thrust)
+    for _ in range(200):
+        dz = rng.normal(size=z.shape) * np.where(np.arange(z.size) % 3 == 2, 3000.0, 1.0)
+        z_next = z + planner.boundary_step(z, dz) * dz
+        assert np.all(z_next[planner.durations] > 0.0) and planner.coast(z_next) > 0.0
+        starts = [start for start, _ in planner.windows(z_next)]
+        assert min(starts) >= 0.0
+        z = z_next
+
+
+def test_burns_that_truly_do_not_fit_are_reported_as_such():
+    # 0.01 g needs 3300 s of burning for the 0.324 km/s of Example 1's impulses: more than t_f.
+    # The error says so, with no negative start times and no remedy that cannot work.
+    weak = LEO.replace(thrust_limit=0.01 * G0, control_step=10.0, max_integration_step=10.0)
+    with pytest.raises(BurnsDoNotFitError, match="do not fit") as info:
+        plan_finite_burns(weak)
+    message = str(info.value)
+    assert isinstance(info.value, BurnPlanError) and isinstance(info.value, ValueError)
+    assert "[-" not in message and "fuel_optimal" in message
