@@ -1,92 +1,210 @@
 """Training configuration: YAML keyed by environment id, validated, with command-line overrides.
 
-Plain mappings only (``yaml.safe_load``): nothing in a config is evaluated as code.
+Plain mappings only (``yaml.safe_load``): nothing in a config is evaluated as code. Every key has
+a rule (``_rules()``; :func:`allowed_keys` lists them): its type and the values allowed. A value outside them is a
+:class:`ConfigError` naming the key, the value and what is allowed, whether it comes from a YAML
+file, ``--hyperparams`` or a run folder's ``config.yml``.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
-
-#: Every key a config may hold, with its type. Anything else is rejected with a clear error.
-ALLOWED_KEYS: dict[str, type | tuple[type, ...]] = {
-    "n_timesteps": (int, float),
-    "n_envs": int,
-    "policy": str,
-    "net_arch": list,
-    "learning_rate": (int, float),
-    "learning_rate_schedule": str,
-    "n_steps": int,
-    "batch_size": int,
-    "n_epochs": int,
-    "gamma": (int, float),
-    "gae_lambda": (int, float),
-    "clip_range": (int, float),
-    "ent_coef": (int, float),
-    "vf_coef": (int, float),
-    "max_grad_norm": (int, float),
-    "normalize_observations": bool,
-    "normalize_rewards": bool,
-    "checkpoint_freq": int,
-    "env_kwargs": dict,
-    "shaping_weight": (int, float),
-    "shaping_towards": str,
-    "error_features": bool,
-    "predicted_miss_features": bool,
-    "log_std_init": (int, float),
-    "use_sde": bool,
-    "sde_sample_freq": int,
-    "action_mode": str,
-}
-
-
-def _choices() -> dict[str, tuple[str, ...]]:
-    from agents.wrappers import ACTION_MODES, SHAPING_TARGETS
-
-    return {"action_mode": ACTION_MODES, "shaping_towards": SHAPING_TARGETS,
-            "learning_rate_schedule": ("constant", "linear")}
 
 
 class ConfigError(ValueError):
     """A config file or override that cannot be used; the message says which key and why."""
 
 
-def _check(config: dict[str, Any], where: str) -> dict[str, Any]:
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _finite(value: Any) -> bool:
+    return _number(value) and math.isfinite(value)
+
+
+def _integer(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _whole(value: Any) -> bool:
+    """An int, or a float with an integral value (YAML's 1.0e6)."""
+    return _integer(value) or (_finite(value) and float(value).is_integer())
+
+
+@dataclass(frozen=True)
+class Rule:
+    """What a config key may hold: ``allowed`` says it in words, ``test`` checks it."""
+
+    allowed: str
+    test: Callable[[Any], bool]
+    numeric: bool = True
+
+
+def _int_at_least(low: int) -> Rule:
+    return Rule(f"an integer >= {low}", lambda v: _integer(v) and v >= low)
+
+
+def _in_range(low: float, high: float) -> Rule:
+    return Rule(f"a number in [{low}, {high}]", lambda v: _finite(v) and low <= v <= high)
+
+
+_POSITIVE = Rule("a finite number > 0", lambda v: _finite(v) and v > 0)
+_NON_NEGATIVE = Rule("a finite number >= 0", lambda v: _finite(v) and v >= 0)
+_FINITE = Rule("a finite number", _finite)
+_BOOL = Rule("true or false", lambda v: isinstance(v, bool), numeric=False)
+
+
+def _choice(*allowed: str) -> Rule:
+    return Rule(f"one of {allowed}", lambda v: isinstance(v, str) and v in allowed, numeric=False)
+
+
+#: The keyword arguments of ``gym.make`` an orbit_env id takes from ``env_kwargs``.
+ENV_KWARGS_RULES: dict[str, Rule] = {
+    "control_step": _POSITIVE,
+    "terminal_weight": _NON_NEGATIVE,
+    "scenario": Rule("a scenario id (a string)", lambda v: isinstance(v, str), numeric=False),
+}
+
+
+def _env_kwargs_ok(value: Any) -> bool:
+    return isinstance(value, dict) and all(k in ENV_KWARGS_RULES and ENV_KWARGS_RULES[k].test(v) for k, v in value.items())
+
+
+def _rules() -> dict[str, Rule]:
+    from agents.wrappers import ACTION_MODES, SHAPING_TARGETS
+
+    return {
+        "n_timesteps": Rule("a whole number >= 1 (e.g. 100000 or 1.0e5)", lambda v: _whole(v) and v >= 1),
+        "n_envs": _int_at_least(1),
+        "policy": _choice("MlpPolicy"),
+        "net_arch": Rule("a non-empty list of integers >= 1, e.g. [64, 64]",
+                         lambda v: isinstance(v, list) and bool(v) and all(_integer(n) and n >= 1 for n in v),
+                         numeric=False),
+        "learning_rate": _POSITIVE,
+        "learning_rate_schedule": _choice("constant", "linear"),
+        "n_steps": _int_at_least(1),
+        "batch_size": _int_at_least(2),
+        "n_epochs": _int_at_least(1),
+        "gamma": _in_range(0.0, 1.0),
+        "gae_lambda": _in_range(0.0, 1.0),
+        "clip_range": _POSITIVE,
+        "ent_coef": _NON_NEGATIVE,
+        "vf_coef": _NON_NEGATIVE,
+        "max_grad_norm": _POSITIVE,
+        "normalize_observations": _BOOL,
+        "normalize_rewards": _BOOL,
+        "checkpoint_freq": _int_at_least(1),
+        "env_kwargs": Rule(f"a mapping of {sorted(ENV_KWARGS_RULES)} "
+                           f"({'; '.join(f'{k}: {r.allowed}' for k, r in ENV_KWARGS_RULES.items())})",
+                           _env_kwargs_ok, numeric=False),
+        "shaping_weight": _FINITE,
+        "shaping_towards": _choice(*SHAPING_TARGETS),
+        "error_features": _BOOL,
+        "predicted_miss_features": _BOOL,
+        "log_std_init": _FINITE,
+        "use_sde": _BOOL,
+        "sde_sample_freq": _int_at_least(-1),
+        "action_mode": _choice(*ACTION_MODES),
+    }
+
+
+#: The value each key takes when a config leaves it out (PPO's own defaults for its keys), so
+#: that a key left out and a key set to its default compare equal.
+DEFAULTS: dict[str, Any] = {
+    "n_envs": 1, "policy": "MlpPolicy", "net_arch": [64, 64], "learning_rate": 3e-4,
+    "learning_rate_schedule": "constant", "n_steps": 2048, "batch_size": 64, "n_epochs": 10, "gamma": 0.99,
+    "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5,
+    "normalize_observations": False, "normalize_rewards": False, "checkpoint_freq": 100_000, "env_kwargs": {},
+    "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
+    "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
+}
+
+
+def allowed_keys() -> list[str]:
+    """Every hyperparameter key a config may hold."""
+    return sorted(_rules())
+
+
+#: Strings float() reads that are no number anyone means to type.
+_NON_FINITE_WORDS = ("nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity")
+
+
+def _looks_numeric(value: Any) -> bool:
+    if not isinstance(value, str):
+        return False
+    try:
+        float(value)
+    except ValueError:
+        return False
+    return True
+
+
+def _yaml11_number(text: str) -> str:
+    """``text`` (a number YAML 1.1 reads as a string, like 1e5) spelled so that it reads as a number."""
+    mantissa, e, exponent = text.strip().lower().partition("e")
+    if e and "." not in mantissa:
+        return f"{mantissa}.0e{exponent}"
+    return repr(float(text))
+
+
+def check_config(config: Any, where: str) -> dict[str, Any]:
+    """``config`` validated (a :class:`ConfigError` names the first bad key), with whole-number
+    ``n_timesteps`` as an int."""
+    if not isinstance(config, dict):
+        raise ConfigError(f"{where}: hyperparameters must be a mapping of key: value, got {config!r}")
+    rules = _rules()
+    out = dict(config)
     for key, value in config.items():
-        if key not in ALLOWED_KEYS:
-            raise ConfigError(f"{where}: unknown key {key!r}; allowed: {sorted(ALLOWED_KEYS)}")
-        expected = ALLOWED_KEYS[key]
-        if isinstance(value, bool) and expected is not bool and bool not in (expected if isinstance(expected, tuple) else (expected,)):
-            raise ConfigError(f"{where}: {key} must be {expected}, got a boolean")
-        if not isinstance(value, expected):
-            raise ConfigError(f"{where}: {key} must be of type {expected}, got {value!r}")
-    choices = _choices()
-    for key, allowed in choices.items():
-        if key in config and config[key] not in allowed:
-            raise ConfigError(f"{where}: {key} must be one of {allowed}, got {config[key]!r}")
-    if config.get("predicted_miss_features") and not config.get("error_features"):
+        if key not in rules:
+            raise ConfigError(f"{where}: unknown key {key!r}; allowed: {sorted(rules)}")
+        rule = rules[key]
+        if not rule.test(value):
+            hint = ""
+            if rule.numeric and _looks_numeric(value):
+                hint = (f" (this is the string {value!r}: YAML 1.1 reads a number in exponent form without a "
+                        f"decimal point as text; write it as {_yaml11_number(value)})")
+            elif rule.numeric and isinstance(value, bool):
+                hint = " (a boolean)"
+            raise ConfigError(f"{where}: {key} must be {rule.allowed}, got {value!r}{hint}")
+    if "n_timesteps" in out:
+        out["n_timesteps"] = int(out["n_timesteps"])
+    if out.get("predicted_miss_features") and not out.get("error_features"):
         raise ConfigError(f"{where}: predicted_miss_features needs error_features: true")
-    return config
+    if out.get("n_steps", 2) * out.get("n_envs", 1) < 2:
+        raise ConfigError(f"{where}: n_steps * n_envs must be at least 2 (PPO normalizes advantages over the "
+                          f"rollout), got n_steps={out.get('n_steps')} and n_envs={out.get('n_envs', 1)}")
+    return out
+
+
+def _read_yaml(path: Path, what: str) -> Any:
+    import yaml
+
+    try:
+        return yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{what} {path} is not valid YAML: {' '.join(str(exc).split())}") from exc
 
 
 def load_config(env_id: str, path: str | Path | None = None) -> dict[str, Any]:
     """The hyperparameters for ``env_id`` from the YAML file at ``path`` (default: ours)."""
-    import yaml
-
     path = Path(path) if path else DEFAULT_HYPERPARAMS
-    try:
-        document = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"cannot read hyperparameters from {path}: {exc}") from exc
+    document = _read_yaml(path, "hyperparameters")
     if not isinstance(document, dict) or env_id not in document:
         known = sorted(document) if isinstance(document, dict) else []
         raise ConfigError(f"{path}: no entry for {env_id!r}; entries: {known}")
     entry = document[env_id]
     if not isinstance(entry, dict):
-        raise ConfigError(f"{path}: the entry for {env_id!r} must be a mapping")
-    return _check(dict(entry), f"{path} [{env_id}]")
+        raise ConfigError(f"{path}: the entry for {env_id!r} must be a mapping, got {entry!r}")
+    return check_config(dict(entry), f"{path} [{env_id}]")
 
 
 def apply_overrides(config: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
@@ -96,7 +214,44 @@ def apply_overrides(config: dict[str, Any], overrides: list[str]) -> dict[str, A
     out = dict(config)
     for item in overrides:
         key, sep, raw = item.partition("=")
-        if not sep:
+        if not sep or not key.strip():
             raise ConfigError(f"override {item!r} is not of the form key=value")
-        out[key.strip()] = yaml.safe_load(raw)
-    return _check(out, "--hyperparams")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"override {item!r}: the value is not valid YAML: {' '.join(str(exc).split())}") from exc
+        # On the command line 1e-4 means the number (as in YAML 1.2 and Python), not the string
+        # YAML 1.1 reads; in a YAML file it stays an error that says so.
+        if isinstance(value, str) and _looks_numeric(value) and value.strip().lower() not in _NON_FINITE_WORDS:
+            value = float(value)
+        out[key.strip()] = value
+    return check_config(out, "--hyperparams")
+
+
+#: Entries of a run folder's config.yml besides the hyperparameters.
+RUN_KEYS = ("env_id", "seed", "trained_on")
+
+
+def read_run_config(folder: str | Path) -> dict[str, Any]:
+    """A run folder's ``config.yml``, validated: ``env_id`` (str), ``seed`` (int), optionally
+    ``trained_on`` (a mapping, read by :mod:`agents.provenance`), and the hyperparameters."""
+    path = Path(folder) / "config.yml"
+    if not path.is_file():
+        raise ConfigError(f"no config.yml in the run folder {Path(folder)}")
+    document = _read_yaml(path, "the run config")
+    if not isinstance(document, dict):
+        raise ConfigError(f"{path}: must be a mapping of key: value, got {document!r}")
+    env_id, seed = document.get("env_id"), document.get("seed")
+    if not isinstance(env_id, str):
+        raise ConfigError(f"{path}: env_id must be a Gymnasium id (a string), got {env_id!r}")
+    if not _integer(seed):
+        raise ConfigError(f"{path}: seed must be an integer, got {seed!r}")
+    if "trained_on" in document and not isinstance(document["trained_on"], dict):
+        raise ConfigError(f"{path}: trained_on must be a mapping, got {document['trained_on']!r}")
+    hyperparams = check_config({k: v for k, v in document.items() if k not in RUN_KEYS}, str(path))
+    return {**{k: document[k] for k in RUN_KEYS if k in document}, **hyperparams}
+
+
+def hyperparameters(run_config: dict[str, Any]) -> dict[str, Any]:
+    """The hyperparameters of a :func:`read_run_config` result (without env_id, seed, trained_on)."""
+    return {k: v for k, v in run_config.items() if k not in RUN_KEYS}

@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from orbit_env import ObservationScale, Scenario, decode_observation
+from orbit_env.env import encode_observations
 
 #: Number of features per error set (current, or predicted at t_f).
 N_ERRORS = 4
@@ -87,3 +88,21 @@ class ErrorFeatures(gym.ObservationWrapper):
         base = self.env.unwrapped
         features = error_features(observation, base.observation_scale, base.scenario, predicted=self.predicted)
         return np.concatenate([observation, features])
+
+
+def reencode_observation(observation: np.ndarray, from_scale: ObservationScale, to_scale: ObservationScale,
+                         scenario: Scenario) -> np.ndarray:
+    """Observation(s) of ``scenario`` encoded with ``from_scale``, encoded again with ``to_scale``.
+
+    A policy trained on a family saw every member in the family's scale (its largest radius and
+    longest episode); an environment built on one member encodes in the member's own. Shape
+    (..., 12) in and out, float32. As in :func:`error_features`, the state is rebuilt from the
+    scenario's exact target plus the error entries, which carry the most precision.
+    """
+    decoded = decode_observation(observation, from_scale)
+    target = np.broadcast_to(np.asarray(scenario.target_state, dtype=float), decoded.error.shape)
+    state = target + decoded.error
+    lead = decoded.error.shape[:-1]
+    flat = encode_observations(state.reshape(-1, 4).T, target.reshape(-1, 4).T, decoded.t.reshape(-1),
+                               decoded.t_f.reshape(-1), to_scale)
+    return flat.reshape(*lead, flat.shape[-1])

@@ -4,6 +4,11 @@
 environment observations, so the one harness scores it exactly as it scores the reference
 controllers. :func:`shipped_policy` (the ``orbit_env.methods`` entry point named ``ppo``) loads the
 model shipped in ``agents/models/`` for a scenario.
+
+A policy knows what it was trained on (:class:`agents.provenance.TrainedOn`: the scenario's
+physics fingerprint or the family, and the control step) and the wrappers it needs (the run's
+config), and refuses any other scenario with :class:`ScenarioMismatchError` (a
+:class:`ModelLoadError`, so a ``ValueError``).
 """
 
 from __future__ import annotations
@@ -15,17 +20,66 @@ from typing import Any
 
 import numpy as np
 
-from orbit_env import ENV_IDS, Scenario
+from orbit_env import ENV_IDS, OBSERVATION_NAMES, ObservationScale, Scenario, ScenarioFamily, get_scenario
+
+from agents.errors import ModelLoadError, ScenarioMismatchError
+from agents.provenance import TrainedOn, trained_on_from_run_config
+
+__all__ = ["MODELS_DIR", "ModelLoadError", "PPOPolicy", "ScenarioMismatchError", "shipped_model_dir", "shipped_policy"]
 
 MODELS_DIR = Path(__file__).with_name("models")
-
-
-class ModelLoadError(ValueError):
-    """A model or statistics file that is missing or cannot be read."""
+#: What an SB3 model archive must hold to be loadable.
+_MODEL_ARCHIVE_ENTRIES = ("data", "policy.pth")
 
 
 def _run_folder_name(env_id: str) -> str:
     return env_id.replace("/", "__")
+
+
+def check_model_archive(path: Path) -> None:
+    """Raise :class:`ModelLoadError` unless ``path`` is a complete SB3 model archive.
+
+    SB3 itself reports a truncated archive with a bare AssertionError ("No data found").
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            damaged = archive.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise ModelLoadError(f"cannot load the PPO model {path}: not a complete zip archive ({exc}); "
+                             "was it truncated? Use a checkpoint of the run or retrain") from exc
+    missing = [name for name in _MODEL_ARCHIVE_ENTRIES if name not in names]
+    if missing or damaged:
+        what = f"lacks {missing}" if missing else f"has a damaged entry {damaged!r}"
+        raise ModelLoadError(f"cannot load the PPO model {path}: the archive {what} (truncated or not saved by "
+                             "stable-baselines3)")
+
+
+def load_sb3_model(path: str | Path, **kwargs):
+    """``PPO.load`` with every failure of a bad file turned into a :class:`ModelLoadError`."""
+    from stable_baselines3 import PPO
+
+    path = Path(path)
+    if not path.is_file():
+        raise ModelLoadError(f"no model file at {path}")
+    check_model_archive(path)
+    try:
+        return PPO.load(path, **kwargs)
+    except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError, AssertionError,
+            pickle.UnpicklingError) as exc:
+        raise ModelLoadError(f"cannot load the PPO model {path}: {type(exc).__name__}: {exc}") from exc
+
+
+def load_normalization(path: str | Path):
+    """A VecNormalize pickle (without its environment), or a :class:`ModelLoadError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelLoadError(f"no normalization statistics at {path}")
+    try:
+        with open(path, "rb") as fh:
+            return pickle.load(fh)
+    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, ImportError) as exc:
+        raise ModelLoadError(f"cannot load normalization statistics {path}: {exc}") from exc
 
 
 class PPOPolicy:
@@ -33,15 +87,22 @@ class PPOPolicy:
 
     Args:
         model_path: the model's ``.zip``.
-        feature_scenario: the scenario whose error features (agents.features) the model was
-            trained with, or None if it was trained on the plain observation.
         vecnormalize_path: the VecNormalize pickle saved beside it, or None.
         control_step: the control step (s) the agent was trained with; the harness flies the
             scenario on that grid.
+        feature_scenario: the scenario whose error features (agents.features) the model was
+            trained with, or None if it was trained on the plain observation.
         predicted_miss: whether the features include the coasted errors at t_f
             (``error_features(..., predicted=True)``).
         action_mode: how the model's outputs map to the environment's action
             (``agents.wrappers.ACTION_MODES``); ``predict`` returns environment actions.
+        trained_on: what the model was trained on; :meth:`check_scenario` tests against it.
+        scenario: the scenario flown (default ``feature_scenario``).
+        observation_scale: the observation scale the model was trained with, when it is not the
+            flown scenario's own (a family's: the family's largest radius and longest episode);
+            observations are re-encoded in it before the model sees them.
+
+    The model's observation size must be what the features give (12, plus 4 or 8).
     """
 
     name = "ppo"
@@ -55,65 +116,96 @@ class PPOPolicy:
         feature_scenario: Scenario | None = None,
         predicted_miss: bool = False,
         action_mode: str = "cartesian",
+        trained_on: TrainedOn | None = None,
+        scenario: Scenario | None = None,
+        observation_scale: ObservationScale | None = None,
     ):
-        from stable_baselines3 import PPO
-
-        model_path = Path(model_path)
-        if not model_path.is_file():
-            raise ModelLoadError(f"no model file at {model_path}")
-        try:
-            # The schedules are only needed to train on: acting must not depend on unpickling them.
-            self.model = PPO.load(model_path, device="cpu",
-                                  custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
-        except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError, pickle.UnpicklingError) as exc:
-            raise ModelLoadError(f"cannot load the PPO model {model_path}: {exc}") from exc
-        self.normalization = None
-        if vecnormalize_path is not None:
-            path = Path(vecnormalize_path)
-            if not path.is_file():
-                raise ModelLoadError(f"no normalization statistics at {path}")
-            try:
-                with open(path, "rb") as fh:
-                    self.normalization = pickle.load(fh)
-                self.normalization.training = False
-            except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
-                raise ModelLoadError(f"cannot load normalization statistics {path}: {exc}") from exc
-        self.control_step = control_step
-        # A model trained with agents.features.ErrorFeatures needs them at evaluation too.
-        self.feature_scenario = feature_scenario
-        self.predicted_miss = bool(predicted_miss)
+        from agents.features import n_features
         from agents.wrappers import ACTION_MODES
 
         if action_mode not in ACTION_MODES:
             raise ModelLoadError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        model_path = Path(model_path)
+        # The schedules are only needed to train on: acting must not depend on unpickling them.
+        self.model = load_sb3_model(model_path, device="cpu",
+                                    custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
+        expected = len(OBSERVATION_NAMES) + (n_features(predicted_miss) if feature_scenario is not None else 0)
+        shape = getattr(self.model.observation_space, "shape", None)
+        if shape != (expected,):
+            raise ModelLoadError(f"the PPO model {model_path} takes observations of shape {shape}, but its "
+                                 f"wrappers (error features: {feature_scenario is not None}, predicted miss: "
+                                 f"{bool(predicted_miss)}) give ({expected},): the config does not belong to the model")
+        self.normalization = None
+        if vecnormalize_path is not None:
+            self.normalization = load_normalization(vecnormalize_path)
+            self.normalization.training = False
+            mean = getattr(getattr(self.normalization, "obs_rms", None), "mean", None)
+            if self.normalization.norm_obs and np.shape(mean) != (expected,):
+                raise ModelLoadError(f"the normalization statistics {vecnormalize_path} are for observations of "
+                                     f"shape {np.shape(mean)}, the model takes ({expected},)")
+        self.control_step = control_step
+        # A model trained with agents.features.ErrorFeatures needs them at evaluation too.
+        self.feature_scenario = feature_scenario
+        self.predicted_miss = bool(predicted_miss)
         self.action_mode = action_mode
-        if self.feature_scenario is not None:
-            from orbit_env import ObservationScale
-
-            self._feature_scale = ObservationScale.for_scenario(feature_scenario)
+        self.trained_on = trained_on
+        self.scenario = scenario if scenario is not None else feature_scenario
+        flown_scale = ObservationScale.for_scenario(self.scenario) if self.scenario is not None else None
+        self._training_scale = observation_scale or flown_scale
+        self._rescale = (flown_scale is not None and self._training_scale is not None
+                         and flown_scale != self._training_scale)
+        self._flown_scale = flown_scale
+        if self._rescale and self.scenario is None:
+            raise ModelLoadError("observation_scale needs the scenario flown (scenario=)")
 
     @classmethod
-    def from_run_folder(cls, folder: str | Path, scenario: Scenario, *, best: bool = False) -> "PPOPolicy":
+    def from_run_folder(cls, folder: str | Path, scenario: Scenario | str, *, best: bool = False,
+                        label: str | None = None) -> "PPOPolicy":
         """The final model of a ``train.py`` run folder (or, with ``best``, its ``best/`` one),
-        set up as it was trained for ``scenario``."""
+        set up as it was trained, for ``scenario``.
+
+        ``scenario`` is a Scenario, which must be what the run was trained on (the same physics
+        and control step; for a family-trained run, any member of the family), or a registry id,
+        taken at the run's control step. Anything else raises :class:`ScenarioMismatchError`.
+        """
+        from agents.config import ConfigError, read_run_config
+
         folder = Path(folder)
-        config = _trained_config(folder)
+        try:
+            config = read_run_config(folder)
+        except ConfigError as exc:
+            raise ModelLoadError(str(exc)) from exc
+        trained_on = trained_on_from_run_config(config, str(folder / "config.yml"))
         models = folder / "best" if best else folder
+        label = label or f"the PPO model in {models}"
+        flown = _scenario_to_fly(scenario, trained_on, label)
+        trained_on.check(flown, what=label)
+        training_scale = (ObservationScale.for_scenario(trained_on.registered_family())
+                          if trained_on.kind == "family" else None)
         norm = models / "vecnormalize.pkl"
-        step = (config.get("env_kwargs") or {}).get("control_step")
-        flown = scenario.replace(control_step=step) if step else scenario
-        return cls(models / "model.zip", norm if norm.is_file() else None, control_step=step,
+        return cls(models / "model.zip", norm if norm.is_file() else None, control_step=trained_on.control_step,
                    feature_scenario=flown if config.get("error_features") else None,
                    predicted_miss=bool(config.get("predicted_miss_features", False)),
-                   action_mode=str(config.get("action_mode", "cartesian")))
+                   action_mode=str(config.get("action_mode", "cartesian")),
+                   trained_on=trained_on, scenario=flown, observation_scale=training_scale)
+
+    def check_scenario(self, scenario: Scenario | ScenarioFamily) -> None:
+        """Raise :class:`ScenarioMismatchError` unless the model was trained on ``scenario``
+        (a no-op for a model built without ``trained_on``)."""
+        if self.trained_on is not None:
+            self.trained_on.check(scenario, what="this PPO policy")
 
     def predict(self, observation, state: Any = None, episode_start=None, deterministic: bool = True):
-        """Action(s) for raw observation(s) of shape (12,) or (n, 12)."""
+        """Action(s) for raw observation(s) of shape (12,) or (n, 12) of the scenario flown."""
         obs = np.asarray(observation, dtype=np.float32)
+        if self._rescale:
+            from agents.features import reencode_observation
+
+            obs = reencode_observation(obs, self._flown_scale, self._training_scale, self.scenario)
         if self.feature_scenario is not None:
             from agents.features import error_features
 
-            obs = np.concatenate([obs, error_features(obs, self._feature_scale, self.feature_scenario,
+            obs = np.concatenate([obs, error_features(obs, self._training_scale, self.feature_scenario,
                                                     predicted=self.predicted_miss)], axis=-1)
         if self.normalization is not None and self.normalization.norm_obs:
             obs = self.normalization.normalize_obs(obs)
@@ -125,6 +217,24 @@ class PPOPolicy:
         return action, state
 
 
+def _scenario_to_fly(scenario: Scenario | ScenarioFamily | str, trained_on: TrainedOn, label: str) -> Scenario:
+    """The Scenario a policy will fly for what the caller passed: an id is taken at the trained step."""
+    given = scenario
+    if isinstance(scenario, str):
+        try:
+            scenario = get_scenario(scenario)
+        except ValueError as exc:
+            raise ModelLoadError(f"{label}: {exc}") from None
+        if isinstance(scenario, Scenario) and scenario.control_step != trained_on.control_step:
+            scenario = scenario.replace(control_step=trained_on.control_step)
+    if isinstance(scenario, ScenarioFamily):
+        raise ModelLoadError(f"{label} flies one scenario at a time; {given!r} names the family {scenario.name!r}: "
+                             "pass a member of it (family.sample(rng))")
+    if not isinstance(scenario, Scenario):
+        raise ModelLoadError(f"{label}: expected a Scenario or a scenario id, got {type(scenario).__name__}")
+    return scenario
+
+
 def shipped_model_dir(scenario_id: str) -> Path:
     """Where the shipped model for a scenario id lives."""
     if scenario_id not in ENV_IDS:
@@ -132,35 +242,67 @@ def shipped_model_dir(scenario_id: str) -> Path:
     return MODELS_DIR / _run_folder_name(ENV_IDS[scenario_id])
 
 
-def _trained_config(folder: Path) -> dict:
-    import yaml
+def _shipped_folder(name: str) -> Path:
+    folder = shipped_model_dir(name)
+    if not (folder / "model.zip").is_file():
+        expected = (folder / "model.zip").relative_to(MODELS_DIR.parents[1])
+        raise ModelLoadError(f"no shipped PPO model for {name!r} (expected {expected}); "
+                             "train one with python train.py, see the README")
+    return folder
 
-    config_path = folder / "config.yml"
-    if not config_path.is_file():
-        return {}
-    return yaml.safe_load(config_path.read_text()) or {}
 
+def _shipped_trained_on(name: str) -> TrainedOn:
+    from agents.config import ConfigError, read_run_config
 
-def _trained_control_step(folder: Path) -> float | None:
-    return (_trained_config(folder).get("env_kwargs") or {}).get("control_step")
+    folder = _shipped_folder(name)
+    try:
+        config = read_run_config(folder)
+    except ConfigError as exc:
+        raise ModelLoadError(str(exc)) from exc
+    return trained_on_from_run_config(config, str(folder / "config.yml"))
 
 
 class shipped_policy:  # noqa: N801  (a factory that the harness calls like a class)
-    """The ``ppo`` method: ``shipped_policy(scenario)`` loads the shipped model for it."""
+    """The ``ppo`` method: ``shipped_policy(scenario)`` loads the shipped model for it.
+
+    ``scenario`` is a registry id (flown at the model's control step) or a Scenario, which must
+    be the one the model was trained on, at its control step (``scenario_for_protocol`` gives it);
+    a variant (``SCENARIOS["paper-leo"].replace(thrust_limit=...)``) raises
+    :class:`ScenarioMismatchError`.
+    """
 
     name = "ppo"
 
     @classmethod
+    def trained_on(cls, scenario_id: str) -> TrainedOn:
+        """What the shipped model for ``scenario_id`` was trained on."""
+        return _shipped_trained_on(scenario_id)
+
+    @classmethod
     def scenario_for_protocol(cls, scenario: Scenario, protocol: str) -> Scenario:
         # The agent acts on the grid it was trained on; ΔV and the success criterion are the same.
-        step = _trained_control_step(shipped_model_dir(scenario.name))
-        return scenario.replace(control_step=step) if step else scenario
+        step = _shipped_trained_on(_registry_name(scenario)).control_step
+        if isinstance(scenario, Scenario) and scenario.control_step != step:
+            return scenario.replace(control_step=step)
+        return scenario
 
-    def __new__(cls, scenario: Scenario) -> PPOPolicy:
-        name = scenario if isinstance(scenario, str) else scenario.name  # a Scenario or a family
-        folder = shipped_model_dir(name)
-        if not (folder / "model.zip").is_file():
-            expected = (folder / "model.zip").relative_to(MODELS_DIR.parents[1])
-            raise ModelLoadError(f"no shipped PPO model for {name!r} (expected {expected}); "
-                                 "train one with python train.py, see the README")
-        return PPOPolicy.from_run_folder(folder, scenario)
+    def __new__(cls, scenario: Scenario | str) -> PPOPolicy:
+        name = _registry_name(scenario)
+        folder = _shipped_folder(name)
+        return PPOPolicy.from_run_folder(folder, scenario, label=f"the shipped PPO model for {name!r}")
+
+
+def _registry_name(scenario: Scenario | ScenarioFamily | str) -> str:
+    """The registry id whose shipped model would fly ``scenario``: its own name, or, for a member
+    of a registered family under another name, the family's."""
+    if isinstance(scenario, str):
+        return scenario
+    if scenario.name in ENV_IDS or not isinstance(scenario, Scenario):
+        return scenario.name
+    from orbit_env import SCENARIOS
+
+    for family_id, family in SCENARIOS.items():
+        contains = getattr(family, "contains", None) if isinstance(family, ScenarioFamily) else None
+        if family_id in ENV_IDS and contains is not None and contains(scenario):
+            return family_id
+    return scenario.name

@@ -9,10 +9,9 @@ steps, wall time) with the mean and spread over the runs: the README's seed tabl
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 from pathlib import Path
-
-import yaml
 
 from orbit_env import ENV_IDS, SCENARIOS
 
@@ -24,30 +23,38 @@ def _scenario_id(env_id: str) -> str:
     raise SystemExit(f"no scenario is registered as {env_id!r}")
 
 
-def _wall_time(folder: Path) -> tuple[int, float]:
-    """(final step count, total seconds over all invocations) from ``training_time.txt``."""
-    steps, seconds = 0, 0.0
-    for line in (folder / "training_time.txt").read_text().splitlines():
-        count, _, rest = line.partition(" steps, ")
-        steps, seconds = int(count), seconds + float(rest.split(" s")[0])
-    return steps, seconds
+def _best_evaluation(folder: Path) -> dict:
+    path = folder / "best" / "evaluation.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"cannot read {path}: {exc}") from None
 
 
 def summarize(folders: list[Path], best: bool = False) -> list[dict]:
-    """One row per run folder: the strict-protocol episode of its final (or best) model."""
+    """One row per run folder: the strict-protocol episode of its final (or best) model.
+
+    ``steps`` is the step count of the model scored (the best checkpoint's with ``best``);
+    ``seconds`` the wall time spent training the whole run (``training_time.txt``).
+    """
+    from agents.config import read_run_config
     from agents.ppo import PPOPolicy
+    from agents.train import read_training_time
     from baselines.evaluate import fuel_optimal_floor
     from baselines.harness import run_episode
 
     rows = []
     for folder in folders:
-        config = yaml.safe_load((folder / "config.yml").read_text())
-        scenario = SCENARIOS[_scenario_id(config["env_id"])]
-        policy = PPOPolicy.from_run_folder(folder, scenario, best=best)
-        flown = scenario.replace(control_step=policy.control_step) if policy.control_step else scenario
-        result = run_episode(policy, flown)
-        floor = fuel_optimal_floor(scenario)
-        steps, seconds = _wall_time(folder)
+        config = read_run_config(folder)
+        scenario_id = _scenario_id(config["env_id"])
+        # The id, not the Scenario: the policy flies it at the step it was trained on.
+        policy = PPOPolicy.from_run_folder(folder, scenario_id, best=best)
+        result = run_episode(policy, policy.scenario)
+        floor = fuel_optimal_floor(SCENARIOS[scenario_id])
+        steps, seconds = read_training_time(folder)
+        if best:
+            evaluation = _best_evaluation(folder)
+            steps = int(evaluation["num_timesteps"])
         rows.append({
             "run": folder.name, "seed": config.get("seed"), "delta_v_km_s": result.delta_v_km_s,
             "ratio_to_floor": result.delta_v_km_s / floor if floor else None,
@@ -79,7 +86,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("folders", nargs="+", type=Path, help="train.py run folders (--log-dir)")
     parser.add_argument("--best", action="store_true", help="score each run's best/ model instead of its final one")
     args = parser.parse_args(argv)
-    print(markdown(summarize(args.folders, best=args.best)))
+    from agents.config import ConfigError
+    from agents.errors import ModelLoadError
+
+    try:
+        rows = summarize(args.folders, best=args.best)
+    except (ConfigError, ModelLoadError) as exc:
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    print(markdown(rows))
     return 0
 
 

@@ -4,34 +4,67 @@
 
 A run folder (``--log-dir``) holds everything needed to understand and continue the run:
 
-* ``config.yml``: the effective hyperparameters (YAML entry for the id plus overrides);
+* ``config.yml``: the environment id, the seed, the effective hyperparameters (YAML entry for the
+  id plus overrides) and ``trained_on``, what the policy learns to fly (agents.provenance: the
+  scenario's or family's physics fields and fingerprint, the control step);
 * ``command.txt``: the exact command line, one line per invocation (resumes append);
 * ``checkpoints/``: ``step_<n>.zip`` and ``step_<n>_vecnormalize.pkl`` every ``checkpoint_freq``
-  steps, and ``latest.json`` naming the newest complete pair; each file is written to a temporary
-  name and renamed, so a run killed mid-write never leaves a truncated checkpoint behind;
+  steps, and ``latest.json`` naming the newest complete pair (with the wall time spent training
+  up to it); each file is written to a temporary name and renamed, so a run killed mid-write
+  never leaves a truncated checkpoint behind;
 * ``evaluations.csv``: at every checkpoint, one deterministic episode on the scenario (no
-  shaping): delta-V, terminal errors, success;
+  shaping): delta-V, terminal errors, success; one row per step count;
 * ``best/``: ``model.zip``, ``vecnormalize.pkl`` and ``evaluation.json`` of the best of those
   evaluations (a success beats a miss; then the lower delta-V; among misses, the lower terminal
   penalty), as SB3's EvalCallback keeps a best model;
 * ``model.zip`` and ``vecnormalize.pkl``: the final model and its normalization statistics;
+* ``training_time.txt``: the step count and the wall time spent training, summed over every
+  invocation (an interrupted or killed one counts up to its last checkpoint);
 * ``tb/``: TensorBoard logs.
+
+A fresh run needs an empty (or new) folder. ``--resume`` continues the newest checkpoint with the
+run's own environment, seed and hyperparameters; it may change only :data:`RESUME_CHANGEABLE`
+(and says what it changed). Ctrl-C (SIGINT) or SIGTERM stops at the next environment step,
+saves a checkpoint and exits with status 130 and a one-line message.
+
+Everything on the command line is checked before torch and stable-baselines3 are imported.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shlex
+import signal
 import sys
+import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.config import ConfigError, apply_overrides, load_config
+from agents.config import DEFAULTS, ConfigError, apply_overrides, check_config, hyperparameters, load_config, read_run_config
+from agents.errors import ModelLoadError
 
 CHECKPOINT_MANIFEST = "latest.json"
+TRAINING_TIME = "training_time.txt"
+#: What ``--resume`` may change: how long to train, how fast to learn and how often to save.
+#: Everything else shapes the saved model, its rollouts, normalization or reward.
+RESUME_CHANGEABLE = ("n_timesteps", "learning_rate", "checkpoint_freq")
+#: Exit status of a run stopped by SIGINT or SIGTERM (128 + SIGINT, as shells report Ctrl-C).
+EXIT_INTERRUPTED = 130
+EVALUATION_COLUMNS = ("num_timesteps", "delta_v_km_s", "position_km", "velocity_km_s", "success")
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Training stopped by SIGINT / SIGTERM after saving a checkpoint (``step``, ``checkpoint``)."""
+
+    def __init__(self, step: int, checkpoint: Path):
+        super().__init__(f"interrupted at step {step}; checkpoint {checkpoint}")
+        self.step = step
+        self.checkpoint = checkpoint
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -99,16 +132,34 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
 
 
 class LinearSchedule:
-    """Learning rate falling linearly from ``initial`` to 0 over the run (SB3's progress_remaining).
+    """The linear learning-rate schedule of models saved before SB3's own was used: kept so that
+    plain ``PPO.load`` of those files can unpickle it. Clamped at 0 past the end of the run.
 
-    A class rather than a closure so the saved model pickles it by reference.
+    New runs use ``stable_baselines3.common.utils.LinearSchedule`` (see :func:`_schedules`).
     """
 
     def __init__(self, initial: float):
         self.initial = float(initial)
 
     def __call__(self, progress_remaining: float) -> float:
-        return self.initial * progress_remaining
+        return self.initial * max(progress_remaining, 0.0)
+
+
+def _schedules(config: dict[str, Any]) -> dict[str, Any]:
+    """PPO's learning_rate (and the model's lr_schedule) for the config's learning_rate_schedule.
+
+    The linear schedule is SB3's, from the rate to 0 over the run and 0 after it: PPO's last
+    rollout overshoots ``n_timesteps`` (whole rollouts), so its update runs at progress
+    remaining < 0, where an unclamped line would give a negative learning rate.
+    """
+    from stable_baselines3.common.utils import ConstantSchedule
+    from stable_baselines3.common.utils import LinearSchedule as SB3LinearSchedule
+
+    rate = float(config.get("learning_rate", DEFAULTS["learning_rate"]))
+    if config.get("learning_rate_schedule", "constant") == "linear":
+        schedule = SB3LinearSchedule(start=rate, end=0.0, end_fraction=1.0)
+        return {"learning_rate": schedule, "lr_schedule": schedule}
+    return {"learning_rate": rate, "lr_schedule": ConstantSchedule(rate)}
 
 
 def _evaluation_env(env_id: str, config: dict[str, Any]):
@@ -158,16 +209,35 @@ def _better(candidate: dict, best: dict | None) -> bool:
     return candidate[key] < best[key]
 
 
-def record_evaluation(run_dir: Path, model, env, vec_normalize) -> dict[str, Any]:
-    """Evaluate, append to ``evaluations.csv`` and keep ``best/`` up to date (atomically)."""
+def evaluated_steps(run_dir: Path) -> set[int]:
+    """The step counts ``evaluations.csv`` already has a row for."""
+    table = Path(run_dir) / "evaluations.csv"
+    if not table.exists():
+        return set()
+    steps = set()
+    for line in table.read_text().splitlines()[1:]:
+        head = line.split(",", 1)[0]
+        if head.isdigit():
+            steps.add(int(head))
+    return steps
+
+
+def record_evaluation(run_dir: Path, model, env, vec_normalize, wall_time_s: float | None = None) -> dict[str, Any] | None:
+    """Evaluate, append to ``evaluations.csv`` and keep ``best/`` up to date (atomically).
+
+    One row per step count: a step already evaluated is not evaluated again (returns None).
+    """
+    if int(model.num_timesteps) in evaluated_steps(run_dir):
+        return None
     result = evaluate_model(model, env, vec_normalize)
+    if wall_time_s is not None:
+        result["wall_time_s"] = round(float(wall_time_s), 1)
     table = run_dir / "evaluations.csv"
-    columns = ("num_timesteps", "delta_v_km_s", "position_km", "velocity_km_s", "success")
     new = not table.exists()
     with open(table, "a") as fh:
         if new:
-            fh.write(",".join(columns) + "\n")
-        fh.write(",".join(str(result[c]) for c in columns) + "\n")
+            fh.write(",".join(EVALUATION_COLUMNS) + "\n")
+        fh.write(",".join(str(result[c]) for c in EVALUATION_COLUMNS) + "\n")
     best_dir = run_dir / "best"
     best_file = best_dir / "evaluation.json"
     best = json.loads(best_file.read_text()) if best_file.exists() else None
@@ -180,9 +250,26 @@ def record_evaluation(run_dir: Path, model, env, vec_normalize) -> dict[str, Any
     return result
 
 
-def _checkpoint_callback(run_dir: Path, every: int, eval_env=None):
+class WallClock:
+    """Seconds spent training, over every invocation of a run: ``base`` from before, plus now."""
+
+    def __init__(self, base: float = 0.0):
+        self.base = float(base)
+        self._start: float | None = None
+
+    def start(self) -> None:
+        self._start = time.perf_counter()
+
+    def total(self) -> float:
+        return self.base + (time.perf_counter() - self._start if self._start is not None else 0.0)
+
+
+def _checkpoint_callback(run_dir: Path, every: int, eval_env=None, clock: WallClock | None = None):
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecNormalize
+
+    if not (isinstance(every, int) and every >= 1):
+        raise ConfigError(f"checkpoint_freq must be an integer >= 1, got {every!r}")
 
     class AtomicCheckpoint(BaseCallback):
         """Every ``every`` steps: model, normalization statistics, then the manifest, atomically."""
@@ -192,33 +279,104 @@ def _checkpoint_callback(run_dir: Path, every: int, eval_env=None):
             self._next = None
 
         def _on_training_start(self) -> None:
-            self._next = (self.num_timesteps // every + 1) * every
+            self._next = (self.model.num_timesteps // every + 1) * every
 
         def _on_step(self) -> bool:
             if self.num_timesteps >= self._next:
                 vec_normalize = self.training_env if isinstance(self.training_env, VecNormalize) else None
-                save_checkpoint(self.model, run_dir, vec_normalize)
+                seconds = clock.total() if clock is not None else None
+                save_checkpoint(self.model, run_dir, vec_normalize, wall_time_s=seconds)
                 if eval_env is not None:
-                    record_evaluation(run_dir, self.model, eval_env, vec_normalize)
-                self._next += every
+                    record_evaluation(run_dir, self.model, eval_env, vec_normalize, wall_time_s=seconds)
+                self._next = (self.num_timesteps // every + 1) * every
             return True
 
     return AtomicCheckpoint()
 
 
-def save_checkpoint(model, run_dir: Path, vec_normalize) -> Path:
-    """Write ``step_<n>.zip`` (+ normalization) and then point ``latest.json`` at them."""
+def _progress_bar_callback(total: int):
+    """A progress bar of the run's absolute step count (SB3's counts only this invocation's)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class AbsoluteProgressBar(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=total, initial=self.model.num_timesteps, unit="step", dynamic_ncols=True)
+
+        def _on_step(self) -> bool:
+            step = self.model.num_timesteps
+            if step > self.bar.total:  # PPO finishes its last rollout past n_timesteps
+                self.bar.total = step
+            self.bar.update(step - self.bar.n)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return AbsoluteProgressBar()
+
+
+class _StopRequest:
+    """Turns the first SIGINT / SIGTERM into a request to stop at the next environment step.
+
+    The previous handlers come back at once, so a second Ctrl-C interrupts immediately.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signal: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handle(self, signum, frame) -> None:
+        self.signal = signum
+        self._restore()
+
+    def _restore(self) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous = {}
+
+    @contextlib.contextmanager
+    def installed(self):
+        # Signal handlers can be set from the main thread only; elsewhere Ctrl-C is not ours.
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {signum: signal.signal(signum, self._handle) for signum in self.SIGNALS}
+        try:
+            yield self
+        finally:
+            self._restore()
+
+    def callback(self):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        request = self
+
+        class StopOnSignal(BaseCallback):
+            def _on_step(self) -> bool:
+                return request.signal is None
+
+        return StopOnSignal()
+
+
+def save_checkpoint(model, run_dir: Path, vec_normalize, wall_time_s: float | None = None) -> Path:
+    """Write ``step_<n>.zip`` (+ normalization), then point ``latest.json`` at them; with
+    ``wall_time_s`` (the run's training time so far), also rewrite ``training_time.txt``."""
     folder = run_dir / "checkpoints"
     folder.mkdir(parents=True, exist_ok=True)
     steps = int(model.num_timesteps)
     model_path = folder / f"step_{steps}.zip"
     _atomic_save_model(model, model_path)
-    manifest = {"num_timesteps": steps, "model": model_path.name, "vecnormalize": None}
+    manifest: dict[str, Any] = {"num_timesteps": steps, "model": model_path.name, "vecnormalize": None}
     if vec_normalize is not None:
         norm_path = folder / f"step_{steps}_vecnormalize.pkl"
         _atomic_save_normalization(vec_normalize, norm_path)
         manifest["vecnormalize"] = norm_path.name
+    if wall_time_s is not None:
+        manifest["wall_time_s"] = round(float(wall_time_s), 3)
     _atomic_write_text(folder / CHECKPOINT_MANIFEST, json.dumps(manifest))
+    if wall_time_s is not None:
+        _atomic_write_text(run_dir / TRAINING_TIME, f"{steps} steps, {wall_time_s:.1f} s in total\n")
     return model_path
 
 
@@ -230,18 +388,50 @@ def latest_checkpoint(run_dir: Path) -> dict | None:
     try:
         manifest = json.loads(path.read_text())
         int(manifest["num_timesteps"])
-        manifest["model"]
+        str(manifest["model"])
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError(f"corrupt checkpoint manifest {path}: {exc}") from exc
     return manifest
 
 
-def _schedules(config: dict[str, Any]) -> dict[str, Any]:
-    """PPO's learning_rate argument for the config's learning_rate_schedule."""
-    rate = float(config.get("learning_rate", 3e-4))
-    if config.get("learning_rate_schedule", "constant") == "linear":
-        return {"learning_rate": LinearSchedule(rate)}
-    return {"learning_rate": rate}
+def read_training_time(run_dir: Path) -> tuple[int, float]:
+    """(step count, seconds spent training over all invocations) from ``training_time.txt``.
+
+    Reads both formats: one ``N steps, S s in total`` line, and the older one line per completed
+    invocation (``N steps, S s this invocation``), summed.
+    """
+    path = Path(run_dir) / TRAINING_TIME
+    steps, seconds = 0, 0.0
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise ConfigError(f"cannot read {path}: {exc.strerror or exc}") from exc
+    for line in lines:
+        count, sep, rest = line.partition(" steps, ")
+        value = rest.split(" s", 1)[0]
+        try:
+            steps, this = int(count), float(value)
+        except ValueError:
+            raise ConfigError(f"{path}: cannot read the line {line!r}") from None
+        if not sep:
+            raise ConfigError(f"{path}: cannot read the line {line!r}")
+        seconds = this if "in total" in rest else seconds + this
+    return steps, seconds
+
+
+# -- the command line ------------------------------------------------------------------------------
+
+def _int_at_least(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
+        return value
+
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -250,108 +440,265 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train PPO (stable-baselines3) on an orbit-env scenario. Hyperparameters come "
                     "from agents/hyperparams/ppo.yml keyed by --env; options here override them.",
     )
-    parser.add_argument("--env", required=True, metavar="ID",
-                        help="Gymnasium id, e.g. orbit_env/PaperLEO-v0 or orbit_env/PaperGEO-v0")
-    parser.add_argument("--timesteps", type=int, help="total environment steps to train for (default: the YAML's n_timesteps)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the envs and the policy (default 0)")
-    parser.add_argument("--n-envs", type=int, help="number of environment copies (default: the YAML's n_envs)")
+    parser.add_argument("--env", metavar="ID",
+                        help="Gymnasium id, e.g. orbit_env/PaperLEO-v0 or orbit_env/PaperGEO-v0 (required, "
+                             "except with --resume, which takes the run's)")
+    parser.add_argument("--timesteps", type=_int_at_least(1),
+                        help="total environment steps to train for (default: the YAML's n_timesteps)")
+    parser.add_argument("--seed", type=_int_at_least(0),
+                        help="random seed of the envs and the policy (default 0; --resume keeps the run's)")
+    parser.add_argument("--n-envs", type=_int_at_least(1), help="number of environment copies (default: the YAML's n_envs)")
     parser.add_argument("--log-dir", required=True, metavar="DIR",
                         help="the run folder: config, command, checkpoints, model, statistics, TensorBoard logs")
     parser.add_argument("--resume", action="store_true",
-                        help="continue from the newest checkpoint in --log-dir, keeping the step count and normalization")
+                        help="continue from the newest checkpoint in --log-dir, keeping the step count, "
+                             "normalization, seed and hyperparameters (only "
+                             f"{', '.join(RESUME_CHANGEABLE)} may change)")
     parser.add_argument("--config", metavar="YAML", help="hyperparameter file (default agents/hyperparams/ppo.yml)")
     parser.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE",
                         help="overrides of the YAML entry, e.g. learning_rate=1e-4 n_steps=256")
-    parser.add_argument("--checkpoint-freq", type=int, help="steps between checkpoints (default: the YAML's checkpoint_freq)")
-    parser.add_argument("--torch-threads", type=int, default=1,
+    parser.add_argument("--checkpoint-freq", type=_int_at_least(1),
+                        help="steps between checkpoints (default: the YAML's checkpoint_freq)")
+    parser.add_argument("--torch-threads", type=_int_at_least(1), default=1,
                         help="torch CPU threads (default 1: small MLPs train faster with one on 2 cores)")
     parser.add_argument("--no-progress-bar", action="store_true", help="do not show the progress bar")
     return parser
 
 
-def train(args: argparse.Namespace) -> Path:
-    """Run (or resume) one training; returns the run folder."""
+def check_env_id(env_id: str) -> None:
+    """Raise :class:`ConfigError` unless ``env_id`` is a registered orbit_env id (no torch needed)."""
+    import difflib
+
+    import gymnasium as gym
+
+    import orbit_env  # noqa: F401  (registers the ids)
+
+    known = sorted(name for name in gym.registry if name.startswith("orbit_env/"))
+    if env_id not in known:
+        close = difflib.get_close_matches(env_id, known, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ConfigError(f"unknown environment id {env_id!r}{hint} (known: {', '.join(known)})")
+
+
+@dataclass
+class RunPlan:
+    """Everything a training needs, checked before the heavy imports (:func:`plan_run`)."""
+
+    run_dir: Path
+    env_id: str
+    seed: int
+    config: dict[str, Any]
+    trained_on: Any  # agents.provenance.TrainedOn
+    manifest: dict | None = None
+    changes: list[str] = field(default_factory=list)
+    torch_threads: int = 1
+    progress_bar: bool = True
+
+    @property
+    def resume(self) -> bool:
+        return self.manifest is not None
+
+
+def _with_flags(config: dict[str, Any], args: argparse.Namespace, where: str) -> dict[str, Any]:
+    out = dict(config)
+    for flag, key in (("timesteps", "n_timesteps"), ("n_envs", "n_envs"), ("checkpoint_freq", "checkpoint_freq")):
+        if getattr(args, flag, None) is not None:
+            out[key] = getattr(args, flag)
+    if "n_timesteps" not in out:
+        raise ConfigError(f"{where}: no n_timesteps: give --timesteps or set n_timesteps")
+    return check_config(out, where)
+
+
+def _trained_on(env_id: str, config: dict[str, Any]):
+    from gymnasium.error import Error as GymnasiumError
+
+    from agents.provenance import trained_on_for_env
+
+    try:
+        return trained_on_for_env(env_id, config.get("env_kwargs"))
+    except (ValueError, TypeError, GymnasiumError) as exc:
+        raise ConfigError(f"{env_id} with env_kwargs {config.get('env_kwargs', {})!r} does not build: {exc}") from exc
+
+
+def _plan_fresh(args: argparse.Namespace, run_dir: Path) -> RunPlan:
+    if args.env is None:
+        raise ConfigError("--env is required for a new run (--resume takes the run's own)")
+    check_env_id(args.env)
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        held = sorted(p.name for p in run_dir.iterdir())[:6] if run_dir.is_dir() else []
+        raise ConfigError(f"the run folder {run_dir} is not empty (it holds {', '.join(held) or 'a file'}); "
+                          "--resume continues the run in it, or pick another --log-dir for a new run")
+    config = apply_overrides(load_config(args.env, args.config), args.hyperparams)
+    config = _with_flags(config, args, "the run's hyperparameters")
+    return RunPlan(run_dir, args.env, 0 if args.seed is None else args.seed, config, _trained_on(args.env, config))
+
+
+def _plan_resume(args: argparse.Namespace, run_dir: Path) -> RunPlan:
+    from agents.provenance import TrainedOn
+
+    manifest = latest_checkpoint(run_dir)
+    if manifest is None:
+        raise ConfigError(f"--resume: no checkpoint in {run_dir / 'checkpoints'}")
+    run = read_run_config(run_dir)
+    env_id, seed = run["env_id"], run["seed"]
+    if args.env is not None and args.env != env_id:
+        raise ConfigError(f"--resume: {run_dir} is a run of {env_id}, not of {args.env}; a resumed run keeps its "
+                          "environment (drop --env, or start a new run in another --log-dir)")
+    if args.seed is not None and args.seed != seed:
+        raise ConfigError(f"--resume: {run_dir} was started with --seed {seed}, not {args.seed}; a resumed run keeps "
+                          "its seed (drop --seed, or start a new run in another --log-dir)")
+    check_env_id(env_id)
+    old = hyperparameters(run)
+    new = load_config(env_id, args.config) if args.config else dict(old)
+    new = _with_flags(apply_overrides(new, args.hyperparams), args, "--resume")
+    changed = sorted(key for key in set(old) | set(new)
+                     if old.get(key, DEFAULTS.get(key)) != new.get(key, DEFAULTS.get(key)))
+    refused = [key for key in changed if key not in RESUME_CHANGEABLE]
+    if refused:
+        listed = "; ".join(f"{key} {old.get(key, DEFAULTS.get(key))!r} -> {new.get(key, DEFAULTS.get(key))!r}"
+                           for key in refused)
+        raise ConfigError(f"--resume cannot change {listed}: the saved model, its rollouts, normalization or reward "
+                          f"depend on them. --resume may change only {', '.join(RESUME_CHANGEABLE)}; start a new "
+                          "run in another --log-dir to change the others")
+    changes = [f"{key} {old.get(key, DEFAULTS.get(key))!r} -> {new[key]!r}" for key in changed]
+    current = _trained_on(env_id, new)
+    if "trained_on" in run:
+        try:
+            recorded = TrainedOn.from_dict(run["trained_on"], str(run_dir / "config.yml"))
+        except ModelLoadError as exc:
+            raise ConfigError(str(exc)) from exc
+        if recorded != current:
+            raise ConfigError(f"--resume: {run_dir} was trained on {recorded.describe()}; {env_id} now builds "
+                              f"{current.describe()}: the registered scenario has changed since the run started, "
+                              "so its model would continue on another problem")
+    return RunPlan(run_dir, env_id, seed, new, current, manifest=manifest, changes=changes)
+
+
+def plan_run(args: argparse.Namespace) -> RunPlan:
+    """Check the command line, the hyperparameters and the run folder; no torch or SB3 import."""
+    run_dir = Path(args.log_dir)
+    plan = _plan_resume(args, run_dir) if args.resume else _plan_fresh(args, run_dir)
+    plan.torch_threads = args.torch_threads
+    plan.progress_bar = not args.no_progress_bar
+    return plan
+
+
+def _resume_seed(seed: int, step: int) -> int:
+    """The seed a run resumed at ``step`` reseeds with: the run's seed, but not its first draws again."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, step]).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+def run_training(plan: RunPlan) -> Path:
+    """Run (or resume) the planned training; returns the run folder.
+
+    Raises :class:`TrainingInterrupted` (a KeyboardInterrupt) after saving a checkpoint when
+    SIGINT or SIGTERM arrives during training.
+    """
     import torch
     import yaml
     from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
-    torch.set_num_threads(args.torch_threads)
-    run_dir = Path(args.log_dir)
-    manifest = latest_checkpoint(run_dir) if args.resume else None
-    if args.resume and manifest is None:
-        raise ConfigError(f"--resume: no checkpoint in {run_dir / 'checkpoints'}")
-    if args.resume and (run_dir / "config.yml").exists():
-        config = yaml.safe_load((run_dir / "config.yml").read_text())
-    else:
-        config = apply_overrides(load_config(args.env, args.config), args.hyperparams)
-    if args.timesteps is not None:
-        config["n_timesteps"] = args.timesteps
-    if args.n_envs is not None:
-        config["n_envs"] = args.n_envs
-    if args.checkpoint_freq is not None:
-        config["checkpoint_freq"] = args.checkpoint_freq
-    total = int(config["n_timesteps"])
-    n_envs = int(config.get("n_envs", 1))
+    from agents.ppo import load_normalization, load_sb3_model
+
+    torch.set_num_threads(plan.torch_threads)
+    run_dir, config = plan.run_dir, plan.config
+    total, n_envs = int(config["n_timesteps"]), int(config.get("n_envs", DEFAULTS["n_envs"]))
     run_dir.mkdir(parents=True, exist_ok=True)
-    _atomic_write_text(run_dir / "config.yml", yaml.safe_dump({"env_id": args.env, "seed": args.seed, **config}, sort_keys=False))
+    _atomic_write_text(run_dir / "config.yml", yaml.safe_dump(
+        {"env_id": plan.env_id, "seed": plan.seed, **config, "trained_on": plan.trained_on.as_dict()}, sort_keys=False))
     with open(run_dir / "command.txt", "a") as fh:
         fh.write(shlex.join([sys.executable, *sys.argv]) + "\n")
-    config.pop("env_id", None)
-    config.pop("seed", None)
 
-    venv = make_vec_env(args.env, config, n_envs, args.seed)
-    if manifest is not None:
-        folder = run_dir / "checkpoints"
+    clock = WallClock()
+    if plan.resume:
+        folder, manifest = run_dir / "checkpoints", plan.manifest
+        step = int(manifest["num_timesteps"])
+        if "wall_time_s" in manifest:
+            clock.base = float(manifest["wall_time_s"])
+        elif (run_dir / TRAINING_TIME).exists():
+            clock.base = read_training_time(run_dir)[1]  # older runs: their completed invocations
+        seed = _resume_seed(plan.seed, step)
+        venv = make_vec_env(plan.env_id, config, n_envs, seed)
         if manifest.get("vecnormalize"):
-            venv = VecNormalize.load(str(folder / manifest["vecnormalize"]), venv.venv if isinstance(venv, VecNormalize) else venv)
-        model = PPO.load(folder / manifest["model"], env=venv, tensorboard_log=str(run_dir / "tb"),
-                         custom_objects=_schedules(config))
+            statistics = load_normalization(folder / manifest["vecnormalize"])
+            try:
+                statistics.set_venv(venv.venv if isinstance(venv, VecNormalize) else venv)
+            except (ValueError, AssertionError, AttributeError) as exc:
+                raise ModelLoadError(f"the normalization statistics {folder / manifest['vecnormalize']} do not fit "
+                                     f"the environment: {exc}") from exc
+            venv = statistics
+        model = load_sb3_model(folder / manifest["model"], env=venv, device="cpu",
+                               tensorboard_log=str(run_dir / "tb"), custom_objects=_schedules(config))
+        model.set_random_seed(seed)
         print(f"resuming {run_dir} from step {model.num_timesteps}")
+        for change in plan.changes:
+            print(f"--resume: {change}")
     else:
+        venv = make_vec_env(plan.env_id, config, n_envs, plan.seed)
         ppo_keys = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
                     "clip_range", "ent_coef", "vf_coef", "max_grad_norm", "use_sde", "sde_sample_freq")
         model = PPO(
             config.get("policy", "MlpPolicy"),
             venv,
-            seed=args.seed,
+            seed=plan.seed,
             verbose=0,
             tensorboard_log=str(run_dir / "tb"),
             policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64])),
                            "log_std_init": float(config.get("log_std_init", 0.0))},
             device="cpu",
             **{k: config[k] for k in ppo_keys if k in config},
-            **_schedules(config),
+            learning_rate=_schedules(config)["learning_rate"],
         )
-    eval_env = _evaluation_env(args.env, config)
-    remaining = total - int(model.num_timesteps)
-    started = time.perf_counter()
-    if remaining > 0:
-        model.learn(
-            total_timesteps=remaining,
-            reset_num_timesteps=manifest is None,
-            callback=_checkpoint_callback(run_dir, int(config.get("checkpoint_freq", 100_000)), eval_env),
-            progress_bar=not args.no_progress_bar,
-            tb_log_name="ppo",
-        )
-    elapsed = time.perf_counter() - started
+    eval_env = _evaluation_env(plan.env_id, config)
     vec_normalize = venv if isinstance(venv, VecNormalize) else None
-    save_checkpoint(model, run_dir, vec_normalize)
-    record_evaluation(run_dir, model, eval_env, vec_normalize)
-    _atomic_save_model(model, run_dir / "model.zip")
-    if vec_normalize is not None:
-        _atomic_save_normalization(vec_normalize, run_dir / "vecnormalize.pkl")
-    with open(run_dir / "training_time.txt", "a") as fh:
-        fh.write(f"{int(model.num_timesteps)} steps, {elapsed:.1f} s this invocation\n")
-    print(f"trained {args.env} to {model.num_timesteps} steps in {elapsed:.1f} s; run folder {run_dir}")
+    remaining = total - int(model.num_timesteps)
+    stop = _StopRequest()
+    with stop.installed():
+        print(f"training {plan.env_id} from step {model.num_timesteps} to {total}; run folder {run_dir}", flush=True)
+        clock.start()
+        if remaining > 0:
+            callbacks = [_checkpoint_callback(run_dir, int(config.get("checkpoint_freq", DEFAULTS["checkpoint_freq"])),
+                                              eval_env, clock), stop.callback()]
+            if plan.progress_bar:
+                callbacks.append(_progress_bar_callback(total))
+            model.learn(total_timesteps=remaining, reset_num_timesteps=not plan.resume,
+                        callback=CallbackList(callbacks), progress_bar=False, tb_log_name="ppo")
+        seconds = clock.total()
+        if stop.signal is not None:
+            path = save_checkpoint(model, run_dir, vec_normalize, wall_time_s=seconds)
+            raise TrainingInterrupted(int(model.num_timesteps), path)
+        save_checkpoint(model, run_dir, vec_normalize, wall_time_s=seconds)
+        record_evaluation(run_dir, model, eval_env, vec_normalize, wall_time_s=seconds)
+        _atomic_save_model(model, run_dir / "model.zip")
+        if vec_normalize is not None:
+            _atomic_save_normalization(vec_normalize, run_dir / "vecnormalize.pkl")
+    print(f"trained {plan.env_id} to {model.num_timesteps} steps in {seconds:.1f} s in total; run folder {run_dir}")
     return run_dir
+
+
+def train(args: argparse.Namespace) -> Path:
+    """Run (or resume) one training from parsed arguments; returns the run folder."""
+    return run_training(plan_run(args))
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        train(args)
-    except ConfigError as exc:
+        # Everything that can be wrong with the command line shows here, before torch loads.
+        plan = plan_run(args)
+        run_training(plan)
+    except (ConfigError, ModelLoadError) as exc:
         parser.exit(2, f"train.py: error: {exc}\n")
+    except TrainingInterrupted as stopped:
+        print(f"train.py: interrupted at step {stopped.step}: saved {stopped.checkpoint}; continue with "
+              f"python train.py --log-dir {args.log_dir} --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:
+        print("train.py: interrupted before training started; nothing was saved", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0

@@ -39,8 +39,13 @@ def test_tiny_training_run_produces_a_model_that_loads_and_acts(tmp_path):
     assert header.startswith("num_timesteps,delta_v_km_s") and rows
     last = dict(zip(header.split(","), rows[-1].split(",")))
     assert float(last["delta_v_km_s"]) >= 0.0 and last["success"] in ("True", "False")
-    policy = PPOPolicy.from_run_folder(run, SCENARIOS["paper-geo"])
+    # A scenario id is flown at the control step the run trained on; the registered Scenario
+    # itself (0.1 s steps) is not what the policy was trained on.
+    policy = PPOPolicy.from_run_folder(run, "paper-geo")
     assert policy.control_step == 1.0 and policy.feature_scenario is not None
+    assert policy.scenario == SCENARIOS["paper-geo"].replace(control_step=1.0)
+    with pytest.raises(ModelLoadError, match="control_step"):
+        PPOPolicy.from_run_folder(run, SCENARIOS["paper-geo"])
     env = OrbitTransferEnv("paper-geo", control_step=1.0)
     obs, _ = env.reset(seed=0)
     action, _ = policy.predict(obs)
@@ -128,7 +133,7 @@ def test_each_shipped_model_meets_the_success_criterion(scenario_id):
     from baselines.harness import run_episode
 
     scenario = shipped_policy.scenario_for_protocol(SCENARIOS[scenario_id], "strict")
-    result = run_episode(shipped_policy(SCENARIOS[scenario_id]), scenario)
+    result = run_episode(shipped_policy(scenario), scenario)
     assert result.success, result.terminal_error
 
 

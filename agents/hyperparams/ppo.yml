@@ -1,5 +1,5 @@
 # PPO hyperparameters keyed by Gymnasium id (plain mappings: nothing here is evaluated as code).
-# Keys: see agents/config.py (ALLOWED_KEYS); a key not listed there is an error.
+# Keys and the values each may hold: agents/config.py (_rules; allowed_keys() lists them); anything else is an error.
 # Command-line overrides: python train.py --env ID --hyperparams learning_rate=1e-4 n_steps=512
 
 orbit_env/PaperLEO-v0:
