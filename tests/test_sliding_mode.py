@@ -1,6 +1,7 @@
 """The sliding-mode controllers: the paper's runs (Lee & Cochran 1997, Section VI) and the strict variant."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -350,9 +351,10 @@ def test_zoh_limit_is_where_the_discrete_loop_stops_decaying_monotonically():
         for total in (0.05, 0.5, ZOH_RATE_STEP_LIMIT):
             poles = _zoh_poles(share * total, (1.0 - share) * total)
             assert np.all(np.abs(poles.imag) < 1e-12) and np.all(poles.real >= -1e-12) and np.all(poles.real < 1.0)
-    assert np.min(_zoh_poles(1.5, 0.0).real) < 0.0 and np.max(np.abs(_zoh_poles(1.5, 0.0))) < 1.0
-    assert np.max(np.abs(_zoh_poles(2.1, 0.0))) > 1.0
-    assert np.max(np.abs(_zoh_poles(1.05, 1.05))) > 1.0
+    ringing = _zoh_poles(1.2, 0.3)  # (lambda + k) h = 1.5
+    assert np.min(ringing.real) < 0.0 and np.max(np.abs(ringing)) < 1.0
+    assert np.max(np.abs(_zoh_poles(1.8, 0.3))) > 1.0  # 2.1
+    assert np.max(np.abs(_zoh_poles(1.05, 1.05))) > 1.0  # 2.1
 
 
 def test_table2_sits_well_inside_the_limit_on_its_own_grids():
@@ -499,4 +501,6 @@ def test_burns_that_truly_do_not_fit_are_reported_as_such():
         plan_finite_burns(weak)
     message = str(info.value)
     assert isinstance(info.value, BurnPlanError) and isinstance(info.value, ValueError)
-    assert "[-" not in message and "fuel_optimal" in message
+    windows = re.findall(r"\[(-?[\d.]+), (-?[\d.]+)\]", message.split("burns [", 1)[1])
+    assert windows and all(float(a) >= 0.0 and float(b) >= float(a) for a, b in windows)
+    assert "fuel_optimal" in message
