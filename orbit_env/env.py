@@ -205,9 +205,11 @@ class OrbitTransferEnv(gym.Env):
     ## Starting State
     The scenario's ``initial_state`` (a family draws a new scenario each reset from the seeded
     ``np_random``); ``reset(options={"initial_state": [r, theta, r_dot, theta_dot]})`` starts from
-    another state, with the reference trajectory solved anew. That state must lie inside the
-    bounds the observation space was built for (r below the escape radius, the speed and polar
-    angle bounds), or ``reset`` raises :class:`~orbit_env.errors.OrbitEnvInputError`.
+    another state, with the reference trajectory solved anew (an invalid state raises
+    :class:`~orbit_env.errors.OrbitEnvInputError`). The observation space is built once, from the
+    scenario given to the constructor: a start state beyond its bounds (past the escape radius,
+    faster than the speed bound, outside the angle bounds) is accepted, its observation clipped
+    into the space, and the first step ends the episode ("escape" or "out_of_bounds").
 
     ## Episode End
     Termination: at the scenario's end time ``t_f + overrun`` (the observation holds the time to
@@ -282,7 +284,6 @@ class OrbitTransferEnv(gym.Env):
         else:
             scenario = self.base_scenario
         if initial_state is not None:
-            check_initial_state(initial_state, self._bounds, "options['initial_state']")
             scenario = scenario.with_initial_state(initial_state)
         self.scenario = scenario
         self._escape_radius = min(scenario.escape_radius, self._bounds.escape_radius)
@@ -299,12 +300,7 @@ class OrbitTransferEnv(gym.Env):
         self._delta_v = 0.0
         self._last_thrust = (0.0, 0.0)
         self._path = [scenario.initial_state]
-        observation = self._observation()
-        if not self.observation_space.contains(observation):
-            raise OrbitEnvInputError(
-                f"the initial state {scenario.initial_state} gives an observation outside the observation "
-                f"space (entries {_outside_entries(observation, self.observation_space)})"
-            )
+        observation = clip_start_observations(self._observation(), self.observation_space)
         self._ended = False
         if self.render_mode == "human":
             self.render()
@@ -463,36 +459,19 @@ def _as_action(action: object) -> np.ndarray:
     return a
 
 
-def check_initial_state(state, bounds: "_StateBounds", name: str) -> None:
-    """Raise OrbitEnvInputError unless polar ``state`` lies inside the observation's state bounds.
+def clip_start_observations(observations: np.ndarray, space: spaces.Box) -> np.ndarray:
+    """Start observation(s), shape (12,) or (n, 12), clipped into the observation ``space``.
 
-    The observation space is built once, from the base scenario; a reset option that starts
-    elsewhere must stay inside it: r below the escape radius it was built for, speed below its
-    speed bound, theta inside its angle bounds.
+    A reset option may start beyond the bounds the space was built for; the first step then ends
+    the episode, as for any early end, whose observation is clipped the same way. Observations
+    inside the space come back as they are (the same array).
     """
-    r, theta, r_dot, theta_dot = state
-    if not r < bounds.escape_radius:
-        raise OrbitEnvInputError(
-            f"{name}: r = {r!r} km is at or beyond this environment's escape radius {bounds.escape_radius!r} km "
-            "(the observation bounds are built for it)"
-        )
-    if not r_dot * r_dot + (r * theta_dot) ** 2 <= bounds.speed_sq:
-        raise OrbitEnvInputError(
-            f"{name}: speed hypot(r_dot, r * theta_dot) = {math.hypot(r_dot, r * theta_dot)!r} km/s exceeds this "
-            f"environment's speed bound {math.sqrt(bounds.speed_sq)!r} km/s"
-        )
-    if not bounds.theta_low <= theta <= bounds.theta_high:
-        raise OrbitEnvInputError(
-            f"{name}: theta = {theta!r} rad is outside this environment's angle bounds "
-            f"[{bounds.theta_low!r}, {bounds.theta_high!r}] rad"
-        )
-
-
-def _outside_entries(observation: np.ndarray, space: spaces.Box) -> str:
     with np.errstate(invalid="ignore"):
-        bad = ~((observation >= space.low) & (observation <= space.high))
-    return ", ".join(f"{OBSERVATION_NAMES[i]} = {observation[i]!r} not in [{space.low[i]}, {space.high[i]}]"
-                     for i in np.flatnonzero(bad))
+        if ((observations >= space.low) & (observations <= space.high)).all():
+            return observations
+    if not np.isfinite(observations).all():  # the validated start states cannot give this
+        raise OrbitEnvInputError(f"non-finite start observation {observations.tolist()}")
+    return np.clip(observations, space.low, space.high)
 
 
 def _divergence_message(scenario: Scenario, start, thrust, duration: float, end) -> str:

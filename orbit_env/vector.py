@@ -18,7 +18,7 @@ Units: km, s, rad, km/s, rad/s, km/s^2, as in the single environment.
 
 from __future__ import annotations
 
-import operator
+import math
 from typing import Any
 
 import numpy as np
@@ -26,10 +26,12 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from orbit_env import errors
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import rk4_zoh
-from orbit_env.env import OrbitTransferEnv, encode_observations, fuel_reference, terminal_reward
-from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike
+from orbit_env.env import OrbitTransferEnv, clip_start_observations, encode_observations, fuel_reference, terminal_reward
+from orbit_env.errors import OrbitEnvInputError, ResetNeeded
+from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike, _polar_state
 
 __all__ = ["BACKENDS", "END_REASONS", "BatchedOrbitTransferEnv", "numba_available"]
 
@@ -200,13 +202,27 @@ def _physics_step_numba(state, actions, duration, thrust_limit, max_step, mu):
 
 
 def _resolve_backend(backend: str) -> str:
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise OrbitEnvInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend == "auto":
         return "numba" if numba_available() else "numpy"
     if backend == "numba" and not numba_available():
-        raise ValueError("backend='numba' needs the optional numba package (pip install numba)")
+        raise OrbitEnvInputError("backend='numba' needs the optional numba package (pip install numba)")
     return backend
+
+
+def _as_actions(actions: object, n: int) -> np.ndarray:
+    """Actions of shape (n, 2) as float64, or OrbitEnvInputError (not real numbers, misshapen, non-finite)."""
+    if type(actions) is np.ndarray and actions.dtype.kind == "f":
+        a = np.asarray(actions, dtype=np.float64)
+    else:
+        a = errors.real_array(actions, "actions")
+    if a.shape != (n, 2):
+        raise OrbitEnvInputError(f"actions must have shape ({n}, 2), got {a.shape}")
+    if not np.isfinite(a).all():
+        bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+        raise OrbitEnvInputError(f"actions must be finite; copies {bad[:10].tolist()} are not: {a[bad[:3]].tolist()}")
+    return a
 
 
 class BatchedOrbitTransferEnv(VectorEnv):
@@ -223,6 +239,10 @@ class BatchedOrbitTransferEnv(VectorEnv):
     Spaces: ``single_observation_space`` and ``single_action_space`` are the single
     environment's; ``observation_space`` is (num_envs, 12) float32, ``action_space``
     (num_envs, 2) float32 in [-1, 1] (longer thrust vectors are scaled to the bound, as there).
+
+    Invalid arguments raise :class:`~orbit_env.errors.OrbitEnvInputError` (a ``ValueError``) naming
+    the argument, the value and what is allowed; ``step`` before ``reset`` raises
+    :class:`~orbit_env.errors.ResetNeeded`.
 
     ``reset(seed=s)`` seeds copy i with ``s + i`` (or ``seed`` may be a list of num_envs seeds):
     copy i then draws the same scenarios as ``OrbitTransferEnv(...).reset(seed=s + i)`` followed
@@ -252,12 +272,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
         terminal_weight: float = 0.1,
         backend: str = "auto",
     ) -> None:
-        try:
-            num_envs = operator.index(num_envs)
-        except TypeError:
-            raise ValueError(f"num_envs must be an integer, got {num_envs!r}") from None
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        num_envs = errors.integer(num_envs, "num_envs", low=1, high=errors.MAX_NUM_ENVS)
         # The single environment validates the arguments and owns the scale, bounds and spaces.
         template = OrbitTransferEnv(scenario, control_step=control_step, terminal_weight=terminal_weight)
         self.base_scenario: ScenarioLike = template.base_scenario
@@ -299,50 +314,51 @@ class BatchedOrbitTransferEnv(VectorEnv):
     # -- episodes ------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset every copy (or those in ``options["reset_mask"]``); returns (observations, info)."""
-        options = dict(options or {})
-        unknown = set(options) - {"initial_state", "reset_mask"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: ['initial_state', 'reset_mask']")
+        options = errors.options_mapping(options, ("initial_state", "reset_mask"))
         n = self.num_envs
         if "reset_mask" in options:
             mask = np.asarray(options["reset_mask"])
             if mask.shape != (n,) or mask.dtype != bool:
-                raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
+                raise OrbitEnvInputError(f"reset_mask must be a bool array of shape ({n},), got {mask.dtype} {mask.shape}")
             if not self._started and not mask.all():
-                raise ValueError("the first reset must reset every copy")
+                raise OrbitEnvInputError("the first reset must reset every copy")
         else:
             mask = np.ones(n, dtype=bool)
         indices = np.flatnonzero(mask)
-        self._seed(seed, indices)
+        seeds = self._check_seed(seed)
         initial_states = None
         if "initial_state" in options:
-            given = np.asarray(options["initial_state"], dtype=np.float64)
+            given = errors.real_array(options["initial_state"], "options['initial_state']", "km, rad, km/s, rad/s")
             if given.shape not in ((4,), (n, 4)):
-                raise ValueError(f"initial_state must have shape (4,) or ({n}, 4), got {given.shape}")
+                raise OrbitEnvInputError(f"initial_state must have shape (4,) or ({n}, 4), got {given.shape}")
             initial_states = np.broadcast_to(given, (n, 4))
+            for i in [0] if given.shape == (4,) else indices.tolist():
+                _polar_state("options['initial_state']" + ("" if given.shape == (4,) else f"[{i}]"), initial_states[i])
+        self._seed(seeds, indices)
+        # A failed start leaves copies half reset: step() then asks for a full reset.
+        self._started = False
         self._start_episodes(indices, initial_states)
         self._started = True
         observations = self._observations()
+        if initial_states is not None:  # a start beyond the bounds: clipped, ends at the first step
+            observations = clip_start_observations(observations, self.single_observation_space)
         zeros = np.zeros(n)
         return observations, self._info(self._x, self._t, self._delta_v, self._thrust, zeros, zeros)
 
     def step(self, actions):
         """Advance every copy one control step; see the class docstring for what comes back."""
         if not self._started:
-            raise RuntimeError("call reset() before step()")
-        a = np.asarray(actions, dtype=np.float64)
+            raise ResetNeeded("call reset() before step()")
         n = self.num_envs
-        if a.shape != (n, 2):
-            raise ValueError(f"actions must have shape ({n}, 2), got {a.shape}")
-        if not np.isfinite(a).all():
-            bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
-            raise ValueError(f"actions must be finite; copies {bad[:10].tolist()} are not: {a[bad[:3]].tolist()}")
+        a = _as_actions(actions, n)
 
         t_next = step_end_times(self._step_index, self._control_step, self._t_f, self._t_end,
                                 self._n_before, self._n_after)
         duration = t_next - self._t
-        with np.errstate(all="ignore"):  # a diverging copy becomes a crash, not a warning
+        with np.errstate(all="ignore"):  # a diverging copy is reported below, not warned about
             u_r, u_theta, spent = self._physics_step(self._x, a, duration, self._thrust_limit, self._max_step, self._mu)
+        if not np.isfinite(self._x).all():
+            self._diverged(np.flatnonzero(~np.isfinite(self._x).all(axis=0)))
         self._t = t_next
         self._step_index += 1
         self._delta_v = self._delta_v + spent
@@ -358,13 +374,18 @@ class BatchedOrbitTransferEnv(VectorEnv):
             return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
 
         done = np.flatnonzero(terminated)
-        errors = np.full((len(_TERMINAL_ERROR_KEYS), n), np.nan)
+        terminal_errors = np.full((len(_TERMINAL_ERROR_KEYS), n), np.nan)
         success = np.zeros(n, dtype=bool)
         for i in done.tolist():
             scenario = self.scenarios[i]
-            error = scenario.terminal_error(self._x[:, i])
-            reward_terminal[i] = terminal_reward(scenario, error, self.terminal_weight)
-            errors[:, i] = list(error.as_dict().values())
+            try:  # float ** 2 raises OverflowError for a state gone huge
+                error = scenario.terminal_error(self._x[:, i])
+                reward_terminal[i] = terminal_reward(scenario, error, self.terminal_weight)
+            except OverflowError:
+                reward_terminal[i] = math.inf
+            if not math.isfinite(reward_terminal[i]):
+                self._diverged(np.array([i]))
+            terminal_errors[:, i] = list(error.as_dict().values())
             success[i] = error.success
         # As in the single environment: an early end may leave the box, so clip its observation.
         early = np.flatnonzero(terminated & (codes != _FINAL_TIME))
@@ -373,7 +394,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
                                           self.single_observation_space.high)
         info = self._info(self._x, self._t, self._delta_v, self._thrust, reward_fuel, reward_terminal)
         info["end_reason"] = _END_REASON_ARRAY[codes]
-        info["terminal_error"] = {key: errors[k] for k, key in enumerate(_TERMINAL_ERROR_KEYS)}
+        info["terminal_error"] = {key: terminal_errors[k] for k, key in enumerate(_TERMINAL_ERROR_KEYS)}
         info["success"] = success
         info["final_obs"] = observations.copy()
         for key in ("end_reason", "terminal_error", "success", "final_obs"):
@@ -386,16 +407,30 @@ class BatchedOrbitTransferEnv(VectorEnv):
         """Nothing to release: the copies hold no windows or processes."""
 
     # -- internals -----------------------------------------------------------------------------
-    def _seed(self, seed, indices: np.ndarray) -> None:
-        """Per-copy generators, for the scenario draws of a family (copy i: seed + i)."""
+    def _diverged(self, copies: np.ndarray) -> None:
+        """Raise for copies whose state (or terminal reward) became non-finite; the batch needs a reset."""
+        self._started = False
+        raise OrbitEnvInputError(
+            f"the RK4 integration diverged (non-finite state or reward) for copies {copies[:10].tolist()}; "
+            f"max_integration_step = {self._max_step!r} s is too long for these trajectories (shorten it); "
+            "call reset() to go on"
+        )
+
+    def _check_seed(self, seed) -> list[int | None] | int | None:
+        """``seed`` checked: None, a non-negative integer, or a list of num_envs of those."""
         if isinstance(seed, (list, tuple)):
             if len(seed) != self.num_envs:
-                raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seed)}")
+                raise OrbitEnvInputError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seed)}")
+            return [errors.seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
+        return errors.seed(seed)
+
+    def _seed(self, seed, indices: np.ndarray) -> None:
+        """Per-copy generators, for the scenario draws of a family (copy i: seed + i)."""
+        if isinstance(seed, list):
             seeds = list(seed)
         elif seed is None:
             seeds = [None] * self.num_envs
         else:
-            seed = operator.index(seed)
             seeds = [seed + i for i in range(self.num_envs)]
             self._np_random, self._np_random_seed = seeding.np_random(seed)
         if not isinstance(self.base_scenario, ScenarioFamily):
@@ -439,7 +474,9 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._n_after[indices] = n_after
         self._n_steps[indices] = (n_before + n_after).astype(np.int64)
         self._dv_ref[indices] = [fuel_reference(s) for s in scenarios]
-        self._escape_radius[indices] = [s.escape_radius for s in scenarios]
+        # The escape radius the observation bounds were built for caps each copy's (as in the
+        # single environment).
+        self._escape_radius[indices] = [min(s.escape_radius, self._bounds.escape_radius) for s in scenarios]
         self._delta_v[indices] = 0.0
         self._thrust[:, indices] = 0.0
         for i, scenario in zip(indices.tolist(), scenarios * len(indices) if len(scenarios) == 1 else scenarios):
