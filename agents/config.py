@@ -81,7 +81,7 @@ def _rules() -> dict[str, Rule]:
     from agents.wrappers import ACTION_MODES, SHAPING_TARGETS
 
     return {
-        "n_timesteps": Rule("a whole number >= 1 (e.g. 100000 or 1.0e5)", lambda v: _whole(v) and v >= 1),
+        "n_timesteps": Rule("a whole number >= 1 (e.g. 100000 or 1.0e+5)", lambda v: _whole(v) and v >= 1),
         "n_envs": _int_at_least(1),
         "policy": _choice("MlpPolicy"),
         "net_arch": Rule("a non-empty list of integers >= 1, e.g. [64, 64]",
@@ -137,7 +137,7 @@ _NON_FINITE_WORDS = ("nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "
 
 
 def _looks_numeric(value: Any) -> bool:
-    if not isinstance(value, str):
+    if not isinstance(value, str) or value.strip().lower() in _NON_FINITE_WORDS:
         return False
     try:
         float(value)
@@ -148,10 +148,15 @@ def _looks_numeric(value: Any) -> bool:
 
 def _yaml11_number(text: str) -> str:
     """``text`` (a number YAML 1.1 reads as a string, like 1e5) spelled so that it reads as a number."""
+    # YAML 1.1's float needs a decimal point, and a sign on its exponent: 1.0e+5, not 1e5 or 1.0e5.
     mantissa, e, exponent = text.strip().lower().partition("e")
-    if e and "." not in mantissa:
-        return f"{mantissa}.0e{exponent}"
-    return repr(float(text))
+    if not e:
+        return repr(float(text))
+    if "." not in mantissa:
+        mantissa += ".0"
+    if exponent[:1] not in ("+", "-"):
+        exponent = "+" + exponent
+    return f"{mantissa}e{exponent} (or {float(text):.10g})"
 
 
 def check_config(config: Any, where: str) -> dict[str, Any]:
@@ -168,8 +173,8 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
         if not rule.test(value):
             hint = ""
             if rule.numeric and _looks_numeric(value):
-                hint = (f" (this is the string {value!r}: YAML 1.1 reads a number in exponent form without a "
-                        f"decimal point as text; write it as {_yaml11_number(value)})")
+                hint = (f" (this is the string {value!r}: YAML 1.1 reads a number in exponent form as text "
+                        f"unless it has a decimal point and a signed exponent; write it as {_yaml11_number(value)})")
             elif rule.numeric and isinstance(value, bool):
                 hint = " (a boolean)"
             raise ConfigError(f"{where}: {key} must be {rule.allowed}, got {value!r}{hint}")
@@ -222,7 +227,7 @@ def apply_overrides(config: dict[str, Any], overrides: list[str]) -> dict[str, A
             raise ConfigError(f"override {item!r}: the value is not valid YAML: {' '.join(str(exc).split())}") from exc
         # On the command line 1e-4 means the number (as in YAML 1.2 and Python), not the string
         # YAML 1.1 reads; in a YAML file it stays an error that says so.
-        if isinstance(value, str) and _looks_numeric(value) and value.strip().lower() not in _NON_FINITE_WORDS:
+        if _looks_numeric(value):
             value = float(value)
         out[key.strip()] = value
     return check_config(out, "--hyperparams")

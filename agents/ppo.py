@@ -41,6 +41,8 @@ def check_model_archive(path: Path) -> None:
 
     SB3 itself reports a truncated archive with a bare AssertionError ("No data found").
     """
+    if not Path(path).is_file():
+        raise ModelLoadError(f"no model file at {path}")
     try:
         with zipfile.ZipFile(path) as archive:
             names = set(archive.namelist())

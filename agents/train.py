@@ -539,6 +539,9 @@ def _plan_resume(args: argparse.Namespace, run_dir: Path) -> RunPlan:
     manifest = latest_checkpoint(run_dir)
     if manifest is None:
         raise ConfigError(f"--resume: no checkpoint in {run_dir / 'checkpoints'}")
+    from agents.ppo import check_model_archive
+
+    check_model_archive(run_dir / "checkpoints" / str(manifest["model"]))
     run = read_run_config(run_dir)
     env_id, seed = run["env_id"], run["seed"]
     if args.env is not None and args.env != env_id:

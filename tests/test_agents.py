@@ -79,8 +79,8 @@ def test_a_killed_run_resumes_with_its_step_count(tmp_path):
     finally:
         os.killpg(process.pid, signal.SIGKILL)
         process.wait()
-    saved = json.loads(manifest.read_text())["num_timesteps"]
-    assert saved >= 256
+    saved, saved_seconds = (json.loads(manifest.read_text())[key] for key in ("num_timesteps", "wall_time_s"))
+    assert saved >= 256 and saved_seconds > 0.0
     target = saved + 256
     result = _train(run, "--resume", "--timesteps", str(target), "--no-progress-bar")
     assert result.returncode == 0, result.stderr
@@ -88,6 +88,11 @@ def test_a_killed_run_resumes_with_its_step_count(tmp_path):
     final = json.loads(manifest.read_text())["num_timesteps"]
     assert target <= final < target + 256  # PPO finishes its rollout: at most one more of 2 x 64 steps
     assert len((run / "command.txt").read_text().splitlines()) == 2
+    # The killed invocation's time up to its last checkpoint counts in the run's wall time.
+    from agents.train import read_training_time
+
+    steps, seconds = read_training_time(run)
+    assert steps == final and seconds > saved_seconds
 
 
 def test_bad_config_key_and_value_give_clear_errors(tmp_path):
