@@ -430,8 +430,9 @@ def main(argv: list[str] | None = None) -> int:
     quick = args.quick
     seconds = args.seconds if args.seconds is not None else (0.05 if quick else 1.0)
     repeats = args.repeats if args.repeats is not None else (1 if quick else 5)
-    if seconds <= 0 or repeats < 1:
-        parser.error("--seconds must be > 0 and --repeats >= 1")
+    # NaN fails every comparison: test for the accepted range, not against the rejected one.
+    if not (math.isfinite(seconds) and seconds > 0) or repeats < 1:
+        parser.error(f"--seconds must be a finite number > 0 (got {seconds!r}) and --repeats >= 1 (got {repeats!r})")
     sizes = QUICK_BATCH_SIZES if quick else BATCH_SIZES
 
     report: dict[str, Any] = {"machine": machine(), "settings": {

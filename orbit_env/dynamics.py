@@ -12,6 +12,11 @@ The integrator is classical fourth-order Runge-Kutta with the thrust held consta
 frame over each control step (zero-order hold), split into equal sub-steps no longer than a given
 bound. The scalar path works on plain Python floats: for a 4-state system NumPy's per-call
 overhead costs more than the arithmetic.
+
+``rk4_zoh``, ``_derivative``, ``limit_thrust`` and ``substeps_for`` are the environment's hot path
+(and compiled by Numba from this source): they take validated floats and check nothing. The
+other public functions raise :class:`~orbit_env.errors.OrbitEnvInputError` for inputs that are
+not finite real numbers of the right shape, or a state at the focus (r = 0).
 """
 
 from __future__ import annotations
@@ -20,26 +25,55 @@ import math
 
 import numpy as np
 
+from orbit_env import errors
 from orbit_env.constants import MU_EARTH
+
+
+def _vector(values, size: int, name: str, unit: str) -> tuple[float, ...]:
+    """``values`` as ``size`` finite floats, or OrbitEnvInputError (the slow, checking path)."""
+    array = errors.real_array(values, name, unit)
+    if array.shape != (size,):
+        raise errors.OrbitEnvInputError(f"{name} must have shape ({size},), {unit}; got shape {array.shape}")
+    if not np.isfinite(array).all():
+        raise errors.OrbitEnvInputError(f"{name} must be finite, {unit}; got {array.tolist()}")
+    return tuple(float(v) for v in array)
+
+
+def _bad_arguments(state, mu, thrust=None) -> errors.OrbitEnvInputError:
+    """The error for arguments on which the unchecked fast path failed: the checks say which."""
+    _vector(state, 4, "state", "km, rad, km/s, rad/s")
+    if thrust is not None:
+        _vector(thrust, 2, "thrust", "km/s^2")
+    errors.real_number(mu, "mu", "km^3/s^2", low=0.0, low_inclusive=False)
+    return errors.OrbitEnvInputError(f"state {errors.describe(state)} is at the focus (r = 0)")
 
 
 def gravity_terms(state, mu: float = MU_EARTH) -> np.ndarray:
     """f(X) of Eq. (43): the uncontrolled [r_ddot, theta_ddot] (km/s^2, rad/s^2) at polar state X."""
-    r, _, r_dot, theta_dot = (float(v) for v in state)
-    return np.array([r * theta_dot * theta_dot - mu / (r * r), -2.0 * r_dot * theta_dot / r])
+    try:
+        r, _, r_dot, theta_dot = (float(v) for v in state)
+        return np.array([r * theta_dot * theta_dot - mu / (r * r), -2.0 * r_dot * theta_dot / r])
+    except (TypeError, ValueError, ZeroDivisionError):
+        raise _bad_arguments(state, mu) from None
 
 
 def control_matrix(state) -> np.ndarray:
     """B(X) of Eq. (43): maps thrust [u_r, u_theta] (km/s^2) to [r_ddot, theta_ddot]; 1/r in 1/km."""
-    r = float(state[0])
-    return np.array([[1.0, 0.0], [0.0, 1.0 / r]])
+    try:
+        r = float(state[0])
+        return np.array([[1.0, 0.0], [0.0, 1.0 / r]])
+    except (TypeError, ValueError, IndexError, ZeroDivisionError):
+        raise _bad_arguments(state, MU_EARTH) from None
 
 
 def state_derivative(state, thrust, mu: float = MU_EARTH) -> np.ndarray:
     """X_dot = [r_dot, theta_dot, r_ddot, theta_ddot] of Eqs. (1)-(2) for thrust [u_r, u_theta] (km/s^2)."""
-    r, theta, r_dot, theta_dot = (float(v) for v in state)
-    u_r, u_theta = (float(v) for v in thrust)
-    return np.array(_derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu))
+    try:
+        r, theta, r_dot, theta_dot = (float(v) for v in state)
+        u_r, u_theta = (float(v) for v in thrust)
+        return np.array(_derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu))
+    except (TypeError, ValueError, ZeroDivisionError):
+        raise _bad_arguments(state, mu, thrust) from None
 
 
 def _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu):
@@ -87,10 +121,29 @@ def propagate(state, thrust, duration: float, max_step: float, mu: float = MU_EA
     """The polar state after ``duration`` s of constant polar thrust [u_r, u_theta] (km/s^2).
 
     RK4 with sub-steps of at most ``max_step`` s: the same integration the environment performs.
+    Raises OrbitEnvInputError for a non-finite or misshapen state or thrust, a negative
+    ``duration``, a ``max_step`` that is not positive, more than
+    :data:`~orbit_env.errors.MAX_SUBSTEPS_PER_STEP` sub-steps, or an integration that diverges.
     """
-    r, theta, r_dot, theta_dot = (float(v) for v in state)
-    u_r, u_theta = (float(v) for v in thrust)
-    out = rk4_zoh(r, theta, r_dot, theta_dot, u_r, u_theta, float(duration), substeps_for(duration, max_step), mu)
+    r, theta, r_dot, theta_dot = _vector(state, 4, "state", "km, rad, km/s, rad/s")
+    u_r, u_theta = _vector(thrust, 2, "thrust", "km/s^2")
+    duration = errors.real_number(duration, "duration", "s", low=0.0)
+    max_step = errors.real_number(max_step, "max_step", "s", low=0.0, low_inclusive=False)
+    mu = errors.real_number(mu, "mu", "km^3/s^2", low=0.0, low_inclusive=False)
+    if duration / max_step - 1e-9 > errors.MAX_SUBSTEPS_PER_STEP:
+        raise errors.OrbitEnvInputError(
+            f"duration = {duration!r} s at max_step = {max_step!r} s is {duration / max_step:.4g} RK4 sub-steps; "
+            f"at most MAX_SUBSTEPS_PER_STEP = {errors.MAX_SUBSTEPS_PER_STEP:,} are allowed"
+        )
+    try:
+        out = rk4_zoh(r, theta, r_dot, theta_dot, u_r, u_theta, duration, substeps_for(duration, max_step), mu)
+    except (ZeroDivisionError, OverflowError):
+        out = (math.nan,)
+    if not all(math.isfinite(v) for v in out):
+        raise errors.OrbitEnvInputError(
+            f"the RK4 integration diverged from state {(r, theta, r_dot, theta_dot)} over {duration!r} s with "
+            f"max_step = {max_step!r} s (shorten max_step)"
+        )
     return np.array(out)
 
 
@@ -109,11 +162,17 @@ def limit_thrust(u_r: float, u_theta: float, thrust_limit: float) -> tuple[float
 
 def specific_energy(state, mu: float = MU_EARTH) -> float:
     """Specific orbital energy v^2/2 - mu/r, km^2/s^2."""
-    r, _, r_dot, theta_dot = (float(v) for v in state)
-    return 0.5 * (r_dot * r_dot + (r * theta_dot) ** 2) - mu / r
+    try:
+        r, _, r_dot, theta_dot = (float(v) for v in state)
+        return 0.5 * (r_dot * r_dot + (r * theta_dot) ** 2) - mu / r
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+        raise _bad_arguments(state, mu) from None
 
 
 def angular_momentum(state) -> float:
     """Specific angular momentum r^2 theta_dot, km^2/s."""
-    r, _, _, theta_dot = (float(v) for v in state)
+    try:
+        r, _, _, theta_dot = (float(v) for v in state)
+    except (TypeError, ValueError):
+        raise _bad_arguments(state, MU_EARTH) from None
     return r * r * theta_dot

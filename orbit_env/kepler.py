@@ -7,6 +7,10 @@ so that a reference trajectory and the environment's state are continuous in tim
 Propagation works with the classical elements of the osculating conic: elliptic orbits through
 Kepler's equation ``M = E - e sin E``, hyperbolic ones through ``M = e sinh F - F``. A retrograde
 orbit (``theta_dot < 0``) is handled by measuring the true anomaly along the motion.
+
+Every public function raises :class:`~orbit_env.errors.OrbitEnvInputError` (a ``ValueError``)
+for inputs that are not finite real numbers of the right shape, a non-positive ``mu``, a state
+at the focus or with zero angular momentum, a near-parabolic orbit, or a solve that fails.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orbit_env import errors
 from orbit_env.constants import MU_EARTH
 
 #: Newton iterations on Kepler's equation stop once the correction is below this (rad).
@@ -27,7 +32,9 @@ _PARABOLIC_TOL = 1e-10
 
 def polar_to_cartesian(state) -> tuple[np.ndarray, np.ndarray]:
     """Position (km) and velocity (km/s), each shape (..., 2), of polar state(s) (..., 4)."""
-    x = np.asarray(state, dtype=float)
+    x = errors.real_array(state, "state", "km, rad, km/s, rad/s")
+    if x.shape[-1:] != (4,):
+        raise errors.OrbitEnvInputError(f"state must have shape (..., 4); got shape {x.shape}")
     r, theta, r_dot, theta_dot = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
     c, s = np.cos(theta), np.sin(theta)
     position = np.stack([r * c, r * s], axis=-1)
@@ -42,17 +49,30 @@ def cartesian_to_polar(position, velocity, theta_near: float | None = None) -> n
     ``theta`` is taken in (-pi, pi], or, with ``theta_near`` (rad), as the branch closest to it,
     which is how a caller keeps an unwrapped angle continuous.
     """
-    px, py = (float(v) for v in position)
-    vx, vy = (float(v) for v in velocity)
+    px, py = _finite_vector(position, 2, "position", "km")
+    vx, vy = _finite_vector(velocity, 2, "velocity", "km/s")
+    if theta_near is not None:
+        theta_near = errors.real_number(theta_near, "theta_near", "rad")
     r = math.hypot(px, py)
     if not r > 0.0:
-        raise ValueError("cartesian_to_polar: position must be non-zero")
+        raise errors.OrbitEnvInputError("cartesian_to_polar: position must be non-zero")
     theta = math.atan2(py, px)
     if theta_near is not None:
         theta += 2.0 * math.pi * round((theta_near - theta) / (2.0 * math.pi))
     r_dot = (px * vx + py * vy) / r
     theta_dot = (px * vy - py * vx) / (r * r)
     return np.array([r, theta, r_dot, theta_dot])
+
+
+def _finite_vector(values, size: int, name: str, unit: str) -> tuple[float, ...]:
+    array = errors.real_array(values, name, unit)
+    if array.shape != (size,) or not np.isfinite(array).all():
+        raise errors.OrbitEnvInputError(f"{name} must be {size} finite real numbers, {unit}; got {errors.describe(values)}")
+    return tuple(float(v) for v in array)
+
+
+def _mu(mu: object) -> float:
+    return errors.real_number(mu, "mu", "km^3/s^2", low=0.0, low_inclusive=False)
 
 
 @dataclass(frozen=True)
@@ -89,12 +109,13 @@ class OrbitalElements:
 
 def elements_from_polar(state, mu: float = MU_EARTH) -> OrbitalElements:
     """Osculating elements of a polar state [r, theta, r_dot, theta_dot] (km, rad, km/s, rad/s)."""
-    r, theta, r_dot, theta_dot = (float(v) for v in state)
-    if not (r > 0.0 and all(math.isfinite(v) for v in (r, theta, r_dot, theta_dot))):
-        raise ValueError(f"elements_from_polar: invalid state {state!r}")
+    r, theta, r_dot, theta_dot = _finite_vector(state, 4, "state", "km, rad, km/s, rad/s")
+    mu = _mu(mu)
+    if not r > 0.0:
+        raise errors.OrbitEnvInputError(f"elements_from_polar: invalid state {state!r} (r must be > 0)")
     h = r * r * theta_dot
     if h == 0.0:
-        raise ValueError("elements_from_polar: rectilinear motion (zero angular momentum)")
+        raise errors.OrbitEnvInputError("elements_from_polar: rectilinear motion (zero angular momentum)")
     energy = 0.5 * (r_dot**2 + (r * theta_dot) ** 2) - mu / r
     p = h * h / mu
     # The eccentricity vector in the perifocal frame, with the anomaly measured along the motion.
@@ -115,15 +136,23 @@ def polar_from_elements(elements: OrbitalElements) -> np.ndarray:
 
     The inverse of :func:`elements_from_polar`, with theta in the branch periapsis_angle +/- pi.
     """
+    if not isinstance(elements, OrbitalElements):
+        raise errors.OrbitEnvInputError(f"elements must be OrbitalElements; got {errors.describe(elements)}")
     e, nu, h = elements.e, elements.true_anomaly, elements.h
     direction = 1.0 if h > 0.0 else -1.0
-    r = elements.p / (1.0 + e * math.cos(nu))
-    return np.array([
-        r,
-        elements.periapsis_angle + direction * nu,
-        (elements.mu / abs(h)) * e * math.sin(nu),
-        h / (r * r),
-    ])
+    try:
+        r = elements.p / (1.0 + e * math.cos(nu))
+        state = np.array([
+            r,
+            elements.periapsis_angle + direction * nu,
+            (elements.mu / abs(h)) * e * math.sin(nu),
+            h / (r * r),
+        ])
+    except (TypeError, ZeroDivisionError, OverflowError):
+        state = np.full(4, np.nan)
+    if not (np.isfinite(state).all() and state[0] > 0.0):
+        raise errors.OrbitEnvInputError(f"elements {elements} describe no finite polar state")
+    return state
 
 
 def _solve_elliptic(mean_anomaly: np.ndarray, e: float) -> np.ndarray:
@@ -135,7 +164,7 @@ def _solve_elliptic(mean_anomaly: np.ndarray, e: float) -> np.ndarray:
         E = E - step
         if np.all(np.abs(step) < _KEPLER_TOL * np.maximum(1.0, np.abs(E))):
             return E
-    raise RuntimeError("Kepler's equation (elliptic) did not converge")
+    raise errors.OrbitEnvInputError(f"Kepler's equation (elliptic, e = {e!r}) did not converge")
 
 
 def _solve_hyperbolic(mean_anomaly: np.ndarray, e: float) -> np.ndarray:
@@ -146,7 +175,7 @@ def _solve_hyperbolic(mean_anomaly: np.ndarray, e: float) -> np.ndarray:
         F = F - step
         if np.all(np.abs(step) < _KEPLER_TOL * np.maximum(1.0, np.abs(F))):
             return F
-    raise RuntimeError("Kepler's equation (hyperbolic) did not converge")
+    raise errors.OrbitEnvInputError(f"Kepler's equation (hyperbolic, e = {e!r}) did not converge")
 
 
 def kepler_propagate(state, dt, mu: float = MU_EARTH) -> np.ndarray:
@@ -161,15 +190,36 @@ def kepler_propagate(state, dt, mu: float = MU_EARTH) -> np.ndarray:
         Array of shape ``np.shape(dt) + (4,)``; ``theta`` continues unwrapped from ``state``.
 
     Raises:
-        ValueError: for an invalid state or a near-parabolic orbit.
+        OrbitEnvInputError: for an invalid state, mu or dt, a near-parabolic orbit, or a
+            Kepler solve that fails or overflows.
     """
     el = elements_from_polar(state, mu)
-    t = np.asarray(dt, dtype=float)
+    mu = el.mu
+    t = errors.real_array(dt, "dt", "s")
+    if not np.isfinite(t).all():
+        raise errors.OrbitEnvInputError(f"dt must be finite, s; got {errors.describe(dt)}")
+    try:
+        out = _kepler_propagate(state, el, t, mu)
+    except errors.OrbitEnvInputError:
+        raise
+    except (ArithmeticError, ValueError) as error:  # math.atanh's domain, math.sinh's overflow
+        out, reason = None, str(error)
+    else:
+        reason = "a non-finite state"
+    if out is None or not np.isfinite(out).all():
+        raise errors.OrbitEnvInputError(
+            f"kepler_propagate: the Kepler solve failed ({reason}) for state {state!r}, dt = {errors.describe(dt)}, "
+            f"e = {el.e!r}"
+        )
+    return out
+
+
+def _kepler_propagate(state, el: OrbitalElements, t: np.ndarray, mu: float) -> np.ndarray:
     e = el.e
     direction = 1.0 if el.h > 0.0 else -1.0
     nu0 = el.true_anomaly
     if abs(1.0 - e) < _PARABOLIC_TOL:
-        raise ValueError(f"kepler_propagate: near-parabolic orbit (e = {e!r}) is not supported")
+        raise errors.OrbitEnvInputError(f"kepler_propagate: near-parabolic orbit (e = {e!r}) is not supported")
     if e < 1.0:
         n = math.sqrt(mu / el.a**3)
         E0 = 2.0 * math.atan2(math.sqrt(1.0 - e) * math.sin(nu0 / 2), math.sqrt(1.0 + e) * math.cos(nu0 / 2))
@@ -194,5 +244,12 @@ def kepler_propagate(state, dt, mu: float = MU_EARTH) -> np.ndarray:
 
 def circular_state(radius: float, theta: float = 0.0, mu: float = MU_EARTH, *, prograde: bool = True) -> tuple[float, float, float, float]:
     """Polar state (km, rad, km/s, rad/s) on the circular orbit of ``radius`` km at angle ``theta``."""
-    rate = math.sqrt(mu / radius**3)
+    radius = errors.real_number(radius, "radius", "km", low=0.0, low_inclusive=False)
+    theta = errors.real_number(theta, "theta", "rad")
+    mu = _mu(mu)
+    prograde = errors.boolean(prograde, "prograde")
+    try:
+        rate = math.sqrt(mu / radius**3)
+    except (OverflowError, ZeroDivisionError):
+        raise errors.OrbitEnvInputError(f"circular_state: radius = {radius!r} km is out of range") from None
     return (float(radius), float(theta), 0.0, rate if prograde else -rate)
