@@ -3,13 +3,16 @@
 :class:`OrbitVecEnv` steps :class:`orbit_env.vector.BatchedOrbitTransferEnv` (N copies as arrays)
 and speaks SB3's VecEnv protocol: ``reset() -> obs``, ``step_async`` / ``step_wait`` returning
 ``(obs, rewards, dones, infos)`` with a list of info dicts, automatic reset with the episode's
-last observation in ``infos[i]["terminal_observation"]``, ``seed`` and ``set_options`` applied at
-the next reset. On the same seeds and actions it returns what a ``DummyVecEnv`` of N
-``OrbitTransferEnv`` returns, without the per-copy Python loop.
+last observation in ``infos[i]["terminal_observation"]``, SB3 Monitor's episode statistics in
+``infos[i]["episode"]`` at each episode's end, ``seed`` and ``set_options`` applied at the next
+reset, ``render_mode="rgb_array"`` frames from ``get_images``. On the same seeds and actions it
+returns what a ``DummyVecEnv`` of N Monitor-wrapped ``OrbitTransferEnv`` returns, without the
+per-copy Python loop.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -19,6 +22,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from orbit_env.vector import BatchedOrbitTransferEnv
 
+#: What ``render_mode`` may be: frames come from ``get_images`` (SB3 tiles them for "human").
+RENDER_MODES = (None, "rgb_array")
 #: Per-step entries of the batched info copied into each copy's dict when ``full_info`` is set.
 STEP_INFO_KEYS = ("state", "t", "delta_v", "thrust", "reward_fuel", "reward_terminal")
 
@@ -39,6 +44,13 @@ class OrbitVecEnv(VecEnv):
             copies always get the full set, plus ``terminal_observation``, ``end_reason``,
             ``terminal_error``, ``success`` and ``is_success`` (SB3's success-rate key).
         env: an existing BatchedOrbitTransferEnv to wrap instead of building one.
+        render_mode: None, or "rgb_array": ``get_images()`` (and so SB3's ``render()`` and
+            ``VecVideoRecorder``) draws each copy's path so far, as the single environment does.
+
+    At the end of each episode ``infos[i]["episode"]`` holds what SB3's Monitor records:
+    ``{"r": return, "l": length, "t": seconds since this VecEnv was made}`` (so PPO's
+    ``rollout/ep_rew_mean`` is logged without a VecMonitor; a VecMonitor around it overwrites
+    the entry with the same numbers).
 
     Attributes of the batched environment are shared by all copies: ``get_attr(name)`` returns
     that value once per copy, except ``"scenario"``, which is each copy's current Scenario.
@@ -56,14 +68,27 @@ class OrbitVecEnv(VecEnv):
         backend: str = "auto",
         full_info: bool = False,
         env: BatchedOrbitTransferEnv | None = None,
+        render_mode: str | None = None,
     ) -> None:
+        if render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r} (for a window, "
+                             "use OrbitTransferEnv(render_mode='human'))")
         if env is None:
             env = BatchedOrbitTransferEnv(scenario, num_envs, control_step=control_step,
                                           terminal_weight=terminal_weight, backend=backend)
         self.env = env
         self.full_info = bool(full_info)
         self._actions: np.ndarray | None = None
-        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        self._render_mode = render_mode
+        n = env.num_envs
+        self._episode_returns = np.zeros(n)
+        self._episode_lengths = np.zeros(n, dtype=np.int64)
+        self._t_start = time.time()
+        # Per-copy path, last thrust and renderer, kept only when rendering.
+        self._paths: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self._last_thrust = np.zeros((n, 2))
+        self._renderers: list[Any] = [None] * n
+        super().__init__(n, env.single_observation_space, env.single_action_space)
 
     # -- the VecEnv protocol -------------------------------------------------------------------
     def reset(self) -> np.ndarray:
@@ -73,6 +98,11 @@ class OrbitVecEnv(VecEnv):
         self.reset_infos = self._copy_infos(info, range(self.num_envs)) if self.full_info else [{} for _ in range(self.num_envs)]
         self._reset_seeds()
         self._reset_options()
+        self._episode_returns[:] = 0.0
+        self._episode_lengths[:] = 0
+        if self._render_mode is not None:
+            for i in range(self.num_envs):
+                self._start_path(i)
         return observations
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -86,6 +116,12 @@ class OrbitVecEnv(VecEnv):
         dones = terminated | truncated
         n = self.num_envs
         infos = self._copy_infos(info, range(n)) if self.full_info else [{} for _ in range(n)]
+        self._episode_returns += rewards
+        self._episode_lengths += 1
+        if self._render_mode is not None:
+            for i in range(n):
+                self._paths[i].append(np.array(info["state"][i], dtype=float))
+                self._last_thrust[i] = info["thrust"][i]
         if dones.any():
             done = np.flatnonzero(dones).tolist()
             if not self.full_info:
@@ -99,6 +135,13 @@ class OrbitVecEnv(VecEnv):
                 entry["end_reason"] = str(info["end_reason"][i])
                 entry["terminal_error"] = {key: float(values[i]) for key, values in errors.items()}
                 entry["success"] = entry["is_success"] = bool(info["success"][i])
+                # As SB3's Monitor: the episode's return, length and the time since creation.
+                entry["episode"] = {"r": round(float(self._episode_returns[i]), 6), "l": int(self._episode_lengths[i]),
+                                    "t": round(time.time() - self._t_start, 6)}
+                self._episode_returns[i] = 0.0
+                self._episode_lengths[i] = 0
+                if self._render_mode is not None:
+                    self._start_path(i)
         return observations, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
@@ -106,6 +149,8 @@ class OrbitVecEnv(VecEnv):
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         targets = self._get_indices(indices)
+        if attr_name == "render_mode":
+            return [self._render_mode for _ in targets]
         if attr_name == "scenario":
             return [self.env.scenarios[i] for i in targets]
         value = getattr(self.env, attr_name)
@@ -125,9 +170,27 @@ class OrbitVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
+        """Each copy's frame (its path so far, as ``OrbitTransferEnv.render``), or None when not rendering."""
+        if self._render_mode is None:
+            return [None for _ in range(self.num_envs)]
+        from orbit_env.rendering import OrbitRenderer
+
+        frames = []
+        for i, scenario in enumerate(self.env.scenarios):
+            if scenario is None or not self._paths[i]:
+                raise RuntimeError("call reset() before get_images()")
+            renderer = self._renderers[i]
+            if renderer is None or renderer.scenario is not scenario:
+                renderer = self._renderers[i] = OrbitRenderer(scenario, scenario.reference_trajectory)
+            frames.append(renderer.draw(self._paths[i], self._paths[i][-1], tuple(self._last_thrust[i])))
+        return frames
 
     # -- helpers -------------------------------------------------------------------------------
+    def _start_path(self, i: int) -> None:
+        """Copy ``i`` has just started an episode: its path is its scenario's initial state."""
+        self._paths[i] = [np.array(self.env.scenarios[i].initial_state, dtype=float)]
+        self._last_thrust[i] = 0.0
+
     def _get_indices(self, indices: VecEnvIndices) -> list[int]:
         return list(super()._get_indices(indices))
 
