@@ -46,8 +46,9 @@ divide by g ~ sin(theta), so their relative error grows like eps / |sin(theta)| 
 approach collinearity, and near theta = pi also with the radius ratio: measured against a
 60-digit solution, the velocity at the far end errs by ~0.05 eps (r_far / r_near) / |theta - pi|
 (11 % at |theta - pi| = 1e-10 rad, r2/r1 = 1e6). A problem is rejected within
-1e-10 rad x max(r1/r2, r2/r1) of 0, pi or 2 pi, which keeps the velocities' relative error
-below ~2e-6 (the bound the unscaled 1e-10 rad gave at r1 = r2).
+1e-10 rad x max(r1/r2, r2/r1) of 0, pi or 2 pi, which keeps the velocities' relative error at
+a few 1e-6 at most, as the unscaled 1e-10 rad did at r1 = r2 (measured: at most 4e-6 over 113
+accepted near-collinear problems with radius ratios from 1e-6 to 1e6, all branches).
 
 Units: km, s, rad, km/s; mu in km^3/s^2. Motion is counter-clockwise (angular momentum +z) when
 prograde, clockwise otherwise. Every failure raises :class:`LambertError`.
