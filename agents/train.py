@@ -85,7 +85,7 @@ def _atomic_save_normalization(vec_normalize, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
+def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int, *, render_mode: str | None = None):
     """A DummyVecEnv of ``n_envs`` Monitor-wrapped copies, in a VecNormalize if configured."""
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
@@ -97,6 +97,8 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int):
     from agents.wrappers import TargetDistanceShaping, ThrottleSteeringActions
 
     env_kwargs = dict(config.get("env_kwargs", {}))
+    if render_mode is not None:
+        env_kwargs["render_mode"] = render_mode
     shaping = float(config.get("shaping_weight", 0.0))
     gamma = float(config.get("gamma", 0.99))
     features = bool(config.get("error_features", False))

@@ -271,3 +271,11 @@ def test_the_model_and_its_wrappers_must_agree(tmp_path):
         PPOPolicy(folder / "model.zip", feature_scenario=GEO.replace(control_step=1.0), predicted_miss=True)
     with pytest.raises(ModelLoadError, match=r"give \(12,\)"):
         PPOPolicy(folder / "model.zip")
+
+
+@pytest.mark.parametrize("scenario_id", SHIPPED)
+def test_a_shipped_model_refuses_when_its_registered_scenario_has_changed(scenario_id, monkeypatch):
+    # Its config.yml predates trained_on: the fingerprint pinned when it shipped catches the change.
+    monkeypatch.setitem(SCENARIOS, scenario_id, SCENARIOS[scenario_id].replace(velocity_tolerance=5e-3))
+    with pytest.raises(ScenarioMismatchError, match=f"the registered {scenario_id!r} has changed since"):
+        shipped_policy(scenario_id)

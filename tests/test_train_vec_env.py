@@ -81,3 +81,68 @@ def test_rgb_array_frames_are_the_single_environments():
     assert OrbitVecEnv("paper-geo", 2).get_images() == [None, None]
     with pytest.raises(ValueError, match="render_mode must be one of"):
         OrbitVecEnv("paper-geo", 2, render_mode="human")
+
+
+# -- agents.load --------------------------------------------------------------------------------
+
+
+def test_agents_load_gives_plain_sb3_the_model_and_its_environment_stack():
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    import agents
+    from agents.ppo import shipped_policy
+    from baselines.harness import run_episode
+    from orbit_env import SCENARIOS
+
+    model, env = agents.load("paper-geo")
+    assert isinstance(env, VecNormalize) and not env.training and not env.norm_reward
+    assert env.observation_space.shape == (16,) and model.observation_space == env.observation_space
+    obs = env.reset()
+    done, info = False, {}
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, dones, infos = env.step(action)
+        done, info = bool(dones[0]), infos[0]
+    # The same episode the evaluation harness flies with the shipped policy.
+    flown = shipped_policy.scenario_for_protocol(SCENARIOS["paper-geo"], "strict")
+    expected = run_episode(shipped_policy(flown), flown)
+    assert info["success"] and expected.success
+    assert info["delta_v"] == pytest.approx(expected.delta_v_km_s, rel=1e-9)
+    mean, _ = evaluate_policy(model, env, n_eval_episodes=1, deterministic=True)
+    assert np.isfinite(mean) and info["episode"]["r"] == pytest.approx(mean, rel=1e-6)
+    same_model, _ = agents.load("orbit_env/PaperGEO-v0")
+    assert same_model.num_timesteps == model.num_timesteps
+
+
+def test_agents_load_refuses_what_it_cannot_load_or_was_not_trained_on(monkeypatch):
+    import agents
+    from agents.errors import ModelLoadError, ScenarioMismatchError
+    from orbit_env import G0, SCENARIOS
+
+    with pytest.raises(ModelLoadError, match="neither a run folder nor"):
+        agents.load("nowhere")
+    with pytest.raises(ModelLoadError, match="no shipped PPO model"):
+        agents.load("random-leo")
+    # The id now builds another scenario than the one the model learned: the shipped model's pin
+    # catches it (its config.yml predates the recorded trained_on).
+    monkeypatch.setitem(SCENARIOS, "paper-geo", SCENARIOS["paper-geo"].replace(thrust_limit=0.5 * G0))
+    with pytest.raises(ScenarioMismatchError, match="the registered 'paper-geo' has changed since"):
+        agents.load("paper-geo")
+
+
+def test_agents_load_refuses_a_run_whose_environment_now_builds_another_scenario(tmp_path, monkeypatch):
+    import agents
+    from agents.errors import ScenarioMismatchError
+    from agents.train import main
+    from orbit_env import G0, SCENARIOS
+
+    run = tmp_path / "run"
+    assert main(["--env", "orbit_env/PaperGEO-v0", "--log-dir", str(run), "--timesteps", "64", "--n-envs", "2",
+                 "--no-progress-bar", "--checkpoint-freq", "64",
+                 "--hyperparams", "n_steps=32", "batch_size=64", "n_epochs=1"]) == 0
+    model, env = agents.load(run, n_envs=2)
+    assert env.num_envs == 2 and model.num_timesteps == 64
+    monkeypatch.setitem(SCENARIOS, "paper-geo", SCENARIOS["paper-geo"].replace(thrust_limit=0.5 * G0))
+    with pytest.raises(ScenarioMismatchError, match="differs in thrust_limit"):
+        agents.load(run)

@@ -1,0 +1,95 @@
+"""``agents.load``: a run's (or a shipped) model with the environment stack it was trained in.
+
+For plain stable-baselines3 use: ``model, env = agents.load("paper-geo")`` gives the PPO model
+and a VecEnv that builds the observation as training did (error features, action mapping,
+VecNormalize statistics frozen), with the environment's own reward (no shaping), so
+``evaluate_policy(model, env)`` or ``model.predict(env.reset())`` work as they would on the
+training envs. Continue training with ``train.py --resume``, not with this model (its learning
+rate schedule is not loaded).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from agents.errors import ModelLoadError
+
+
+def run_folder(run: str | Path) -> Path:
+    """The folder ``run`` names: a ``train.py`` run folder, or the shipped model of a scenario id
+    (``"paper-geo"``) or Gymnasium id (``"orbit_env/PaperGEO-v0"``)."""
+    from orbit_env import ENV_IDS
+
+    from agents.ppo import MODELS_DIR, _run_folder_name
+
+    path = Path(run)
+    if path.is_dir():
+        return path
+    name = str(run)
+    if name in ENV_IDS:
+        name = ENV_IDS[name]
+    if name in ENV_IDS.values():
+        folder = MODELS_DIR / _run_folder_name(name)
+        if (folder / "model.zip").is_file():
+            return folder
+        raise ModelLoadError(f"no shipped PPO model for {run!r} (expected {folder / 'model.zip'})")
+    raise ModelLoadError(f"{run!r} is neither a run folder nor a scenario or Gymnasium id with a shipped model "
+                         f"(ids: {sorted(ENV_IDS)})")
+
+
+def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
+         render_mode: str | None = None) -> tuple[Any, Any]:
+    """``(model, vec_env)``: the PPO model of ``run`` and ``n_envs`` copies of its environment.
+
+    Args:
+        run: a run folder, or a scenario / Gymnasium id whose shipped model to load.
+        best: the run's ``best/`` model instead of its final one.
+        n_envs: number of environment copies (a DummyVecEnv of Monitor-wrapped envs).
+        seed: seed of the copies (copy i gets ``seed + i``).
+        render_mode: passed to each environment (``"rgb_array"`` or ``"human"``).
+
+    Raises :class:`ModelLoadError` for a missing or unreadable run, and
+    :class:`~agents.errors.ScenarioMismatchError` when the environment id now builds another
+    scenario than the one the model was trained on.
+    """
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.config import ConfigError, hyperparameters, read_run_config
+    from agents.ppo import load_normalization, load_sb3_model, read_trained_on
+    from agents.train import make_vec_env
+
+    folder = run_folder(run)
+    try:
+        config = read_run_config(folder)
+    except ConfigError as exc:
+        raise ModelLoadError(str(exc)) from exc
+    trained_on = read_trained_on(folder, config)
+    env_id, hyper = config["env_id"], hyperparameters(config)
+    models = folder / "best" if best else folder
+    probe = gym.make(env_id, **dict(hyper.get("env_kwargs") or {}))
+    try:
+        trained_on.check(probe.unwrapped.base_scenario, what=f"the PPO model in {models}")
+    finally:
+        probe.close()
+    # The environment's own reward: shaping is a training aid, not the task.
+    venv = make_vec_env(env_id, {**hyper, "shaping_weight": 0.0}, n_envs, seed, render_mode=render_mode)
+    bare = venv.venv if isinstance(venv, VecNormalize) else venv
+    statistics_path = models / "vecnormalize.pkl"
+    if statistics_path.is_file():
+        statistics = load_normalization(statistics_path)
+        try:
+            statistics.set_venv(bare)
+        except (ValueError, AssertionError, AttributeError) as exc:
+            raise ModelLoadError(f"the normalization statistics {statistics_path} do not fit {env_id}: {exc}") from exc
+        statistics.training = False
+        statistics.norm_reward = False
+        venv = statistics
+    elif hyper.get("normalize_observations"):
+        raise ModelLoadError(f"{models} has no vecnormalize.pkl, but the run normalized its observations")
+    else:
+        venv = bare
+    model = load_sb3_model(models / "model.zip", env=venv, device="cpu",
+                           custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
+    return model, venv
