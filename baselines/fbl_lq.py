@@ -53,7 +53,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from baselines.base import ReferenceController, saturate
-from orbit_env import Scenario
+from orbit_env import LambertError, Scenario
+from orbit_env.scenarios import paper_leo
 
 #: Q0 of Eq. (44) exactly as printed (Sec. VI), on the [r, theta, r_dot, theta_dot] errors:
 #: km^-2, rad^-2, (km/s)^-2, (rad/s)^-2, in units of R's (km/s^2)^-2 and (rad/s^2)^-2.
@@ -77,6 +78,106 @@ Q_DIAG_PAPER = (9.0e-11, 7.4e-16, 3.53e-6, 8.0e-5)
 S_F_DIAG_PAPER = (1.0e-5, 3.0e-7, 0.7, 0.7)
 #: R of Eq. (44) as printed, on nu = [r_ddot, theta_ddot]: (km/s^2)^-2, (rad/s^2)^-2.
 R_DIAG_PAPER = (1.0, 1.0)
+
+
+class FeedbackLinearizationError(ValueError):
+    """The FBL method cannot be applied to this scenario (the message says why)."""
+
+
+#: The scenario the printed weights belong to: the paper gives Q0, S_f and R for Example 1 only.
+WEIGHTS_EXAMPLE: Scenario = paper_leo()
+#: Powers of t_f(Example 1) / t_f that carry each weight to another transfer time
+#: (:func:`transported_weights`): Q0 on [r, theta, r_dot, theta_dot], then S_f.
+_Q_TIME_POWERS = (4, 4, 2, 2)
+_S_F_TIME_POWERS = (3, 3, 1, 1)
+
+
+@dataclass(frozen=True)
+class TrackingWeights:
+    """Diagonals of Q0, S_f and R of Eq. (44) (units as :data:`Q_DIAG_PAPER`, :data:`S_F_DIAG_PAPER`,
+    :data:`R_DIAG_PAPER`)."""
+
+    q_diag: tuple[float, float, float, float]
+    s_f_diag: tuple[float, float, float, float]
+    r_diag: tuple[float, float]
+
+
+def transported_weights(scenario: Scenario) -> TrackingWeights:
+    """Example 1's weights carried to ``scenario``'s transfer time t_f.
+
+    The rule: with R kept, q_pos t_f^4, q_vel t_f^2, S_f,pos t_f^3 and S_f,vel t_f stay those of
+    Example 1 (:data:`WEIGHTS_EXAMPLE`), in both channels. Why: Eq. (30) is two decoupled double
+    integrators and the weights are diagonal, so each channel is its own LQ problem; written in
+    tau = t / t_f (the time epsilon(t) is already written in), its cost is R / t_f^3 times
+
+        1/2 (S_p t_f^3 / R) e(1)^2 + 1/2 (S_v t_f / R) e'(1)^2
+            + 1/2 int_0^1 [(q_p t_f^4 / R) e^2 + (q_v t_f^2 / R) e'^2 + e''^2] dtau,
+
+    so with these four numbers fixed the optimal tracker in tau is Example 1's: closed-loop
+    frequencies, damping and terminal pull the same fractions of the transfer. (Lengths cancel
+    within a channel, so neither the radius nor the rad-versus-km units enter.) On Example 1 the
+    ratio is exactly 1 and the printed weights come back bit for bit (with the r-weight read as
+    9e-11, :data:`Q_DIAG_PAPER`).
+    """
+    ratio = WEIGHTS_EXAMPLE.t_f / scenario.t_f
+    return TrackingWeights(
+        q_diag=tuple(q * ratio**n for q, n in zip(Q_DIAG_PAPER, _Q_TIME_POWERS)),
+        s_f_diag=tuple(s * ratio**n for s, n in zip(S_F_DIAG_PAPER, _S_F_TIME_POWERS)),
+        r_diag=tuple(R_DIAG_PAPER),
+    )
+
+
+# -- the reference when the final polar angle is free --------------------------------------------
+#: Transfer angles scanned (rad, per revolution) for the cheapest Lambert arc of a theta-free
+#: scenario, before a bounded refinement around the best.
+_ANGLE_SCAN_POINTS = 180
+
+
+def theta_free_reference_scenario(scenario: Scenario) -> Scenario:
+    """The scenario whose reference the tracker follows: for a theta-free Lambert scenario, a copy
+    with the nominal final angle replaced by the one of the cheapest Lambert arc.
+
+    With theta free, the target's polar angle is only nominal, and a Lambert arc to it would pin
+    an arbitrary angle: on Example 1 with theta free and a nominal angle of 1 rad the arc costs
+    12 km/s impulsively and the tracker misses by 1000 km. The paper's reference is the Lambert
+    orbit; with the angle free, the one chosen is the arc of the least impulsive two-burn delta-V
+    over all single-revolution transfer angles in the direction of motion (a scan of
+    _ANGLE_SCAN_POINTS angles, then Brent's method around the best). Scenarios that enforce theta,
+    and "final_orbit" ones (their reference never uses the target angle), come back unchanged.
+
+    Raises:
+        FeedbackLinearizationError: when no transfer angle has a Lambert arc.
+    """
+    if scenario.enforced[1] or scenario.reference != "lambert":
+        return scenario
+    from scipy.optimize import minimize_scalar
+
+    theta_0, direction = scenario.initial_state[1], math.copysign(1.0, scenario.initial_state[3])
+    r_f, _, r_dot_f, theta_dot_f = scenario.target_state
+
+    def candidate(angle: float) -> Scenario | None:
+        try:
+            return scenario.replace(target_state=(r_f, theta_0 + direction * angle, r_dot_f, theta_dot_f))
+        except (ValueError, LambertError):  # e.g. collinear with the focus: no plane, no arc
+            return None
+
+    def cost(angle: float) -> float:
+        copy = candidate(angle)
+        return math.inf if copy is None else copy.reference_trajectory.impulsive_delta_v
+
+    step = 2.0 * math.pi / _ANGLE_SCAN_POINTS
+    angles = step * (np.arange(_ANGLE_SCAN_POINTS) + 0.5)
+    costs = np.array([cost(a) for a in angles])
+    if not np.any(np.isfinite(costs)):
+        raise FeedbackLinearizationError(
+            f"scenario {scenario.name!r}: theta is free but no transfer angle in (0, 2 pi) has a "
+            f"Lambert arc in t_f = {scenario.t_f:g} s; FBL needs a reference arc"
+        )
+    best = float(angles[int(np.argmin(costs))])
+    refined = minimize_scalar(cost, bounds=(best - step, best + step), method="bounded",
+                              options={"xatol": 1e-9})
+    angle = float(refined.x) if refined.fun <= costs.min() else best
+    return candidate(angle)
 
 #: Brunovsky form of Eq. (30): z = [z1, z2], z1 = [r, theta], z2 = [r_dot, theta_dot].
 A = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
@@ -327,14 +428,22 @@ class FeedbackLinearizationLQ(ReferenceController):
     """The paper's FBL method: feedback linearization + time-varying LQ tracking of Eq. (44).
 
     Args:
-        scenario: the scenario (or its id); its reference on [0, t_f] is z_d(t).
+        scenario: the scenario (or its id); its reference on [0, t_f] is z_d(t) (with theta free,
+            the cheapest Lambert arc: :func:`theta_free_reference_scenario`).
         epsilon: epsilon(t) of Q(t) = epsilon(t) Q0, called as ``epsilon(t, t_f)`` (t, t_f in s);
             default :data:`DEFAULT_EPSILON`.
-        q_diag: Q0 on [r, theta, r_dot, theta_dot]: km^-2, rad^-2, (km/s)^-2, (rad/s)^-2.
-        s_f_diag: S_f, same units. Components the scenario leaves free at t_f get weight 0.
-        r_diag: R on nu = [r_ddot, theta_ddot]: (km/s^2)^-2, (rad/s^2)^-2.
-        z_df: desired final state (km, rad, km/s, rad/s); default the scenario's target state.
+        q_diag: Q0 on [r, theta, r_dot, theta_dot]: km^-2, rad^-2, (km/s)^-2, (rad/s)^-2;
+            default :func:`transported_weights` (the paper's, read with 9e-11, on Example 1).
+        s_f_diag: S_f, same units; default :func:`transported_weights`. Components the scenario
+            leaves free at t_f get weight 0.
+        r_diag: R on nu = [r_ddot, theta_ddot]: (km/s^2)^-2, (rad/s^2)^-2; default (1, 1).
+        z_df: desired final state (km, rad, km/s, rad/s); default the target state of the
+            reference's scenario.
         rtol: relative tolerance of the backward sweep.
+
+    Raises:
+        FeedbackLinearizationError: when the reference's impulses need more time at the thrust
+            bound than t_f, or theta is free and no Lambert arc exists at any angle.
 
     Attributes:
         solution: the sweep for the scenario's own start (:class:`TrackingSolution`: P(t), g(t),
@@ -352,14 +461,20 @@ class FeedbackLinearizationLQ(ReferenceController):
         scenario: Scenario | str,
         *,
         epsilon: Callable[[float, float], float] | None = None,
-        q_diag=Q_DIAG_PAPER,
-        s_f_diag=S_F_DIAG_PAPER,
-        r_diag=R_DIAG_PAPER,
+        q_diag=None,
+        s_f_diag=None,
+        r_diag=None,
         z_df=None,
         rtol: float = 1e-9,
     ) -> None:
         super().__init__(scenario)
+        self.reference_scenario = theta_free_reference_scenario(self.scenario)
+        _check_reference_can_be_flown(self.reference_scenario)
         self.epsilon = DEFAULT_EPSILON if epsilon is None else epsilon
+        derived = transported_weights(self.scenario)
+        q_diag = derived.q_diag if q_diag is None else q_diag
+        s_f_diag = derived.s_f_diag if s_f_diag is None else s_f_diag
+        r_diag = derived.r_diag if r_diag is None else r_diag
         self.Q0 = _diagonal("q_diag", q_diag, 4, positive=False)
         enforced = np.asarray(self.scenario.enforced, dtype=float)
         # A free final component (Example 2's polar angle) carries no terminal weight.
@@ -373,14 +488,16 @@ class FeedbackLinearizationLQ(ReferenceController):
         self.rtol = float(rtol)
         self.saturated_steps = 0
         self.total_steps = 0
-        self.solution = self._sweep(self.scenario)
+        self.solution = self._sweep(self.scenario, self.reference_scenario)
 
     def Q(self, t: float) -> np.ndarray:
         """Q(t) = epsilon(t) Q0 (4x4)."""
         return self.epsilon(t, self.scenario.t_f) * self.Q0
 
-    def _sweep(self, scenario: Scenario) -> TrackingSolution:
-        desired = ReferenceArc(scenario)
+    def _sweep(self, scenario: Scenario, reference: Scenario | None = None) -> TrackingSolution:
+        """The backward sweep for an episode of ``scenario`` tracking ``reference``'s arc (by
+        default :func:`theta_free_reference_scenario` of it)."""
+        desired = ReferenceArc(theta_free_reference_scenario(scenario) if reference is None else reference)
         z_df = desired.target_state() if self.z_df is None else self.z_df
         # nu is wanted to 1e-9 of the thrust bound, so w's rate entries to R times that. Its
         # position entries feed the rate entries, which decay at the closed loop's rate
@@ -416,6 +533,25 @@ class FeedbackLinearizationLQ(ReferenceController):
         if math.hypot(thrust[0], thrust[1]) > scenario.thrust_limit:
             self.saturated_steps += 1
         return saturate(thrust, scenario.thrust_limit)
+
+
+def _check_reference_can_be_flown(reference: Scenario) -> None:
+    """Refuse a scenario (``reference``: its reference's scenario) whose reference the bounded
+    thrust cannot even approach.
+
+    The tracker follows the reference arc (it does not know the bound); the arc's impulses,
+    burnt at the bound, already take |dV| / u_max. When that exceeds t_f the thrust saturates
+    for the whole transfer and the tracking law means nothing: the method does not apply.
+    """
+    delta_v = reference.reference_trajectory.impulsive_delta_v
+    burn_time = delta_v / reference.thrust_limit
+    if burn_time >= reference.t_f:
+        raise FeedbackLinearizationError(
+            f"scenario {reference.name!r}: the reference's impulses (|dV| = {delta_v:.6g} km/s) take "
+            f"{burn_time:.6g} s at the thrust bound {reference.thrust_limit:.6g} km/s^2, not less than "
+            f"t_f = {reference.t_f:g} s: FBL tracks that reference and cannot apply; a longer t_f "
+            "or a higher thrust_limit is needed"
+        )
 
 
 def _diagonal(name: str, values, size: int, *, positive: bool) -> np.ndarray:

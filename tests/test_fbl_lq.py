@@ -18,18 +18,24 @@ from baselines.fbl_lq import (
     Q_DIAG_PRINTED,
     R_DIAG_PAPER,
     S_F_DIAG_PAPER,
+    WEIGHTS_EXAMPLE,
     ConstantEpsilon,
+    FeedbackLinearizationError,
     FeedbackLinearizationLQ,
     ReferenceArc,
     PlateauEpsilon,
+    TrackingWeights,
     solve_tracking,
     steady_riccati_scale,
+    theta_free_reference_scenario,
+    transported_weights,
 )
 from baselines.harness import run_episode
 from baselines.paper import PRINTED_DELTA_V
-from orbit_env import SCENARIOS, OrbitTransferEnv
+from orbit_env import G0, MU_EARTH, SCENARIOS, OrbitTransferEnv, Scenario, circular_state
 
 LEO = SCENARIOS["paper-leo"]
+GEO = SCENARIOS["paper-geo"]
 
 #: Table 3's FBL delta-V, 0.430523 km/s, within 2 %. The paper gives epsilon(t) only as the
 #: picture of Fig. 3, so PlateauEpsilon's ramp was chosen to come near the printed value; 2 % is
@@ -304,4 +310,114 @@ def test_weights_are_validated_and_free_components_unweighted():
         FeedbackLinearizationLQ(LEO, s_f_diag=(1.0, -1.0, 1.0, 1.0))
     # Example 2 leaves the final polar angle free: no terminal weight on it.
     geo = FeedbackLinearizationLQ("paper-geo")
-    assert geo.S_f[1, 1] == 0.0 and geo.S_f[0, 0] == S_F_DIAG_PAPER[0]
+    assert geo.S_f[1, 1] == 0.0 and geo.S_f[0, 0] == transported_weights(GEO).s_f_diag[0]
+
+
+# -- weights for any scenario: Example 1's, carried by the transfer time ---------------------------
+def test_rule_reproduces_the_printed_weights_on_example1():
+    printed = TrackingWeights(Q_DIAG_PAPER, S_F_DIAG_PAPER, R_DIAG_PAPER)
+    assert WEIGHTS_EXAMPLE.t_f == LEO.t_f
+    # Float equality: the ratio of t_f is exactly 1 on Example 1 (and on a copy of other name or thrust).
+    for scenario in (LEO, LEO.replace(name="renamed", thrust_limit=0.05 * G0)):
+        assert transported_weights(scenario) == printed
+    controller = FeedbackLinearizationLQ(LEO)
+    np.testing.assert_array_equal(np.diag(controller.Q0), Q_DIAG_PAPER)
+    np.testing.assert_array_equal(np.diag(controller.S_f), S_F_DIAG_PAPER)
+
+
+#: Relative agreement of the time-scaled gains of two sweeps (each solved to rtol 1e-9).
+GAIN_SIMILARITY_RTOL = 1e-5
+
+
+def test_rule_gives_the_same_tracker_in_units_of_t_f():
+    # The claim behind the rule, checked on the Riccati solutions themselves: with the weights
+    # transported, K(t) = R^-1 B2^T P(t) at the same fraction of the transfer, times t_f^2 on the
+    # position errors and t_f on the rate errors, is Example 1's.
+    epsilon = PlateauEpsilon()
+    sweeps = {}
+    for scenario in (LEO, GEO):
+        t_f, w = scenario.t_f, transported_weights(scenario)
+        sweeps[t_f] = solve_tracking(t_f, lambda t, t_f=t_f, q=np.diag(w.q_diag): epsilon(t, t_f) * q,
+                                     np.diag(w.s_f_diag), np.diag(w.r_diag),
+                                     lambda t: (np.zeros(4), np.zeros(2)), np.zeros(4))
+    for tau in (0.0, 0.1, 0.5, 0.9, 0.99):
+        scaled = []
+        for t_f, sweep in sweeps.items():
+            K = sweep.gain(tau * t_f)
+            scaled.append(np.hstack([K[:, :2] * t_f**2, K[:, 2:] * t_f]))
+        np.testing.assert_allclose(scaled[1], scaled[0], rtol=GAIN_SIMILARITY_RTOL,
+                                   atol=GAIN_SIMILARITY_RTOL * np.abs(scaled[0]).max())
+
+
+# -- theta free: a reference that does not pin the nominal angle ------------------------------------
+def _theta_free_leo(nominal_angle: float) -> Scenario:
+    return LEO.replace(target_state=circular_state(7378.0, nominal_angle), enforced=(True, False, True, True))
+
+
+def test_theta_free_reference_is_the_cheapest_arc_whatever_the_nominal_angle():
+    chosen = [theta_free_reference_scenario(_theta_free_leo(a)) for a in (1.0, 2.9496, 5.5)]
+    angles = [s.target_state[1] for s in chosen]
+    assert max(angles) - min(angles) < 1e-6
+    best = chosen[0].reference_trajectory.impulsive_delta_v
+    for offset in (-0.02, 0.02):  # a local minimum of the impulsive delta-V over the angle
+        neighbour = LEO.replace(target_state=circular_state(7378.0, angles[0] + offset))
+        assert neighbour.reference_trajectory.impulsive_delta_v > best
+    # Enforced theta, or a reference that never uses the target angle: unchanged.
+    assert theta_free_reference_scenario(LEO) is LEO
+    assert theta_free_reference_scenario(GEO) is GEO
+
+
+def test_theta_free_scenario_with_an_arbitrary_nominal_angle_succeeds():
+    # Before: the Lambert arc to the nominal 1 rad cost 12 km/s impulsively and FBL missed by 1000 km.
+    scenario = _theta_free_leo(1.0)
+    result = run_episode(FeedbackLinearizationLQ(scenario), scenario)
+    assert result.success, result.terminal_error
+    assert result.delta_v_km_s < 1.5 * LEO.reference_trajectory.impulsive_delta_v
+
+
+def test_a_reference_the_bound_cannot_follow_is_refused():
+    # 0.01 g burns Example 1's 0.324 km/s of impulses in 3305 s, longer than t_f = 2782 s.
+    with pytest.raises(FeedbackLinearizationError, match=r"take 330\d\.\d+ s at the thrust bound .* t_f = 2782"):
+        FeedbackLinearizationLQ(LEO.replace(thrust_limit=0.01 * G0))
+
+
+# -- scenarios nobody tuned for ---------------------------------------------------------------------
+_A_BAR = 7078.0  # km
+UNTUNED = {
+    "inward-7378-6778": Scenario(
+        name="inward-7378-6778", initial_state=circular_state(7378.0),
+        target_state=circular_state(6778.0, math.sqrt(MU_EARTH / _A_BAR**3) * LEO.t_f),
+        t_f=LEO.t_f, thrust_limit=0.1 * G0, control_step=1.0, max_integration_step=1.0),
+    "leo-6900-7400": Scenario(
+        name="leo-6900-7400", initial_state=circular_state(6900.0), target_state=circular_state(7400.0, 3.02836),
+        t_f=2900.0, thrust_limit=0.1 * G0, control_step=1.0, max_integration_step=1.0),
+    "paper-leo-0.05g": LEO.replace(thrust_limit=0.05 * G0),
+    "paper-leo-10s": LEO.replace(control_step=10.0, max_integration_step=10.0),
+    "paper-geo-300s": GEO.replace(t_f=300.0),
+    "paper-geo-rate-5e-5": GEO.replace(initial_state=(42164.0, math.pi, 0.0, 5.0e-5)),
+    "paper-geo-10s": GEO.replace(control_step=10.0, max_integration_step=10.0),
+}
+_EXPECTED_MISSES = {
+    "paper-leo-0.05g": "the transported tracker asks 0.6 of 0.1 g at the ends, 1.2 x this bound: it "
+                       "saturates for 282 s and misses by 0.43 km and 2.0 m/s (FBL never looks at the bound)",
+    "paper-leo-10s": "as on Example 1 itself (1.04 m/s), the printed S_f is a soft terminal weight: "
+                     "0.38 km and 1.1 m/s at t_f",
+}
+#: FBL on the GEO kick within this factor of the minimum-fuel floor (solve_fuel_optimal: 1.368087,
+#: 0.966491 and 1.368089 km/s for the three GEO variants; the 10 s grid pays 1.5 % for its steps).
+GEO_FLOOR_FACTOR = 1.02
+_GEO_FLOORS = {"paper-geo-300s": 1.368087, "paper-geo-rate-5e-5": 0.966491, "paper-geo-10s": 1.368089}
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=_EXPECTED_MISSES[n])) if n in _EXPECTED_MISSES else n
+    for n in UNTUNED
+])
+def test_fbl_on_untuned_scenarios(name):
+    scenario = UNTUNED[name]
+    controller = FeedbackLinearizationLQ(scenario)
+    result = run_episode(controller, scenario)
+    assert np.hypot(result.thrusts[:, 0], result.thrusts[:, 1]).max() <= scenario.thrust_limit * (1.0 + BOUND_SLACK)
+    assert result.success, result.terminal_error
+    if name in _GEO_FLOORS:
+        assert result.delta_v_km_s <= GEO_FLOOR_FACTOR * _GEO_FLOORS[name]
