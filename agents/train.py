@@ -24,8 +24,10 @@ A run folder (``--log-dir``) holds everything needed to understand and continue 
 
 A fresh run needs an empty (or new) folder. ``--resume`` continues the newest checkpoint with the
 run's own environment, seed and hyperparameters; it may change only :data:`RESUME_CHANGEABLE`
-(and says what it changed). Ctrl-C (SIGINT) or SIGTERM stops at the next environment step,
-saves a checkpoint and exits with status 130 and a one-line message.
+(and says what it changed). Ctrl-C (SIGINT) or SIGTERM stops at the next environment step
+(after the PPO update in progress, if any), saves a checkpoint and exits with status 130 and a
+one-line message; the steps of the unfinished rollout are counted but not learned from. A second
+Ctrl-C interrupts at once, saving nothing more.
 
 Everything on the command line is checked before torch and stable-baselines3 are imported.
 """
@@ -704,6 +706,8 @@ def main(argv: list[str] | None = None) -> int:
               f"python train.py --log-dir {args.log_dir} --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     except KeyboardInterrupt:
-        print("train.py: interrupted before training started; nothing was saved", file=sys.stderr)
+        # Before training started, or a second Ctrl-C while the first was being honoured.
+        print(f"train.py: interrupted; nothing more was saved (checkpoints, if any, are in "
+              f"{Path(args.log_dir) / 'checkpoints'})", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0
