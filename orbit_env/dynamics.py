@@ -41,28 +41,35 @@ def _vector(values, size: int, name: str, unit: str) -> tuple[float, ...]:
 
 def _bad_arguments(state, mu, thrust=None) -> errors.OrbitEnvInputError:
     """The error for arguments on which the unchecked fast path failed: the checks say which."""
-    _vector(state, 4, "state", "km, rad, km/s, rad/s")
+    x = _vector(state, 4, "state", "km, rad, km/s, rad/s")
     if thrust is not None:
         _vector(thrust, 2, "thrust", "km/s^2")
     errors.real_number(mu, "mu", "km^3/s^2", low=0.0, low_inclusive=False)
-    return errors.OrbitEnvInputError(f"state {errors.describe(state)} is at the focus (r = 0)")
+    if x[0] == 0.0:
+        return errors.OrbitEnvInputError(f"state {x} is at the focus (r = 0)")
+    return errors.OrbitEnvInputError(f"state {x} (thrust {thrust!r}, mu = {mu!r}) is out of range: the result overflows")
 
 
 def gravity_terms(state, mu: float = MU_EARTH) -> np.ndarray:
     """f(X) of Eq. (43): the uncontrolled [r_ddot, theta_ddot] (km/s^2, rad/s^2) at polar state X."""
     try:
         r, _, r_dot, theta_dot = (float(v) for v in state)
-        return np.array([r * theta_dot * theta_dot - mu / (r * r), -2.0 * r_dot * theta_dot / r])
-    except (TypeError, ValueError, ZeroDivisionError):
+        r_ddot, theta_ddot = r * theta_dot * theta_dot - mu / (r * r), -2.0 * r_dot * theta_dot / r
+        if not math.isfinite(r_ddot + theta_ddot):
+            raise OverflowError
+        return np.array([r_ddot, theta_ddot])
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError):
         raise _bad_arguments(state, mu) from None
 
 
 def control_matrix(state) -> np.ndarray:
     """B(X) of Eq. (43): maps thrust [u_r, u_theta] (km/s^2) to [r_ddot, theta_ddot]; 1/r in 1/km."""
     try:
-        r = float(state[0])
-        return np.array([[1.0, 0.0], [0.0, 1.0 / r]])
-    except (TypeError, ValueError, IndexError, ZeroDivisionError):
+        inverse_r = 1.0 / float(state[0])
+        if not math.isfinite(inverse_r):
+            raise OverflowError
+        return np.array([[1.0, 0.0], [0.0, inverse_r]])
+    except (TypeError, ValueError, IndexError, ZeroDivisionError, OverflowError):
         raise _bad_arguments(state, MU_EARTH) from None
 
 
@@ -71,8 +78,12 @@ def state_derivative(state, thrust, mu: float = MU_EARTH) -> np.ndarray:
     try:
         r, theta, r_dot, theta_dot = (float(v) for v in state)
         u_r, u_theta = (float(v) for v in thrust)
-        return np.array(_derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu))
-    except (TypeError, ValueError, ZeroDivisionError):
+        derivative = _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
+        # One check catches NaN and inf in any entry (non-finite input or overflow).
+        if not math.isfinite(derivative[0] + derivative[1] + derivative[2] + derivative[3]):
+            raise OverflowError
+        return np.array(derivative)
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError):
         raise _bad_arguments(state, mu, thrust) from None
 
 
@@ -164,7 +175,10 @@ def specific_energy(state, mu: float = MU_EARTH) -> float:
     """Specific orbital energy v^2/2 - mu/r, km^2/s^2."""
     try:
         r, _, r_dot, theta_dot = (float(v) for v in state)
-        return 0.5 * (r_dot * r_dot + (r * theta_dot) ** 2) - mu / r
+        energy = 0.5 * (r_dot * r_dot + (r * theta_dot) ** 2) - mu / r
+        if not math.isfinite(energy):
+            raise OverflowError
+        return energy
     except (TypeError, ValueError, ZeroDivisionError, OverflowError):
         raise _bad_arguments(state, mu) from None
 
@@ -173,6 +187,9 @@ def angular_momentum(state) -> float:
     """Specific angular momentum r^2 theta_dot, km^2/s."""
     try:
         r, _, _, theta_dot = (float(v) for v in state)
-    except (TypeError, ValueError):
+        momentum = r * r * theta_dot
+        if not math.isfinite(momentum):
+            raise OverflowError
+        return momentum
+    except (TypeError, ValueError, OverflowError):
         raise _bad_arguments(state, MU_EARTH) from None
-    return r * r * theta_dot

@@ -35,11 +35,16 @@ def polar_to_cartesian(state) -> tuple[np.ndarray, np.ndarray]:
     x = errors.real_array(state, "state", "km, rad, km/s, rad/s")
     if x.shape[-1:] != (4,):
         raise errors.OrbitEnvInputError(f"state must have shape (..., 4); got shape {x.shape}")
+    if not np.isfinite(x).all():
+        raise errors.OrbitEnvInputError(f"state must be finite; got {errors.describe(state)}")
     r, theta, r_dot, theta_dot = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
     c, s = np.cos(theta), np.sin(theta)
-    position = np.stack([r * c, r * s], axis=-1)
-    v_theta = r * theta_dot
-    velocity = np.stack([r_dot * c - v_theta * s, r_dot * s + v_theta * c], axis=-1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        position = np.stack([r * c, r * s], axis=-1)
+        v_theta = r * theta_dot
+        velocity = np.stack([r_dot * c - v_theta * s, r_dot * s + v_theta * c], axis=-1)
+    if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
+        raise errors.OrbitEnvInputError(f"state {errors.describe(state)} is out of range: its Cartesian form overflows")
     return position, velocity
 
 
@@ -61,7 +66,13 @@ def cartesian_to_polar(position, velocity, theta_near: float | None = None) -> n
         theta += 2.0 * math.pi * round((theta_near - theta) / (2.0 * math.pi))
     r_dot = (px * vx + py * vy) / r
     theta_dot = (px * vy - py * vx) / (r * r)
-    return np.array([r, theta, r_dot, theta_dot])
+    polar = np.array([r, theta, r_dot, theta_dot])
+    if not np.isfinite(polar).all():
+        raise errors.OrbitEnvInputError(
+            f"cartesian_to_polar: position {position!r} km, velocity {velocity!r} km/s are out of range "
+            f"(the polar state {polar.tolist()} overflows)"
+        )
+    return polar
 
 
 def _finite_vector(values, size: int, name: str, unit: str) -> tuple[float, ...]:
@@ -116,13 +127,18 @@ def elements_from_polar(state, mu: float = MU_EARTH) -> OrbitalElements:
     h = r * r * theta_dot
     if h == 0.0:
         raise errors.OrbitEnvInputError("elements_from_polar: rectilinear motion (zero angular momentum)")
-    energy = 0.5 * (r_dot**2 + (r * theta_dot) ** 2) - mu / r
-    p = h * h / mu
-    # The eccentricity vector in the perifocal frame, with the anomaly measured along the motion.
-    e_cos = p / r - 1.0
-    e_sin = r_dot * abs(h) / mu
-    e = math.hypot(e_cos, e_sin)
-    nu = math.atan2(e_sin, e_cos)
+    try:
+        energy = 0.5 * (r_dot**2 + (r * theta_dot) ** 2) - mu / r
+        p = h * h / mu
+        # The eccentricity vector in the perifocal frame, with the anomaly measured along the motion.
+        e_cos = p / r - 1.0
+        e_sin = r_dot * abs(h) / mu
+        e = math.hypot(e_cos, e_sin)
+        nu = math.atan2(e_sin, e_cos)
+    except OverflowError:
+        energy = p = e = math.inf
+    if not all(math.isfinite(v) for v in (energy, h, p, e)):
+        raise errors.OrbitEnvInputError(f"elements_from_polar: state {state!r} is out of range (its elements overflow)")
     a = -mu / (2.0 * energy) if energy != 0.0 else math.inf
     direction = 1.0 if h > 0.0 else -1.0
     return OrbitalElements(

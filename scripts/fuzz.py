@@ -1,0 +1,437 @@
+"""Fuzz orbit_env's public core API with hostile input and count what comes back.
+
+Every case draws hostile arguments for one entry point (Scenario and ScenarioFamily
+construction, the environment's constructor, ``reset`` and ``step``, the batched environment,
+``lambert`` / ``lambert_batch``, the Kepler and dynamics helpers, calling order) and classifies
+the outcome:
+
+* ``ok``: the call returned, and every output is finite and inside its declared space;
+* ``family_errors``: it raised :class:`orbit_env.OrbitEnvInputError` or ``ResetNeeded``;
+* ``nan_inf``: an output (observation, reward, info state, terminal error, Lambert arc, Kepler
+  state) was NaN or infinite;
+* ``outside_space``: an observation outside ``observation_space``, a thrust above the bound, or a
+  ``step`` accepted after the episode ended;
+* ``non_family_exceptions``: any other exception (a traceback about Python internals);
+* ``hangs``: a case that ran longer than ``--timeout`` seconds (10 by default).
+
+Usage: ``python scripts/fuzz.py [--cases 10000] [--seed 0] [--json fuzz.json] [--timeout 10]``.
+It prints a progress line every 500 cases and writes the counts (in all and per category) with
+up to 5 examples of each kind of failure in each category to the JSON file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import orbit_env  # noqa: E402
+from orbit_env import (  # noqa: E402
+    BatchedOrbitTransferEnv,
+    OrbitEnvInputError,
+    OrbitTransferEnv,
+    ResetNeeded,
+    Scenario,
+    ScenarioFamily,
+    cartesian_to_polar,
+    circular_state,
+    elements_from_polar,
+    kepler_propagate,
+    lambert,
+    lambert_batch,
+    polar_to_cartesian,
+    propagate,
+)
+from orbit_env.constants import G0  # noqa: E402
+from orbit_env.dynamics import angular_momentum, gravity_terms, specific_energy, state_derivative  # noqa: E402
+
+FAMILY = (OrbitEnvInputError, ResetNeeded)
+OUTCOMES = ("ok", "family_errors", "nan_inf", "outside_space", "non_family_exceptions", "hangs")
+EXAMPLES_KEPT = 5  # per kind of failure and category
+
+
+class Violation(Exception):
+    """An output broke the contract: ``kind`` is "nan_inf" or "outside_space"."""
+
+    def __init__(self, kind: str, detail: str) -> None:
+        super().__init__(detail)
+        self.kind = kind
+
+
+class Hang(BaseException):
+    """The case ran past the time limit (BaseException: no ``except Exception`` swallows it)."""
+
+
+# -- hostile values ------------------------------------------------------------------------------
+EXTREMES = [0.0, -0.0, 5e-324, 1e-300, 1e-12, -1e-12, 1e12, 1e300, -1e300, 1.7976931348623157e308,
+            math.nan, math.inf, -math.inf]
+GARBAGE = [None, "1", "abc", "", "nan", 1 + 2j, True, False, [1.0], [], {}, {"a": 1}, object(), b"1",
+           np.array([1.0, 2.0]), np.array("1"), np.float32(math.nan), np.int64(3)]
+
+
+def hostile(rng: np.random.Generator, typical: float, spread: float = 3.0):
+    """A value for a numeric argument whose sensible values are around ``typical``."""
+    kind = rng.integers(10)
+    if kind < 4:  # plausible magnitudes, log-uniform over +-spread decades, sometimes negative
+        value = typical * 10.0 ** rng.uniform(-spread, spread)
+        return -value if rng.uniform() < 0.1 else float(value)
+    if kind < 7:
+        return EXTREMES[rng.integers(len(EXTREMES))]
+    if kind < 8:
+        return int(rng.integers(-10, 10**6))
+    return GARBAGE[rng.integers(len(GARBAGE))]
+
+
+def hostile_state(rng: np.random.Generator):
+    """A polar state [r, theta, r_dot, theta_dot]: plausible, corrupted in places, or not a state."""
+    kind = rng.integers(8)
+    state = [float(rng.uniform(6000.0, 60000.0)), float(rng.uniform(-7.0, 7.0)),
+             float(rng.normal(0.0, 2.0)), float(rng.uniform(-2e-3, 2e-3))]
+    if kind < 3:
+        return state
+    if kind < 6:
+        for index in rng.choice(4, size=rng.integers(1, 3), replace=False):
+            state[index] = hostile(rng, (7000.0, 1.0, 1.0, 1e-3)[index])
+        return state
+    if kind < 7:
+        return [1e7 * rng.uniform(0.1, 10.0), 0.0, 0.0, 1e-8]  # far beyond the bounds
+    return GARBAGE[rng.integers(len(GARBAGE))] if rng.uniform() < 0.7 else state[: rng.integers(0, 4)]
+
+
+def hostile_action(rng: np.random.Generator, shape=(2,)):
+    kind = rng.integers(10)
+    if kind < 5:
+        return rng.uniform(-1.5, 1.5, shape).astype(np.float32)
+    if kind < 7:
+        a = rng.uniform(-1.0, 1.0, shape)
+        a.flat[rng.integers(a.size)] = EXTREMES[rng.integers(len(EXTREMES))]
+        return a
+    if kind < 8:
+        return rng.uniform(-1e6, 1e6, shape)
+    return (GARBAGE + [np.array([0.5 + 0.5j, 0.1]), np.array(["0.5", "0.1"]), np.zeros(3), np.zeros((1, 2))])[
+        rng.integers(len(GARBAGE) + 4)]
+
+
+GOOD = dict(
+    name="short-leo", initial_state=circular_state(6778.0, 0.0), target_state=circular_state(7000.0, 0.6),
+    t_f=600.0, thrust_limit=0.1 * G0, control_step=10.0, max_integration_step=10.0,
+)
+TYPICAL = dict(t_f=600.0, thrust_limit=1e-3, overrun=10.0, control_step=10.0, max_integration_step=10.0,
+               position_tolerance=1.0, velocity_tolerance=1e-3, mu=398600.4418)
+
+
+# -- checks --------------------------------------------------------------------------------------
+def check_finite(label: str, values) -> None:
+    array = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(array)):
+        raise Violation("nan_inf", f"{label} not finite: {array.ravel()[:12].tolist()}")
+
+
+def check_observation(observation, space, label="observation") -> None:
+    check_finite(label, observation)
+    if not space.contains(np.asarray(observation, dtype=np.float32)):
+        raise Violation("outside_space", f"{label} outside the space: {np.asarray(observation).tolist()}")
+
+
+def fly(env: OrbitTransferEnv, observation, rng: np.random.Generator, steps: int = 8) -> None:
+    """Step a freshly reset ``env``; every output checked; a step after the end must raise."""
+    check_observation(observation, env.observation_space, "reset observation")
+    for _ in range(steps):
+        observation, reward, terminated, truncated, info = env.step(rng.uniform(-1.5, 1.5, 2).astype(np.float32))
+        check_observation(observation, env.observation_space)
+        check_finite("reward", reward)
+        check_finite("info state", info["state"])
+        if math.hypot(*info["thrust"]) > env.scenario.thrust_limit * (1.0 + 1e-12):
+            raise Violation("outside_space", f"thrust {info['thrust']} above the bound {env.scenario.thrust_limit}")
+        if terminated:
+            check_finite("terminal error", list(info["terminal_error"].values()))
+            try:
+                env.step(np.zeros(2, dtype=np.float32))
+            except ResetNeeded:
+                return
+            raise Violation("outside_space", f"step accepted after the episode ended ({info['end_reason']})")
+
+
+# -- case generators -------------------------------------------------------------------------------
+def case_scenario(rng):
+    changes = {}
+    for _ in range(rng.integers(1, 4)):
+        field = str(rng.choice(list(TYPICAL) + ["initial_state", "target_state", "enforced", "reference", "name"]))
+        if field in TYPICAL:
+            changes[field] = hostile(rng, TYPICAL[field])
+        elif field.endswith("state"):
+            changes[field] = hostile_state(rng)
+        elif field == "enforced":
+            changes[field] = [(True, True, True, True), (True, False, True, True), ("False", 1, 0, True), "TTTT",
+                              None, (False,) * 4, (np.bool_(True),) * 4][rng.integers(7)]
+        else:
+            changes[field] = GARBAGE[rng.integers(len(GARBAGE))] if rng.uniform() < 0.5 else "lambert"
+    env = OrbitTransferEnv(Scenario(**{**GOOD, **changes}))
+    fly(env, env.reset(seed=int(rng.integers(100)))[0], rng)
+
+
+def case_family(rng):
+    fields = dict(name="fuzz-family", radius_range=(6700.0, 7500.0), angle_range=(2.0, 3.0),
+                  time_factor_range=(0.9, 1.1), control_step=30.0)
+    for _ in range(rng.integers(1, 3)):
+        field = str(rng.choice(["radius_range", "angle_range", "time_factor_range", "thrust_limit", "mu",
+                                "control_step", "max_integration_step", "velocity_tolerance"]))
+        if field.endswith("range"):
+            low = hostile(rng, {"radius_range": 7000.0, "angle_range": 2.0, "time_factor_range": 1.0}[field], 1.0)
+            fields[field] = (low, hostile(rng, 1.2 * TYPICAL.get(field, 7000.0), 1.0)) if rng.uniform() < 0.5 else low
+        else:
+            fields[field] = hostile(rng, TYPICAL[field])
+    env = OrbitTransferEnv(ScenarioFamily(**fields))
+    fly(env, env.reset(seed=int(rng.integers(100)))[0], rng)
+
+
+def case_constructor(rng):
+    scenario = ["paper-leo", "paper-geo", "random-leo", "nowhere", 5, None, SCENARIOS_LIST[rng.integers(3)]][rng.integers(7)]
+    kwargs = {}
+    if rng.uniform() < 0.7:
+        kwargs["control_step"] = hostile(rng, 10.0, 2.0)
+    if rng.uniform() < 0.5:
+        kwargs["terminal_weight"] = hostile(rng, 0.1)
+    if rng.uniform() < 0.3:
+        kwargs["render_mode"] = [None, "rgb_array", "ascii", 3, ["human"]][rng.integers(5)]
+    env = OrbitTransferEnv(scenario, **kwargs)
+    check_finite("observation bounds", np.concatenate([env.observation_space.low, env.observation_space.high]))
+    fly(env, env.reset(seed=0)[0], rng, steps=3)
+
+
+def case_reset(rng):
+    env = OrbitTransferEnv(["paper-leo", "paper-geo", "random-leo"][rng.integers(3)], control_step=20.0)
+    seed = [None, 0, int(rng.integers(2**31)), -1, 1.5, "x", True, 2**80][rng.integers(8)]
+    kind = rng.integers(6)
+    if kind < 4:
+        options = {"initial_state": hostile_state(rng)}
+    elif kind < 5:
+        options = {"initial_sate": [7000.0, 0.0, 0.0, 1e-3]}
+    else:
+        options = GARBAGE[rng.integers(len(GARBAGE))]
+    fly(env, env.reset(seed=seed, options=options)[0], rng)
+
+
+def case_step(rng):
+    env = OrbitTransferEnv(["paper-leo", "random-leo"][rng.integers(2)], control_step=30.0)
+    env.reset(seed=int(rng.integers(100)))
+    for _ in range(5):
+        observation, reward, terminated, _, info = env.step(hostile_action(rng))
+        check_observation(observation, env.observation_space)
+        check_finite("reward", reward)
+        if math.hypot(*info["thrust"]) > env.scenario.thrust_limit * (1.0 + 1e-12):
+            raise Violation("outside_space", f"thrust {info['thrust']} above the bound")
+        if terminated:
+            return
+
+
+def case_batched(rng):
+    num_envs = [1, 2, 3, 0, -1, 2.5, "2", True, None][rng.integers(9)] if rng.uniform() < 0.3 else int(rng.integers(1, 5))
+    backend = "numba" if rng.uniform() < 0.2 else ["numpy", "auto", "fortran", 3][rng.integers(4)] if rng.uniform() < 0.2 else "numpy"
+    env = BatchedOrbitTransferEnv(["paper-leo", "random-leo"][rng.integers(2)], num_envs, control_step=30.0, backend=backend)
+    n = env.num_envs
+    seed = [None, 0, 7, 1.5, "x", -2, list(range(n)), [0] * (n + 1), [0, "x"]][rng.integers(9)]
+    options = None
+    if rng.uniform() < 0.5:
+        state = hostile_state(rng)
+        options = {"initial_state": state if rng.uniform() < 0.6 else [state] * n}
+    elif rng.uniform() < 0.3:
+        options = {"reset_mask": [np.ones(n, dtype=bool), np.ones(n), "yes", None][rng.integers(4)]}
+    observations, _ = env.reset(seed=seed, options=options)
+    check_observation(observations, env.observation_space, "reset observations")
+    for _ in range(5):
+        observations, rewards, terminated, _, info = env.step(hostile_action(rng, (n, 2)))
+        check_observation(observations, env.observation_space, "observations")
+        check_finite("rewards", rewards)
+        if terminated.any():
+            check_finite("final observations", info["final_obs"][terminated])
+
+
+def _position(rng, ratio_scale=1.0):
+    kind = rng.integers(6)
+    if kind < 4:
+        radius = 7000.0 * 10.0 ** rng.uniform(0.0, 6.0 * ratio_scale)
+        angle = rng.uniform(0.0, 2.0 * math.pi)
+        return [radius * math.cos(angle), radius * math.sin(angle)]
+    if kind < 5:
+        return [hostile(rng, 7000.0), hostile(rng, 7000.0)]
+    return GARBAGE[rng.integers(len(GARBAGE))]
+
+
+def _lambert_arguments(rng):
+    r1 = _position(rng)
+    if rng.uniform() < 0.3 and isinstance(r1, list) and len(r1) == 2 and all(isinstance(v, float) for v in r1):
+        # Near-collinear with the focus, any radius ratio: the conditioning edge.
+        d = 10.0 ** rng.uniform(-12.0, -3.0) * rng.choice([-1.0, 1.0])
+        base = math.atan2(r1[1], r1[0]) + (math.pi if rng.uniform() < 0.7 else 0.0) + d
+        radius = 7000.0 * 10.0 ** rng.uniform(-3.0, 6.0)
+        r2 = [radius * math.cos(base), radius * math.sin(base)]
+    else:
+        r2 = _position(rng)
+    tof = 10.0 ** rng.uniform(1.0, 13.0) if rng.uniform() < 0.7 else hostile(rng, 3000.0)
+    kwargs = {}
+    if rng.uniform() < 0.3:
+        kwargs["prograde"] = [True, False, np.bool_(False), "False", 0, 1, None][rng.integers(7)]
+    if rng.uniform() < 0.15:
+        kwargs["mu"] = hostile(rng, 398600.4418)
+    if rng.uniform() < 0.1:
+        kwargs["rtol"] = hostile(rng, 1e-13)
+    if rng.uniform() < 0.1:
+        kwargs["max_iterations"] = [0, 1, 3, 2.5, "100", True, 10**6][rng.integers(7)]
+    return r1, r2, tof, kwargs
+
+
+def _check_arc(solution, label):
+    check_finite(label, np.concatenate([np.ravel(solution.v1), np.ravel(solution.v2),
+                                        np.ravel([solution.a, solution.e, solution.p, solution.nu1, solution.nu2])]))
+
+
+def case_lambert(rng):
+    r1, r2, tof, kwargs = _lambert_arguments(rng)
+    _check_arc(lambert(r1, r2, tof, **kwargs), "lambert arc")
+
+
+def case_lambert_batch(rng):
+    r1, r2, tof, kwargs = _lambert_arguments(rng)
+    if isinstance(tof, (list, np.ndarray)):  # arrays are the batched solver's alone
+        tof = float(rng.uniform(1e2, 1e5))
+    try:
+        scalar = lambert(r1, r2, tof, **kwargs)
+    except FAMILY:
+        scalar = None
+    try:
+        batch = lambert_batch([r1], [r2], tof, **kwargs)
+    except FAMILY:
+        if scalar is not None and not any(isinstance(v, np.ndarray) for v in (r1, r2)):
+            raise Violation("outside_space", f"lambert_batch rejected what lambert accepted: {r1}, {r2}, {tof}, {kwargs}")
+        raise
+    _check_arc(batch, "lambert_batch arc")
+    if scalar is None and not any(isinstance(v, np.ndarray) for v in (r1, r2)):
+        raise Violation("outside_space", f"lambert_batch accepted what lambert rejected: {r1}, {r2}, {tof}, {kwargs}")
+
+
+def case_kepler(rng):
+    state = hostile_state(rng)
+    dt = hostile(rng, 3000.0) if rng.uniform() < 0.5 else float(rng.uniform(-1e5, 1e5))
+    mu = 398600.4418 if rng.uniform() < 0.7 else hostile(rng, 398600.4418)
+    which = rng.integers(9)
+    if which == 0:
+        check_finite("kepler state", kepler_propagate(state, dt, mu))
+    elif which == 1:
+        elements = elements_from_polar(state, mu)
+        check_finite("elements", [elements.e, elements.p, elements.h, elements.true_anomaly])
+    elif which == 2:
+        check_finite("propagated state", propagate(state, hostile_action(rng), dt, hostile(rng, 10.0), mu))
+    elif which == 3:
+        check_finite("circular state", circular_state(hostile(rng, 7000.0), hostile(rng, 1.0), mu))
+    elif which == 4:
+        check_finite("cartesian", np.concatenate(polar_to_cartesian(state)))
+    elif which == 5:
+        position, velocity = polar_to_cartesian([7000.0, 0.3, 0.1, 1e-3])
+        check_finite("polar", cartesian_to_polar(hostile_state(rng)[:2] if rng.uniform() < 0.5 else position, velocity,
+                                                  theta_near=hostile(rng, 1.0) if rng.uniform() < 0.3 else None))
+    elif which == 6:
+        check_finite("state derivative", state_derivative(state, hostile_action(rng), mu))
+    elif which == 7:
+        check_finite("gravity terms", gravity_terms(state, mu))
+    else:
+        check_finite("energy", [specific_energy(state, mu), angular_momentum(state)])
+
+
+def case_order(rng):
+    env = OrbitTransferEnv("paper-leo", control_step=60.0)
+    kind = rng.integers(3)
+    if kind == 0:
+        env.step(np.zeros(2, dtype=np.float32))
+        raise Violation("outside_space", "step accepted before reset")
+    if kind == 1:
+        try:
+            env.reset(options={"initial_state": [6000.0, 0.0, 0.0, 1e-3]})
+        except FAMILY:
+            pass
+        env.step(np.zeros(2, dtype=np.float32))
+        raise Violation("outside_space", "step accepted after a failed reset")
+    env.reset(options={"initial_state": [6450.0, 0.0, -float(rng.uniform(0.5, 8.0)), 1.1e-3]})
+    fly(env, env._observation(), rng, steps=200)
+
+
+SCENARIOS_LIST = [orbit_env.SCENARIOS["paper-leo"], orbit_env.SCENARIOS["paper-geo"], orbit_env.SCENARIOS["random-leo"]]
+CATEGORIES = {
+    "scenario": case_scenario, "family": case_family, "constructor": case_constructor, "reset": case_reset,
+    "step": case_step, "batched": case_batched, "lambert": case_lambert, "lambert_batch": case_lambert_batch,
+    "kepler_dynamics": case_kepler, "calling_order": case_order,
+}
+
+
+# -- the run -------------------------------------------------------------------------------------
+def _on_alarm(signum, frame):
+    raise Hang()
+
+
+def run(cases: int, seed: int, timeout: float, progress_every: int = 500) -> dict:
+    signal.signal(signal.SIGALRM, _on_alarm)
+    counts = {name: dict.fromkeys(("cases",) + OUTCOMES, 0) for name in CATEGORIES}
+    examples: dict[str, dict[str, list]] = {kind: {name: [] for name in CATEGORIES} for kind in OUTCOMES[2:]}
+    names = list(CATEGORIES)
+    start = time.perf_counter()
+    for index in range(cases):
+        name = names[index % len(names)]
+        rng = np.random.default_rng([seed, index])
+        counts[name]["cases"] += 1
+        signal.setitimer(signal.ITIMER_REAL, timeout)
+        try:
+            CATEGORIES[name](rng)
+            outcome, detail = "ok", None
+        except FAMILY:
+            outcome, detail = "family_errors", None
+        except Violation as violation:
+            outcome, detail = violation.kind, str(violation)
+        except Hang:
+            outcome, detail = "hangs", f"longer than {timeout} s"
+        except Exception as error:  # noqa: BLE001  (counting these is the point)
+            frame = traceback.extract_tb(error.__traceback__)[-1]
+            outcome = "non_family_exceptions"
+            detail = f"{type(error).__name__}: {error} (at {Path(frame.filename).name}:{frame.lineno})"
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+        counts[name][outcome] += 1
+        if detail is not None and len(examples[outcome][name]) < EXAMPLES_KEPT:
+            examples[outcome][name].append({"case": index, "detail": detail[:400]})
+        if (index + 1) % progress_every == 0 or index + 1 == cases:
+            totals = {k: sum(c[k] for c in counts.values()) for k in OUTCOMES}
+            print(f"[fuzz] {index + 1}/{cases} cases, {totals['nan_inf']} nan/inf, {totals['outside_space']} outside, "
+                  f"{totals['non_family_exceptions']} non-family, {totals['hangs']} hangs, "
+                  f"{time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
+    totals = {k: sum(c[k] for c in counts.values()) for k in ("cases",) + OUTCOMES}
+    return {"seed": seed, "timeout_s": timeout, "seconds": time.perf_counter() - start, **totals,
+            "by_category": counts, "examples": examples}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cases", type=int, default=10_000, help="number of cases (default 10000)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the case generator (default 0)")
+    parser.add_argument("--timeout", type=float, default=10.0, help="seconds after which a case counts as a hang")
+    parser.add_argument("--json", default="fuzz.json", help="where to write the counts (default fuzz.json)")
+    args = parser.parse_args(argv)
+    if args.cases < 1 or not (math.isfinite(args.timeout) and args.timeout > 0):
+        parser.error("--cases must be >= 1 and --timeout a finite number > 0")
+    np.seterr(all="ignore")  # warnings are not outcomes; non-finite outputs are counted
+    report = run(args.cases, args.seed, args.timeout)
+    Path(args.json).write_text(json.dumps(report, indent=2, default=str))
+    print(json.dumps({k: report[k] for k in ("cases",) + OUTCOMES}))
+    print(f"wrote {args.json}")
+    return 0 if report["nan_inf"] + report["outside_space"] + report["non_family_exceptions"] + report["hangs"] == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
