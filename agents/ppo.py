@@ -176,13 +176,11 @@ class PPOPolicy:
         self.action_mode = action_mode
         self.trained_on = trained_on
         self.scenario = scenario if scenario is not None else feature_scenario
-        flown_scale = ObservationScale.for_scenario(self.scenario) if self.scenario is not None else None
-        self._training_scale = observation_scale or flown_scale
-        self._rescale = (flown_scale is not None and self._training_scale is not None
-                         and flown_scale != self._training_scale)
-        self._flown_scale = flown_scale
-        if self._rescale and self.scenario is None:
-            raise ModelLoadError("observation_scale needs the scenario flown (scenario=)")
+        if observation_scale is not None and self.scenario is None:
+            raise ModelLoadError("observation_scale needs the scenario flown (scenario=) to re-encode its observations")
+        self._flown_scale = ObservationScale.for_scenario(self.scenario) if self.scenario is not None else None
+        self._training_scale = observation_scale or self._flown_scale
+        self._rescale = self._flown_scale is not None and self._training_scale != self._flown_scale
 
     @classmethod
     def from_run_folder(cls, folder: str | Path, scenario: Scenario | str, *, best: bool = False,
