@@ -267,5 +267,9 @@ def circular_state(radius: float, theta: float = 0.0, mu: float = MU_EARTH, *, p
     try:
         rate = math.sqrt(mu / radius**3)
     except (OverflowError, ZeroDivisionError):
-        raise errors.OrbitEnvInputError(f"circular_state: radius = {radius!r} km is out of range") from None
+        rate = math.inf
+    if not (math.isfinite(rate) and rate > 0.0):
+        raise errors.OrbitEnvInputError(
+            f"circular_state: radius = {radius!r} km with mu = {mu!r} km^3/s^2 is out of range (rate {rate!r} rad/s)"
+        )
     return (float(radius), float(theta), 0.0, rate if prograde else -rate)

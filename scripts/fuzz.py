@@ -337,7 +337,9 @@ def case_kepler(rng):
         check_finite("cartesian", np.concatenate(polar_to_cartesian(state)))
     elif which == 5:
         position, velocity = polar_to_cartesian([7000.0, 0.3, 0.1, 1e-3])
-        check_finite("polar", cartesian_to_polar(hostile_state(rng)[:2] if rng.uniform() < 0.5 else position, velocity,
+        other = hostile_state(rng)
+        other = other[:2] if isinstance(other, list) else other
+        check_finite("polar", cartesian_to_polar(other if rng.uniform() < 0.5 else position, velocity,
                                                   theta_near=hostile(rng, 1.0) if rng.uniform() < 0.3 else None))
     elif which == 6:
         check_finite("state derivative", state_derivative(state, hostile_action(rng), mu))
