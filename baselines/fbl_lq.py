@@ -1,46 +1,14 @@
 """Feedback linearization + time-varying LQ tracking of the Lambert orbit (Lee & Cochran 1997, FBL).
 
-Section IV of the paper turns Eq. (43), ``x'' = f(X) + B(X) u``, into the Brunovsky form of
-Eq. (30) with the state ``z = X = [r, theta, r_dot, theta_dot]`` (Eq. 29) and the new input
-``nu = f(X) + B(X) u`` (Eq. 26)::
+Eq. (43) in the Brunovsky form of Eq. (30), z' = A z + B2 nu with nu = f(X) + B(X) u, tracks the
+reference arc with the cost of Eq. (44) (backward Riccati sweep, :func:`solve_tracking`); the
+thrust is Eq. (28), u = B(X)^-1 (nu - f(X)), saturated. For any scenario the weights are Example
+1's carried by the transfer time (:func:`transported_weights`) and, with theta free, the reference
+is the cheapest Lambert arc (:func:`theta_free_reference_scenario`). The derivation, the readings
+of the paper (z_df, the 9e-11 r-weight, epsilon(t)) and the rules: docs/paper-notes.md, section
+"Feedback linearization + time-varying LQ".
 
-    z' = A z + B2 nu,   A = [[0, I], [0, 0]],   B2 = [[0], [I]].
-
-Section VI tracks the Lambert orbit z_d(t) with the cost of Eq. (44)::
-
-    J = 1/2 (z(t_f) - z_df)^T S_f (z(t_f) - z_df)
-        + 1/2 int_0^t_f [ (z - z_d)^T Q(t) (z - z_d) + nu^T R nu ] dt,     Q(t) = epsilon(t) Q0,
-
-whose minimizer is the textbook linear tracker (e.g. Kirk, *Optimal Control Theory*, Sec. 5.2)::
-
-    nu = -R^-1 B2^T (P z - g),                S = B2 R^-1 B2^T,
-    -P' = A^T P + P A - P S P + Q(t),         P(t_f) = S_f,
-    -g' = (A - S P)^T g + Q(t) z_d,           g(t_f) = S_f z_df.
-
-Both are integrated backwards once, at construction (:func:`solve_tracking`). Numerically we
-carry ``w = g - P z_d`` rather than g, so that ``P z - g = P (z - z_d) - w`` has no cancellation
-between terms of size P z_d (z_d holds r ~ 7000 km). From the two equations above and
-``z_d' = A z_d + B2 a_d``, with a_d = [r_ddot_d, theta_ddot_d] the reference's own acceleration::
-
-    -w' = (A - S P)^T w + P B2 a_d,           w(t_f) = S_f (z_df - z_d(t_f)).
-
-The cost charges nu, not nu - a_d, so even from an exact start on the reference the optimal nu
-is *not* a_d (the reference is not a free motion of the double integrators): the tracker trades
-some tracking error for a smaller nu. It is exact when a_d = 0 (then w = 0 and nu = 0 on it).
-
-The thrust is Eq. (28), ``u = B(X)^-1 (nu - f(X))``, saturated to the scenario's bound.
-
-Units: z in km, rad, km/s, rad/s; nu in km/s^2, rad/s^2; t in s. The weights are read in these
-units (the paper does not state them; they are the units of its Tables 1 and 3).
-
-Choices, each argued where it is made:
-
-* z_df is the scenario's target state (the final circular orbit), not the Lambert orbit's end:
-  Eq. (44) names a final desired state z_df apart from z_d, the paper says the Lambert orbit
-  "satisfies the desired geometric boundary conditions, but not the boundary conditions on
-  velocity", and its Figs. 6-7 show the craft "leaves it and merges with the final orbit";
-* the r-weight 9 x 10^11 of the printed Q is read as 9 x 10^-11 (:data:`Q_DIAG_PAPER`);
-* epsilon(t), printed only as the picture of Fig. 3, is :class:`PlateauEpsilon`.
+Units: z in km, rad, km/s, rad/s; nu in km/s^2, rad/s^2; t in s.
 """
 
 from __future__ import annotations

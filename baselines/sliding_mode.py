@@ -1,19 +1,12 @@
 """Sliding-mode control with a boundary layer (Lee & Cochran 1997, Section V, Eqs. 33-42, Table 2).
 
-The paper's law on the scenario's reference (:class:`SlidingModeController`), the same law on a
-planned bounded-thrust reference that meets the target at t_f (:class:`StrictSlidingModeController`,
-:func:`plan_finite_burns`), and the rule that gives any scenario its gains (:func:`derived_parameters`:
-Table 2 transported by similarity, capped for the control step's zero-order hold).
-
-Per channel i of Eq. (43), x_ddot = f(X) + B(X) u with x = [r, theta]:
-
-    s_i = d/dt(x~_i) + lambda_i x~_i,        x~ = x - x_d,
-    x_ddot_cmd,i = x_ddot_d,i - lambda_i d/dt(x~_i) - k_i sat(s_i / Phi_i),     (Eqs. 37-38, 42)
-    u = B(X)^-1 (x_ddot_cmd - f(X)),   then |u| <= thrust_limit,
-
-with f and B known exactly, so F = 0 and k_i = eta_i (Eq. 40); the circumferential channel works
-in arc length (s_2 = r (theta~_dot + lambda_2 theta~), km/s), and with the polar angle free
-s_2 = r theta~_dot. Why these readings, the similarity rule, the step guard and the planner:
+Per channel x = [r, theta] of Eq. (43): s = x~_dot + lambda x~ and x_ddot_cmd = x_ddot_d -
+lambda x~_dot - eta sat(s / Phi), u = B(X)^-1 (x_ddot_cmd - f(X)), |u| <= thrust_limit; the
+circumferential channel in arc length (s_2 = r (theta~_dot + lambda_2 theta~), km/s), and with the
+polar angle free s_2 = r theta~_dot. :class:`SlidingModeController` flies the paper's reference,
+:class:`StrictSlidingModeController` a planned bounded-thrust one (:func:`plan_finite_burns`);
+:func:`derived_parameters` gives any scenario its gains (Table 2 transported by similarity, capped
+for the control step). The readings of the paper, the rules and their justification:
 docs/paper-notes.md, section "Sliding mode".
 
 Units: km, s, rad, km/s, rad/s, km/s^2.
@@ -855,15 +848,20 @@ class StrictSlidingModeController(SlidingModeController):
     thrust needs minutes to follow each switch, so at t_f the paper's run is still far from the
     target. This variant replaces the impulsive reference with one planned per episode by
     :func:`plan_finite_burns` (burns at PLANNED_THRUST_FRACTION of the bound, the last one ending
-    a hold time before t_f) and tracks it with the same surfaces and Table 2 gains; the polar
+    a hold time before t_f) and tracks it with the same surfaces and gains; the polar
     angle is in the surface where the scenario enforces it. The reference's own thrust enters
     through x_ddot_d, so Eq. (38) carries it as feed-forward.
 
     Args:
         scenario: the scenario (or id) it flies, the same one the environment runs.
-        parameters: sliding-mode parameters; by default Table 2's column for the scenario.
+        parameters: sliding-mode parameters; by default :func:`derived_parameters`.
         thrust_fraction: planned thrust over the bound.
         hold: coasting time after the last planned burn, s (default: see plan_finite_burns).
+
+    Raises:
+        SlidingModeStepError: for given ``parameters`` too fast for the control step.
+        BurnPlanError: at the first step of an episode whose plan cannot be made (a subclass
+            says whether the burns do not fit or Newton diverged).
     """
 
     name = "sliding_mode_strict"

@@ -415,7 +415,7 @@ UNTUNED = {
     # (ii) another LEO raise, another angle and time.
     "leo-6900-7400": (Scenario(
         name="leo-6900-7400", initial_state=circular_state(6900.0), target_state=circular_state(7400.0, 3.02836),
-        t_f=2900.0, thrust_limit=0.1 * G0, control_step=1.0, max_integration_step=1.0), None),
+        t_f=2900.0, thrust_limit=0.1 * G0, control_step=1.0, max_integration_step=1.0), 0.269792),
     # (iii) Example 1 at half the thrust (burns twice as long), under the paper's own name.
     "paper-leo-0.05g": (LEO.replace(thrust_limit=0.05 * G0), 0.373554),
     # (iv) Example 1 on a 10 s grid (Table 2's lambda_1 dt would be 1.0175: capped).
