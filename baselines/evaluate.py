@@ -15,14 +15,21 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
+import os
+import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib.metadata import entry_points
+from pathlib import Path
+
+import numpy as np
 
 from baselines.base import PROTOCOLS
 from baselines.harness import EpisodeResult, run_episode
 from baselines.paper import PRINTED_DELTA_V
-from orbit_env import SCENARIOS, Scenario
+from orbit_env import SCENARIOS, Scenario, ScenarioFamily, get_scenario
+from orbit_env.scenarios import SPLITS, ScenarioFileError, load_scenario_file
 
 #: Built-in methods, in report order: name -> "module:attribute".
 METHODS: dict[str, str] = {
@@ -33,8 +40,9 @@ METHODS: dict[str, str] = {
     "sliding_mode_strict": "baselines.sliding_mode:StrictSlidingModeController",
     "fuel_optimal": "baselines.fuel_optimal:FuelOptimalController",
 }
-#: The scenarios with printed results (the families are for learning).
+#: The registered single scenarios (the paper's two); the families are evaluated with --family.
 PAPER_SCENARIOS = [name for name, s in SCENARIOS.items() if isinstance(s, Scenario)]
+FAMILIES = [name for name, s in SCENARIOS.items() if isinstance(s, ScenarioFamily)]
 ENTRY_POINT_GROUP = "orbit_env.methods"
 
 
@@ -95,7 +103,10 @@ def evaluate_method(name: str, scenario: Scenario, protocol: str) -> MethodResul
     """Build ``name`` for ``scenario`` under ``protocol``, fly one episode, collect the result."""
     factory = load_method(name)
     # The printed totals are the paper's protocol: compare with them only there.
-    printed = PRINTED_DELTA_V.get(scenario.name, {}).get(name) if protocol == "paper" else None
+    # (and only for the registered scenario itself, not a variant that kept its name).
+    printed = None
+    if protocol == "paper" and SCENARIOS.get(scenario.name) == scenario:
+        printed = PRINTED_DELTA_V.get(scenario.name, {}).get(name)
     start = time.perf_counter()
     flown_scenario = factory.scenario_for_protocol(scenario, protocol) if hasattr(factory, "scenario_for_protocol") else scenario
     policy = factory(flown_scenario)
@@ -121,23 +132,154 @@ def fuel_optimal_floor(scenario: Scenario) -> float | None:
         return None
 
 
-def evaluate(scenarios: list[str], protocols: list[str], methods: list[str]) -> dict:
-    """{protocol: {scenario id: [MethodResult, ...]}} for every combination."""
+def evaluate(scenarios: list, protocols: list[str], methods: list[str]) -> dict:
+    """{protocol: {scenario name: [MethodResult, ...]}} for every combination.
+
+    ``scenarios`` holds registered ids or Scenario objects (e.g. from a scenario file).
+    """
+    resolved = [get_scenario(s) for s in scenarios]
     results: dict = {}
-    floors = {sid: fuel_optimal_floor(SCENARIOS[sid]) for sid in scenarios}
+    floors = {s.name: fuel_optimal_floor(s) for s in resolved}
     for protocol in protocols:
-        for scenario_id in scenarios:
-            scenario = SCENARIOS[scenario_id]
-            rows = results.setdefault(protocol, {}).setdefault(scenario_id, [])
+        for scenario in resolved:
+            rows = results.setdefault(protocol, {}).setdefault(scenario.name, [])
             for name in methods:
-                try:
-                    row = evaluate_method(name, scenario, protocol)
-                except (ValueError, ImportError) as exc:
-                    # A method that does not apply to a scenario says so instead of stopping the run.
-                    row = MethodResult(name, protocol, None, None, None, None, 0.0, error=str(exc))
-                row.floor_km_s = floors[scenario_id]
+                row = _evaluate_or_explain(name, scenario, protocol)
+                row.floor_km_s = floors[scenario.name]
                 rows.append(row)
     return results
+
+
+def _evaluate_or_explain(name: str, scenario: Scenario, protocol: str) -> MethodResult:
+    try:
+        return evaluate_method(name, scenario, protocol)
+    except (ValueError, ImportError, FloatingPointError) as exc:
+        # A method that does not apply to a scenario says so instead of stopping the run.
+        return MethodResult(name, protocol, None, None, None, None, 0.0, error=f"{type(exc).__name__}: {exc}")
+
+
+# -- families ------------------------------------------------------------------------------------
+@dataclass
+class FamilyEvaluation:
+    """Every method on ``episodes`` members of a family's split, and the summary per method."""
+
+    family: str
+    split: str
+    seed: int
+    protocol: str
+    methods: list[str]
+    members: list[Scenario] = field(default_factory=list)
+    floors: list[float | None] = field(default_factory=list)
+    floor_seconds: list[float] = field(default_factory=list)
+    rows: list[list[MethodResult]] = field(default_factory=list)
+
+    def summary(self) -> dict[str, dict]:
+        """Per method: success rate, delta-V / floor over successes (median, p90, max), wall time."""
+        out = {}
+        for j, name in enumerate(self.methods):
+            rows = [episode[j] for episode in self.rows]
+            ok = [r for r in rows if r.success]
+            ratios = np.array([r.ratio_to_floor for r in ok if r.ratio_to_floor is not None])
+            seconds = np.array([r.seconds for r in rows])
+            analytic = all(r.success is None and not r.error for r in rows)
+            out[name] = {
+                "episodes": len(rows),
+                "successes": len(ok),
+                "success_rate": None if analytic else len(ok) / len(rows),
+                "ratio_to_floor_median": float(np.median(ratios)) if ratios.size else None,
+                "ratio_to_floor_p90": float(np.percentile(ratios, 90)) if ratios.size else None,
+                "ratio_to_floor_max": float(ratios.max()) if ratios.size else None,
+                "wall_time_s_total": float(seconds.sum()),
+                "wall_time_s_median": float(np.median(seconds)) if seconds.size else None,
+                "errors": sum(1 for r in rows if r.error),
+            }
+            if analytic:  # impulsive: no flight to succeed; its ratio over every member
+                ratios = np.array([r.ratio_to_floor for r in rows if r.ratio_to_floor is not None])
+                out[name].update({"ratio_to_floor_median": float(np.median(ratios)) if ratios.size else None,
+                                  "ratio_to_floor_p90": float(np.percentile(ratios, 90)) if ratios.size else None,
+                                  "ratio_to_floor_max": float(ratios.max()) if ratios.size else None})
+        return out
+
+    def as_json(self) -> dict:
+        floor_times = np.array(self.floor_seconds) if self.floor_seconds else np.zeros(0)
+        return {
+            "split": self.split, "seed": self.seed, "episodes": len(self.members), "protocol": self.protocol,
+            "floor_solve_seconds_median": float(np.median(floor_times)) if floor_times.size else None,
+            "floor_solve_seconds_max": float(floor_times.max()) if floor_times.size else None,
+            "summary": self.summary(),
+            "episode_records": [
+                {"scenario": s.name, "fuel_optimal_floor_km_s": floor,
+                 "initial_state": list(s.initial_state), "target_state": list(s.target_state), "t_f": s.t_f,
+                 "methods": {r.method: r.as_json() for r in rows}}
+                for s, floor, rows in zip(self.members, self.floors, self.rows)
+            ],
+        }
+
+
+def evaluate_family(family_id: str, *, split: str = "test", episodes: int = 100, seed: int = 0,
+                    methods: list[str], protocol: str = "strict", progress: bool = True) -> FamilyEvaluation:
+    """Fly every method on members ``seed`` .. ``seed + episodes - 1`` of ``family_id``'s ``split``.
+
+    The floor of each member comes from the package's cache (the test split) or is solved now
+    (its solve time is reported); a member whose floor cannot be found has no ratios.
+    """
+    family = SCENARIOS[family_id]
+    result = FamilyEvaluation(family_id, split, seed, protocol, list(methods))
+    started = time.perf_counter()
+    for k, member in enumerate(family.members(split, episodes, start=seed)):
+        t0 = time.perf_counter()
+        floor = fuel_optimal_floor(member)
+        floor_seconds = _floor_seconds(member, time.perf_counter() - t0)
+        rows = []
+        for name in methods:
+            row = _evaluate_or_explain(name, member, protocol)
+            row.floor_km_s = floor
+            row.episode = None  # histories of 100 episodes x every method are not kept
+            rows.append(row)
+        result.members.append(member)
+        result.floors.append(floor)
+        result.floor_seconds.append(floor_seconds)
+        result.rows.append(rows)
+        if progress:
+            done = sum(1 for r in rows if r.success)
+            print(f"[{k + 1}/{episodes}] {member.name}: floor {_fmt(floor, '.6f')} km/s, "
+                  f"{done}/{len(rows)} methods succeed (elapsed {time.perf_counter() - started:.0f} s)",
+                  file=sys.stderr, flush=True)
+    return result
+
+
+def _floor_seconds(member: Scenario, measured: float) -> float:
+    """The floor's solve time: the cached solve's own figure when it came from the cache."""
+    try:
+        from baselines.fuel_optimal import fuel_optimal_solution
+
+        solution = fuel_optimal_solution(member)
+    except (ValueError, ImportError):
+        return measured
+    return float(solution.stats.get("solve_seconds", measured)) if solution.from_cache else measured
+
+
+def format_family_table(evaluation: FamilyEvaluation) -> str:
+    """A plain-text summary table of a family evaluation."""
+    head = (f"{'method':20s} {'success':>9s} {'÷ floor median':>15s} {'p90':>8s} {'max':>8s} "
+            f"{'time s (total)':>15s}")
+    floor_times = [t for t in evaluation.floor_seconds]
+    lines = [f"== family {evaluation.family}, {evaluation.split} split, members {evaluation.seed}.."
+             f"{evaluation.seed + len(evaluation.members) - 1}, {evaluation.protocol} protocol "
+             f"(floor solves: median {_fmt(float(np.median(floor_times)) if floor_times else None, '.1f')} s, "
+             f"max {_fmt(max(floor_times) if floor_times else None, '.1f')} s; "
+             f"{sum(f is not None for f in evaluation.floors)}/{len(evaluation.floors)} floors found)",
+             head, "-" * len(head)]
+    for name, s in evaluation.summary().items():
+        rate = "n/a" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f} %"
+        lines.append(f"{name:20s} {rate:>9s} {_fmt(s['ratio_to_floor_median'], '15.4f'):>15s} "
+                     f"{_fmt(s['ratio_to_floor_p90'], '8.4f'):>8s} {_fmt(s['ratio_to_floor_max'], '8.4f'):>8s} "
+                     f"{s['wall_time_s_total']:15.1f}")
+        if s["errors"]:
+            first = next(r[evaluation.methods.index(name)].error for r in evaluation.rows
+                         if r[evaluation.methods.index(name)].error)
+            lines.append(f"{'':20s}   {s['errors']} not run, e.g. {first[:150]}")
+    return "\n".join(lines)
 
 
 def _fmt(value, spec: str, missing: str = "-") -> str:
@@ -185,39 +327,142 @@ def results_json(results: dict) -> dict:
     return next(iter(per_protocol.values())) if len(per_protocol) == 1 else per_protocol
 
 
+def _check_output_file(parser: argparse.ArgumentParser, option: str, path: str | None) -> None:
+    """Exit 2 before any work when ``path`` cannot be written as a file."""
+    if path is None:
+        return
+    target = Path(path)
+    if not path.strip():
+        parser.error(f"{option}: the path is empty")
+    if target.is_dir():
+        parser.error(f"{option} {path!r}: is a directory; give a file path")
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        parser.error(f"{option} {path!r}: the folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        parser.error(f"{option} {path!r}: not writable")
+
+
+def _check_output_dir(parser: argparse.ArgumentParser, option: str, path: str | None) -> None:
+    """Exit 2 before any work when ``path`` cannot be used as an output folder."""
+    if path is None:
+        return
+    target = Path(path)
+    if not path.strip():
+        parser.error(f"{option}: the path is empty")
+    if target.exists() and not target.is_dir():
+        parser.error(f"{option} {path!r}: exists and is not a folder")
+    existing = target if target.exists() else next((p for p in target.parents if p.exists()), Path("."))
+    if not os.access(existing, os.W_OK):
+        parser.error(f"{option} {path!r}: {str(existing)!r} is not writable")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="orbit-env evaluate",
-        description="Run every reference method through the environment on the paper's scenarios "
-                    "and print our delta-V beside the paper's printed values.",
+        description="Run every reference method through the environment and print delta-V, the "
+                    "ratio to the minimum-fuel floor and the terminal errors: on the paper's "
+                    "scenarios beside its printed values (default), on scenarios of a file, or on "
+                    "a family's members with a summary per method.",
     )
     parser.add_argument("--scenario", action="append", choices=PAPER_SCENARIOS, metavar="ID",
-                        help=f"scenario id, repeatable (default: all of {PAPER_SCENARIOS})")
-    parser.add_argument("--protocol", choices=[*PROTOCOLS, "both"], default="both",
+                        help=f"registered scenario id, repeatable (default: all of {PAPER_SCENARIOS})")
+    parser.add_argument("--scenario-file", metavar="PATH",
+                        help="YAML or JSON file of scenarios ({scenarios: [{name, initial_state, "
+                             "target_state, t_f, thrust_limit_g | thrust_limit, ...}]}; see the README)")
+    parser.add_argument("--family", choices=FAMILIES, metavar="ID",
+                        help=f"evaluate a family's members instead (one of {FAMILIES})")
+    parser.add_argument("--split", choices=SPLITS, default="test",
+                        help="with --family: the held-out test split (default; floors cached) or the "
+                             "train split (member i is reset(seed=i)'s draw)")
+    parser.add_argument("--episodes", type=_positive_int, default=100,
+                        help="with --family: how many members (default 100)")
+    parser.add_argument("--seed", type=_non_negative_int, default=0,
+                        help="with --family: the first member's index (default 0)")
+    parser.add_argument("--protocol", choices=[*PROTOCOLS, "both"], default=None,
                         help="paper: the paper's reading, reproducing its numbers; strict: every method "
-                             "must meet the success criterion at t_f; both (default)")
+                             "must meet the success criterion at t_f; both (default for scenarios; "
+                             "families: strict)")
     parser.add_argument("--method", action="append", metavar="NAME",
                         help=f"method, repeatable (default: all of {list(available_methods())})")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
-    parser.add_argument("--plots", metavar="DIR", help="also write the paper's figures as PNGs into DIR")
+    parser.add_argument("--plots", metavar="DIR", help="also write figures as PNGs into DIR")
     args = parser.parse_args(argv)
-    protocols = list(PROTOCOLS) if args.protocol == "both" else [args.protocol]
     methods = args.method or list(available_methods())
     for name in methods:
         if name not in available_methods():
-            parser.error(f"unknown method {name!r}; known: {list(available_methods())}")
-    results = evaluate(args.scenario or PAPER_SCENARIOS, protocols, methods)
+            parser.error(f"--method: unknown method {name!r}; known: {list(available_methods())}")
+    if args.family and (args.scenario or args.scenario_file):
+        parser.error("--family evaluates a family's members: give it without --scenario / --scenario-file")
+    if not args.family and any(a in (argv or sys.argv[1:]) for a in ("--split", "--episodes", "--seed")):
+        parser.error("--split, --episodes and --seed go with --family")
+    _check_output_file(parser, "--json", args.json)
+    _check_output_dir(parser, "--plots", args.plots)
+    if args.family:
+        if args.protocol == "both":
+            parser.error("--protocol both is for single scenarios; a family is evaluated under one protocol")
+        return _main_family(args, methods)
+    scenarios: list = list(args.scenario or [])
+    if args.scenario_file:
+        try:
+            scenarios.extend(load_scenario_file(args.scenario_file))
+        except ScenarioFileError as exc:
+            parser.error(f"--scenario-file: {exc}")
+    protocol = args.protocol or "both"
+    protocols = list(PROTOCOLS) if protocol == "both" else [protocol]
+    results = evaluate(scenarios or PAPER_SCENARIOS, protocols, methods)
     for protocol, by_scenario in results.items():
         for scenario_id, rows in by_scenario.items():
             print(format_table(scenario_id, protocol, rows))
             print()
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results_json(results), fh, indent=2, default=float)
-        print(f"wrote {args.json}")
+        _write_json(args.json, results_json(results))
     if args.plots:
         from baselines.plots import write_figures
 
         for path in write_figures(results, args.plots):
             print(f"wrote {path}")
     return 0
+
+
+def _main_family(args, methods: list[str]) -> int:
+    evaluation = evaluate_family(args.family, split=args.split, episodes=args.episodes, seed=args.seed,
+                                 methods=methods, protocol=args.protocol or "strict")
+    print(format_family_table(evaluation))
+    if args.json:
+        _write_json(args.json, {"family": {args.family: evaluation.as_json()}})
+    if args.plots:
+        from baselines.plots import write_family_histogram
+
+        print(f"wrote {write_family_histogram(evaluation, args.plots)}")
+    return 0
+
+
+def _write_json(path: str, document: dict) -> None:
+    """Write ``document`` atomically (a temporary file beside ``path``, then a rename)."""
+    target = Path(path)
+    tmp = target.with_name(f".{target.name}.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(document, fh, indent=2, default=float)
+    tmp.replace(target)
+    print(f"wrote {path}")

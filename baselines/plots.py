@@ -107,6 +107,35 @@ def _sliding_figure(plt, out, scenario_id, protocol, rows, paper_ref):
     return _save(plt, fig, out / f"{scenario_id}-{protocol}-sliding.png")
 
 
+def write_family_histogram(evaluation, directory: str) -> Path:
+    """A histogram of delta-V / floor per method over a family evaluation's successful episodes."""
+    plt = _pyplot()
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    ratios = {}
+    for j, name in enumerate(evaluation.methods):
+        values = [rows[j].ratio_to_floor for rows in evaluation.rows
+                  if rows[j].ratio_to_floor is not None and (rows[j].success or rows[j].success is None)]
+        if values:
+            ratios[name] = np.array(values)
+    if ratios:
+        low = min(v.min() for v in ratios.values())
+        high = max(v.max() for v in ratios.values())
+        bins = np.linspace(low, max(high, low * (1 + 1e-6)), 40)
+        for name, values in ratios.items():
+            ax.hist(values, bins=bins, histtype="step", lw=1.5,
+                    label=f"{name} ({values.size} of {len(evaluation.rows)})")
+    ax.axvline(1.0, color="k", lw=0.8, ls=":", label="floor")
+    ax.set_xlabel("ΔV ÷ minimum-fuel floor (successful episodes)")
+    ax.set_ylabel("episodes")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{evaluation.family}, {evaluation.split} split, {len(evaluation.rows)} members, "
+                 f"{evaluation.protocol} protocol")
+    return _save(plt, fig, out / f"{evaluation.family}-{evaluation.split}-ratio.png")
+
+
 def _save(plt, fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -8,7 +8,8 @@ Importing the package registers the Gymnasium ids (``gym.make("orbit_env/PaperLE
 * ``orbit_env/OrbitTransfer-v0``: takes ``scenario=`` (an id of ``SCENARIOS``, a Scenario or a
   ScenarioFamily), default ``"paper-leo"``;
 * one id per registered scenario: ``orbit_env/PaperLEO-v0``, ``orbit_env/PaperGEO-v0``,
-  ``orbit_env/RandomLEO-v0``.
+  ``orbit_env/RandomLEO-v0``, ``orbit_env/RandomLEOLower-v0``, ``orbit_env/RandomMEO-v0`` (the
+  families: a new draw at every reset).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -45,6 +46,8 @@ ENV_IDS: dict[str, str] = {
     "paper-leo": "orbit_env/PaperLEO-v0",
     "paper-geo": "orbit_env/PaperGEO-v0",
     "random-leo": "orbit_env/RandomLEO-v0",
+    "random-leo-lower": "orbit_env/RandomLEOLower-v0",
+    "random-meo": "orbit_env/RandomMEO-v0",
 }
 
 _ENTRY_POINT = "orbit_env.env:OrbitTransferEnv"

@@ -317,6 +317,20 @@ def circle_to_circle_time(r_initial: float, angle: float, mu: float = MU_EARTH, 
     return angle / math.sqrt(mu / radius**3)
 
 
+def hohmann_delta_v(r_initial: float, r_final: float, mu: float = MU_EARTH) -> float:
+    """Total delta-V of the Hohmann transfer between two coplanar circular orbits, km/s.
+
+    The two tangential impulses at the apsides of the ellipse with semimajor axis
+    (r_initial + r_final) / 2 (Vallado, Fundamentals of Astrodynamics, Algorithm 36). It is the
+    least impulsive delta-V between the two circles over any time and phasing for radius ratios
+    below 11.94, so no bounded-thrust transfer between them can spend less.
+    """
+    a = 0.5 * (r_initial + r_final)
+    first = math.sqrt(mu / r_initial) * abs(math.sqrt(r_final / a) - 1.0)
+    second = math.sqrt(mu / r_final) * abs(1.0 - math.sqrt(r_initial / a))
+    return first + second
+
+
 def paper_leo() -> Scenario:
     """Example 1 (Table 1): coplanar LEO circle-to-circle, 6778 -> 7378 km, |u| <= 0.1 g.
 
@@ -361,14 +375,37 @@ def paper_geo() -> Scenario:
     )
 
 
+#: Entropy tag of the held-out test split: test member i is drawn with
+#: ``np.random.default_rng([TEST_SPLIT_ENTROPY, i])``. No integer seed (what ``reset(seed=...)``
+#: and the training draws use) gives that generator, so training never sees a test draw.
+TEST_SPLIT_ENTROPY = 0x7E57_5911
+#: Splits of a family: "train" member i is the draw of ``reset(seed=i)``; "test" is held out.
+SPLITS = ("train", "test")
+#: Draws that miss a family's feasibility margins are redrawn; this many misses in a row mean
+#: the ranges and margins leave (almost) nothing feasible, a configuration error.
+MAX_REDRAWS = 1000
+
+
 @dataclass(frozen=True)
 class ScenarioFamily:
-    """A seeded random family of coplanar circle-to-circle transfers (for learning).
+    """A seeded random family of coplanar circle-to-circle transfers, feasible by construction.
 
-    Each draw takes an initial and a final radius uniformly from ``radius_range`` (km), a transfer
-    angle uniformly from ``angle_range`` (rad; kept away from 0 and pi, where Lambert's problem is
-    degenerate), and sets t_f by the paper's rule (coasting the angle on the intermediate circle),
-    scaled by a factor drawn from ``time_factor_range``.
+    Each draw takes the initial radius uniformly from ``radius_range`` and the final radius from
+    ``final_radius_range`` (km; the same range when None), a transfer angle uniformly from
+    ``angle_range`` (rad; kept away from 0 and pi, where Lambert's problem is degenerate), and sets
+    t_f by the paper's rule (coasting the angle on the intermediate circle), scaled by a factor
+    drawn from ``time_factor_range``. A draw is kept only when it lies inside the family's
+    feasibility margins (otherwise the generator draws again):
+
+    * its impulsive (Lambert) delta-V is at most ``max_impulsive_ratio`` times the Hohmann
+      delta-V between the two circles, so t_f and the angle suit each other (a 2 rad arc in the
+      paper's time can ask five times the Hohmann figure);
+    * that impulsive delta-V, at the thrust bound, takes at most ``max_burn_fraction`` of t_f,
+      so the finite burns fit in the transfer with room to spare (Example 1: 0.12).
+
+    The margins are checked with the impulsive figure; that the bounded-thrust problem is then
+    feasible is verified by the minimum-fuel floor on every member of the test split (its floors
+    are cached in ``baselines/data``).
 
     Attributes mirror :class:`Scenario` where they carry over to every draw.
     """
@@ -384,26 +421,45 @@ class ScenarioFamily:
     velocity_tolerance: float = 1e-3
     mu: float = MU_EARTH
     description: str = ""
+    final_radius_range: tuple[float, float] | None = None
+    max_impulsive_ratio: float = math.inf
+    max_burn_fraction: float = math.inf
     _example: Scenario = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        lo, hi = (float(v) for v in self.radius_range)
-        if not (R_EARTH < lo <= hi and math.isfinite(hi)):
-            raise ValueError(f"radius_range must satisfy {R_EARTH} < low <= high, got {self.radius_range!r}")
-        a_lo, a_hi = (float(v) for v in self.angle_range)
-        if not (0.0 < a_lo <= a_hi < 2.0 * math.pi) or (a_lo <= math.pi <= a_hi):
+        set_ = object.__setattr__
+        set_(self, "radius_range", self._range("radius_range", self.radius_range, R_EARTH))
+        final = self.radius_range if self.final_radius_range is None else self.final_radius_range
+        set_(self, "final_radius_range", self._range("final_radius_range", final, R_EARTH))
+        a_lo, a_hi = self._range("angle_range", self.angle_range, 0.0)
+        if not (a_hi < 2.0 * math.pi) or (a_lo <= math.pi <= a_hi):
             raise ValueError(
                 f"angle_range must lie inside (0, pi) or (pi, 2 pi), got {self.angle_range!r}"
             )
-        f_lo, f_hi = (float(v) for v in self.time_factor_range)
-        if not (0.0 < f_lo <= f_hi and math.isfinite(f_hi)):
-            raise ValueError(f"time_factor_range must satisfy 0 < low <= high, got {self.time_factor_range!r}")
+        set_(self, "angle_range", (a_lo, a_hi))
+        set_(self, "time_factor_range", self._range("time_factor_range", self.time_factor_range, 0.0))
+        for name in ("max_impulsive_ratio", "max_burn_fraction"):
+            value = float(getattr(self, name))
+            if not value > 0.0:
+                raise ValueError(f"{name} must be > 0 (or inf for no margin), got {getattr(self, name)!r}")
+            set_(self, name, value)
         # A corner draw validates the rest of the parameters once, with Scenario's own checks.
-        object.__setattr__(self, "_example", self._build(hi, lo, a_hi, f_lo))
+        set_(self, "_example", self._build(self.radius_range[1], self.final_radius_range[0], a_hi,
+                                           self.time_factor_range[0]))
 
-    def _build(self, r0: float, rf: float, angle: float, factor: float) -> Scenario:
+    @staticmethod
+    def _range(name: str, values, low_exclusive: float) -> tuple[float, float]:
+        try:
+            lo, hi = (float(v) for v in values)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be two numbers (low, high), got {values!r}") from None
+        if not (low_exclusive < lo <= hi and math.isfinite(hi)):
+            raise ValueError(f"{name} must satisfy {low_exclusive} < low <= high < inf, got {values!r}")
+        return lo, hi
+
+    def _build(self, r0: float, rf: float, angle: float, factor: float, name: str | None = None) -> Scenario:
         return Scenario(
-            name=self.name,
+            name=name or self.name,
             initial_state=circular_state(r0, 0.0, self.mu),
             target_state=circular_state(rf, angle, self.mu),
             t_f=factor * circle_to_circle_time(r0, angle, self.mu, r_final=rf),
@@ -415,17 +471,85 @@ class ScenarioFamily:
             mu=self.mu,
         )
 
-    def sample(self, rng: np.random.Generator) -> Scenario:
-        """Draw one scenario with ``rng`` (a NumPy Generator)."""
-        r0, rf = rng.uniform(*self.radius_range, size=2)
-        angle = rng.uniform(*self.angle_range)
-        factor = rng.uniform(*self.time_factor_range)
-        return self._build(float(r0), float(rf), float(angle), float(factor))
+    def margins(self, scenario: Scenario) -> dict[str, float]:
+        """The feasibility figures of a draw: impulsive / Hohmann delta-V, burn time / t_f."""
+        impulsive = scenario.reference_trajectory.impulsive_delta_v
+        hohmann = hohmann_delta_v(scenario.initial_state[0], scenario.target_state[0], self.mu)
+        return {"impulsive_ratio": impulsive / hohmann,
+                "burn_fraction": impulsive / (self.thrust_limit * scenario.t_f)}
+
+    def within_margins(self, scenario: Scenario) -> bool:
+        """Whether a draw meets ``max_impulsive_ratio`` and ``max_burn_fraction``."""
+        figures = self.margins(scenario)
+        return (figures["impulsive_ratio"] <= self.max_impulsive_ratio
+                and figures["burn_fraction"] <= self.max_burn_fraction)
+
+    def sample(self, rng: np.random.Generator, name: str | None = None) -> Scenario:
+        """Draw one scenario with ``rng`` (a NumPy Generator), redrawing until it meets the margins."""
+        for _ in range(MAX_REDRAWS):
+            r0 = rng.uniform(*self.radius_range)
+            rf = rng.uniform(*self.final_radius_range)
+            angle = rng.uniform(*self.angle_range)
+            factor = rng.uniform(*self.time_factor_range)
+            try:
+                scenario = self._build(float(r0), float(rf), float(angle), float(factor), name)
+            except ValueError:
+                continue  # a geometry Lambert cannot solve: not a member
+            if self.within_margins(scenario):
+                return scenario
+        raise ValueError(
+            f"family {self.name!r}: {MAX_REDRAWS} draws in a row missed the feasibility margins "
+            f"(max_impulsive_ratio {self.max_impulsive_ratio}, max_burn_fraction {self.max_burn_fraction}); "
+            "widen them or change the ranges"
+        )
+
+    def member(self, split: str, index: int) -> Scenario:
+        """Member ``index`` of ``split``: "train" is the draw of ``reset(seed=index)``, "test" held out.
+
+        Its name is ``"<family>/<split>/<index>"``.
+        """
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
+            raise ValueError(f"index must be an integer >= 0, got {index!r}")
+        entropy = int(index) if split == "train" else [TEST_SPLIT_ENTROPY, int(index)]
+        return self.sample(np.random.default_rng(entropy), name=f"{self.name}/{split}/{int(index)}")
+
+    def members(self, split: str, count: int, start: int = 0) -> list[Scenario]:
+        """Members ``start`` .. ``start + count - 1`` of ``split``."""
+        return [self.member(split, i) for i in range(start, start + count)]
+
+    def contains(self, scenario: "Scenario") -> bool:
+        """Whether ``scenario`` is a transfer this family draws (up to name, description and grid).
+
+        Circular start at theta = 0 with its radius in ``radius_range``, circular target with its
+        radius in ``final_radius_range`` and its angle in ``angle_range``, t_f within
+        ``time_factor_range`` of the paper's rule, the family's thrust bound, tolerances and mu,
+        every component enforced, no overrun, and inside the feasibility margins.
+        """
+        if not isinstance(scenario, Scenario):
+            return False
+        rel = 1e-9
+        r0, rf = scenario.initial_state[0], scenario.target_state[0]
+        angle = scenario.target_state[1]
+        checks = (
+            np.allclose(scenario.initial_state, circular_state(r0, 0.0, self.mu), rtol=rel, atol=1e-12),
+            np.allclose(scenario.target_state, circular_state(rf, angle, self.mu), rtol=rel, atol=1e-12),
+            _within(r0, self.radius_range, rel), _within(rf, self.final_radius_range, rel),
+            _within(angle, self.angle_range, rel),
+            _within(scenario.t_f / circle_to_circle_time(r0, angle, self.mu, r_final=rf), self.time_factor_range, rel),
+            math.isclose(scenario.thrust_limit, self.thrust_limit, rel_tol=rel),
+            math.isclose(scenario.position_tolerance, self.position_tolerance, rel_tol=rel),
+            math.isclose(scenario.velocity_tolerance, self.velocity_tolerance, rel_tol=rel),
+            math.isclose(scenario.mu, self.mu, rel_tol=rel),
+            all(scenario.enforced), scenario.overrun == 0.0, scenario.reference == "lambert",
+        )
+        return all(checks) and self.within_margins(scenario)
 
     @property
     def length_scale(self) -> float:
         """Largest radius of the family, km."""
-        return float(self.radius_range[1])
+        return max(self.radius_range[1], self.final_radius_range[1])
 
     @property
     def escape_radius(self) -> float:
@@ -434,29 +558,82 @@ class ScenarioFamily:
 
     @property
     def max_t_end(self) -> float:
-        """Longest episode of the family, s."""
-        a_hi = float(self.angle_range[1])
-        r_hi = float(self.radius_range[1])
-        return float(self.time_factor_range[1]) * circle_to_circle_time(r_hi, a_hi, self.mu)
+        """Longest episode of the family, s (the paper's rule at the largest radii and angle)."""
+        r_hi = max(self.radius_range[1], self.final_radius_range[1])
+        return self.time_factor_range[1] * circle_to_circle_time(r_hi, self.angle_range[1], self.mu)
+
+
+def _within(value: float, bounds: tuple[float, float], rel: float) -> bool:
+    lo, hi = bounds
+    return lo * (1.0 - rel) - 1e-12 <= value <= hi * (1.0 + rel) + 1e-12
 
 
 ScenarioLike = Union[Scenario, ScenarioFamily]
 
+#: The feasibility margins of the registered families (see ScenarioFamily): impulsive delta-V at
+#: most 1.5 x Hohmann, and at most a quarter of t_f at full thrust (Example 1: 1.014 and 0.12).
+FAMILY_MAX_IMPULSIVE_RATIO = 1.5
+FAMILY_MAX_BURN_FRACTION = 0.25
+#: Transfer angles near pi (where the paper's rule is close to the Hohmann timing), away from
+#: the Lambert singularity at pi itself. Example 1 flies 2.9496 rad.
+FAMILY_ANGLE_RANGE = (2.8, 3.05)
+FAMILY_TIME_FACTOR_RANGE = (0.97, 1.03)
+
 
 def random_leo() -> ScenarioFamily:
-    """LEO circle-to-circle transfers like Example 1, with radii and angles drawn from ranges."""
+    """LEO raises like Example 1: 6700-7000 km up to 7100-7500 km, |u| <= 0.1 g, 10 s steps."""
     return ScenarioFamily(
         name="random-leo",
-        radius_range=(6700.0, 7500.0),
-        angle_range=(2.0, 3.0),
-        time_factor_range=(0.9, 1.1),
+        radius_range=(6700.0, 7000.0),
+        final_radius_range=(7100.0, 7500.0),
+        angle_range=FAMILY_ANGLE_RANGE,
+        time_factor_range=FAMILY_TIME_FACTOR_RANGE,
         control_step=10.0,
-        description="Random coplanar LEO circle-to-circle transfers, |u| <= 0.1 g",
+        max_impulsive_ratio=FAMILY_MAX_IMPULSIVE_RATIO,
+        max_burn_fraction=FAMILY_MAX_BURN_FRACTION,
+        description="Random coplanar LEO raises (6700-7000 -> 7100-7500 km), |u| <= 0.1 g",
+    )
+
+
+def random_leo_lower() -> ScenarioFamily:
+    """LEO lowerings, the inward mirror of :func:`random_leo`: 7100-7500 km down to 6700-7000 km."""
+    return ScenarioFamily(
+        name="random-leo-lower",
+        radius_range=(7100.0, 7500.0),
+        final_radius_range=(6700.0, 7000.0),
+        angle_range=FAMILY_ANGLE_RANGE,
+        time_factor_range=FAMILY_TIME_FACTOR_RANGE,
+        control_step=10.0,
+        max_impulsive_ratio=FAMILY_MAX_IMPULSIVE_RATIO,
+        max_burn_fraction=FAMILY_MAX_BURN_FRACTION,
+        description="Random coplanar LEO lowerings (7100-7500 -> 6700-7000 km), |u| <= 0.1 g",
+    )
+
+
+def random_meo() -> ScenarioFamily:
+    """Large transfers: LEO (6800-7200 km) to MEO (12000-20000 km) in about half a revolution, 0.3 g.
+
+    Radius ratios 1.7-2.9 and 2.5-4.1 km/s of delta-V over 1.5-3 hours: a harder scale than
+    the LEO families (the observation's unit is 20000 km) with burns of 10-20 minutes.
+    """
+    return ScenarioFamily(
+        name="random-meo",
+        radius_range=(6800.0, 7200.0),
+        final_radius_range=(12000.0, 20000.0),
+        angle_range=FAMILY_ANGLE_RANGE,
+        time_factor_range=FAMILY_TIME_FACTOR_RANGE,
+        thrust_limit=0.3 * G0,
+        control_step=10.0,
+        max_impulsive_ratio=FAMILY_MAX_IMPULSIVE_RATIO,
+        max_burn_fraction=FAMILY_MAX_BURN_FRACTION,
+        description="Random coplanar LEO -> MEO transfers (6800-7200 -> 12000-20000 km), |u| <= 0.3 g",
     )
 
 
 #: The registry: scenario id -> Scenario or ScenarioFamily. Gymnasium ids and tests iterate it.
-SCENARIOS: dict[str, ScenarioLike] = {s.name: s for s in (paper_leo(), paper_geo(), random_leo())}
+SCENARIOS: dict[str, ScenarioLike] = {
+    s.name: s for s in (paper_leo(), paper_geo(), random_leo(), random_leo_lower(), random_meo())
+}
 
 
 def get_scenario(scenario: "ScenarioLike | str") -> ScenarioLike:
@@ -467,3 +644,141 @@ def get_scenario(scenario: "ScenarioLike | str") -> ScenarioLike:
         return SCENARIOS[scenario]
     except (KeyError, TypeError):
         raise ValueError(f"unknown scenario {scenario!r}; known: {sorted(SCENARIOS)}") from None
+
+
+# -- scenario files --------------------------------------------------------------------------------
+class ScenarioFileError(ValueError):
+    """A scenario file that cannot be read, or an entry in it that is not a valid scenario."""
+
+
+#: Keys of a scenario file's entry: required ones, and optional ones with their meaning.
+SCENARIO_FILE_REQUIRED = ("name", "initial_state", "target_state", "t_f")
+SCENARIO_FILE_OPTIONAL = {
+    "thrust_limit_g": "thrust bound in g (9.80665 m/s^2); give this or thrust_limit",
+    "thrust_limit": "thrust bound, km/s^2; give this or thrust_limit_g",
+    "control_step": "s (default 1)",
+    "max_integration_step": "longest RK4 sub-step, s (default the control step, at most 10)",
+    "enforced": "final components to meet, a list of names from r, theta, r_dot, theta_dot (default all)",
+    "reference": f"the tracking controllers' desired trajectory, one of {REFERENCE_KINDS} (default lambert)",
+    "position_tolerance": "success radius, km (default 1)",
+    "velocity_tolerance": "success speed error, km/s (default 0.001)",
+    "description": "one line for people",
+}
+
+
+def scenarios_from_document(document, source: str = "<document>") -> list[Scenario]:
+    """Scenarios from a parsed scenario file: ``{"scenarios": [entry, ...]}`` (see the README).
+
+    Each entry is a mapping with SCENARIO_FILE_REQUIRED keys and any of SCENARIO_FILE_OPTIONAL;
+    the state vectors are [r km, theta rad, r_dot km/s, theta_dot rad/s].
+
+    Raises:
+        ScenarioFileError: naming the source, the entry and the key, for anything invalid
+            (an unknown or missing key, a bad value, a duplicate name, a scenario Scenario rejects).
+    """
+    if not isinstance(document, dict) or set(document) != {"scenarios"}:
+        raise ScenarioFileError(f"{source}: expected a mapping with the one key 'scenarios' (a list of "
+                                f"scenario entries), got {_short(document)}")
+    entries = document["scenarios"]
+    if not isinstance(entries, list) or not entries:
+        raise ScenarioFileError(f"{source}: 'scenarios' must be a non-empty list, got {_short(entries)}")
+    scenarios, names = [], set()
+    for position, entry in enumerate(entries):
+        where = f"{source}: scenario #{position + 1}"
+        if not isinstance(entry, dict):
+            raise ScenarioFileError(f"{where}: expected a mapping of keys to values, got {_short(entry)}")
+        if isinstance(entry.get("name"), str):
+            where = f"{source}: scenario {entry['name']!r}"
+        scenario = _scenario_from_entry(entry, where)
+        if scenario.name in names:
+            raise ScenarioFileError(f"{where}: key 'name': {scenario.name!r} is used twice")
+        names.add(scenario.name)
+        scenarios.append(scenario)
+    return scenarios
+
+
+def _scenario_from_entry(entry: dict, where: str) -> Scenario:
+    allowed = set(SCENARIO_FILE_REQUIRED) | set(SCENARIO_FILE_OPTIONAL)
+    unknown = sorted(set(entry) - allowed, key=str)
+    if unknown:
+        raise ScenarioFileError(f"{where}: unknown key {unknown[0]!r}; allowed: {sorted(allowed)}")
+    missing = [key for key in SCENARIO_FILE_REQUIRED if key not in entry]
+    if missing:
+        raise ScenarioFileError(f"{where}: missing key {missing[0]!r} (required: {list(SCENARIO_FILE_REQUIRED)})")
+    if ("thrust_limit" in entry) == ("thrust_limit_g" in entry):
+        raise ScenarioFileError(f"{where}: give exactly one of 'thrust_limit_g' (g) or 'thrust_limit' (km/s^2)")
+    if not isinstance(entry["name"], str) or not entry["name"] or "/" in entry["name"]:
+        raise ScenarioFileError(f"{where}: key 'name' must be a non-empty string without '/', got {_short(entry['name'])}")
+    kwargs: dict = {"name": entry["name"]}
+    for key in ("initial_state", "target_state"):
+        value = entry[key]
+        if not isinstance(value, list) or len(value) != 4 or not all(_is_number(v) for v in value):
+            raise ScenarioFileError(f"{where}: key {key!r} must be a list of 4 numbers "
+                                    f"[r km, theta rad, r_dot km/s, theta_dot rad/s], got {_short(value)}")
+        kwargs[key] = tuple(float(v) for v in value)
+    for key in ("t_f", "thrust_limit", "thrust_limit_g", "control_step", "max_integration_step",
+                "position_tolerance", "velocity_tolerance"):
+        if key in entry:
+            value = entry[key]
+            if not _is_number(value) or not math.isfinite(float(value)) or float(value) <= 0.0:
+                raise ScenarioFileError(f"{where}: key {key!r} must be a finite number > 0, got {_short(value)}")
+            kwargs[key] = float(value)
+    if "thrust_limit_g" in kwargs:
+        kwargs["thrust_limit"] = kwargs.pop("thrust_limit_g") * G0
+    if "max_integration_step" not in kwargs:
+        kwargs["max_integration_step"] = min(kwargs.get("control_step", 1.0), 10.0)
+    if "enforced" in entry:
+        value = entry["enforced"]
+        if (not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value)
+                or not set(value) <= set(STATE_NAMES) or len(set(value)) != len(value)):
+            raise ScenarioFileError(f"{where}: key 'enforced' must be a non-empty list of distinct names "
+                                    f"from {list(STATE_NAMES)}, got {_short(value)}")
+        kwargs["enforced"] = tuple(name in value for name in STATE_NAMES)
+    for key in ("reference", "description"):
+        if key in entry:
+            if not isinstance(entry[key], str):
+                raise ScenarioFileError(f"{where}: key {key!r} must be a string, got {_short(entry[key])}")
+            kwargs[key] = entry[key]
+    try:
+        return Scenario(**kwargs)
+    except ValueError as exc:
+        raise ScenarioFileError(f"{where}: {exc}") from None
+
+
+def load_scenario_file(path) -> list[Scenario]:
+    """The scenarios of a YAML (``.yml``/``.yaml``, needs PyYAML) or JSON file; see :func:`scenarios_from_document`."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if path.suffix.lower() not in (".yml", ".yaml", ".json"):
+        raise ScenarioFileError(f"{path}: a scenario file must end in .yml, .yaml or .json")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioFileError(f"cannot read the scenario file {str(path)!r}: {exc}") from None
+    if path.suffix.lower() in (".yml", ".yaml"):
+        try:
+            import yaml
+        except ImportError:
+            raise ScenarioFileError(f"{path}: reading YAML needs PyYAML (pip install pyyaml), or write JSON") from None
+        try:
+            document = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ScenarioFileError(f"{path}: not valid YAML: {exc}") from None
+    else:
+        try:
+            document = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ScenarioFileError(f"{path}: not valid JSON: {exc}") from None
+    return scenarios_from_document(document, str(path))
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+

@@ -303,6 +303,12 @@ def test_infeasible_request_raises_a_clear_error(enforced):
     assert isinstance(info.value, ValueError)
     assert isinstance(info.value, FuelOptimalError)
     assert "t_f" in str(info.value) and "thrust bound" in str(info.value)
+    # The evidence: the least miss the bound can reach, flown through the environment, is named
+    # in the message and is far outside the tolerances.
+    least = info.value.least_miss
+    assert least is not None and not least.success
+    assert least.position_km > scenario.position_tolerance or least.velocity_km_s > scenario.velocity_tolerance
+    assert f"{least.position_km:.4g} km" in str(info.value)
     with pytest.raises(FuelOptimalInfeasibleError):
         FuelOptimalController(scenario)
 

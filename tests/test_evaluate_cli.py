@@ -1,0 +1,150 @@
+"""`orbit-env evaluate` beyond the paper's scenarios: scenario files, families, output checks."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from baselines.evaluate import main
+from orbit_env import G0
+from orbit_env.scenarios import ScenarioFileError, load_scenario_file, scenarios_from_document
+
+#: The scenario file of the README (a transfer nobody tuned for).
+README_FILE = """\
+scenarios:
+  - name: raise-6900-7400
+    initial_state: [6900.0, 0.0, 0.0, 0.00110153]  # r km, θ rad, ṙ km/s, θ̇ rad/s
+    target_state: [7400.0, 3.02836, 0.0, 0.00099179]
+    t_f: 2900.0                                     # s
+    thrust_limit_g: 0.1                            # or thrust_limit, km/s²
+    control_step: 10.0                             # s, optional
+    enforced: [r, theta, r_dot, theta_dot]         # optional, default all four
+"""
+
+
+def _entry(**changes):
+    entry = {"name": "s", "initial_state": [6900.0, 0.0, 0.0, 0.00110153],
+             "target_state": [7400.0, 3.02836, 0.0, 0.00099179], "t_f": 2900.0, "thrust_limit_g": 0.1}
+    entry.update(changes)
+    return {k: v for k, v in entry.items() if v is not None}
+
+
+def test_the_readme_scenario_file_loads(tmp_path):
+    path = tmp_path / "mine.yml"
+    path.write_text(README_FILE)
+    (scenario,) = load_scenario_file(path)
+    assert scenario.name == "raise-6900-7400"
+    assert scenario.thrust_limit == pytest.approx(0.1 * G0)
+    assert scenario.control_step == 10.0 and scenario.max_integration_step == 10.0
+    assert scenario.enforced == (True, True, True, True)
+    json_path = tmp_path / "mine.json"
+    json_path.write_text(json.dumps({"scenarios": [_entry(enforced=["r", "r_dot", "theta_dot"])]}))
+    (free,) = load_scenario_file(json_path)
+    assert free.enforced == (True, False, True, True)
+
+
+@pytest.mark.parametrize("entry,message", [
+    (_entry(t_f=None), "missing key 't_f'"),
+    (_entry(tf=10.0), "unknown key 'tf'"),
+    (_entry(thrust_limit=1e-3), "exactly one of 'thrust_limit_g'"),
+    (_entry(thrust_limit_g=None), "exactly one of 'thrust_limit_g'"),
+    (_entry(t_f="2900"), "key 't_f' must be a finite number > 0"),
+    (_entry(t_f=-1.0), "key 't_f' must be a finite number > 0"),
+    (_entry(control_step=float("nan")), "key 'control_step'"),
+    (_entry(initial_state=[6900.0, 0.0, 0.0]), "key 'initial_state' must be a list of 4 numbers"),
+    (_entry(initial_state=[6000.0, 0.0, 0.0, 0.001]), "Earth's surface"),
+    (_entry(enforced=["r", "phi"]), "key 'enforced'"),
+    (_entry(reference="spline"), "reference must be one of"),
+    (_entry(name="a/b"), "key 'name'"),
+])
+def test_a_bad_entry_names_the_scenario_and_the_key(entry, message):
+    with pytest.raises(ScenarioFileError, match=message) as info:
+        scenarios_from_document({"scenarios": [entry]}, "f.yml")
+    assert str(info.value).startswith("f.yml: scenario")
+    assert isinstance(info.value, ValueError)
+
+
+def test_bad_documents_are_clear_errors(tmp_path):
+    with pytest.raises(ScenarioFileError, match="one key 'scenarios'"):
+        scenarios_from_document([1, 2])
+    with pytest.raises(ScenarioFileError, match="non-empty list"):
+        scenarios_from_document({"scenarios": []})
+    with pytest.raises(ScenarioFileError, match="used twice"):
+        scenarios_from_document({"scenarios": [_entry(), _entry()]})
+    bad = tmp_path / "bad.yml"
+    bad.write_text("scenarios: [ {name: x")
+    with pytest.raises(ScenarioFileError, match="not valid YAML"):
+        load_scenario_file(bad)
+    with pytest.raises(ScenarioFileError, match="must end in"):
+        load_scenario_file(tmp_path / "x.txt")
+    with pytest.raises(ScenarioFileError, match="cannot read"):
+        load_scenario_file(tmp_path / "missing.yml")
+
+
+def test_cli_flies_a_scenario_file(tmp_path, capsys):
+    path = tmp_path / "mine.yml"
+    path.write_text(README_FILE)
+    out = tmp_path / "r.json"
+    assert main(["--scenario-file", str(path), "--protocol", "strict", "--method", "sliding_mode_strict",
+                 "--method", "fuel_optimal", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    methods = doc["scenario"]["raise-6900-7400"]["methods"]
+    assert methods["fuel_optimal"]["success"] is True
+    assert methods["fuel_optimal"]["ratio_to_fuel_optimal"] == pytest.approx(1.0, rel=1e-6)
+    assert methods["sliding_mode_strict"]["success"] is True
+    assert methods["sliding_mode_strict"]["ratio_to_fuel_optimal"] >= 1.0
+    assert "raise-6900-7400, strict protocol" in capsys.readouterr().out
+
+
+def test_cli_family_summary_json_and_histogram(tmp_path, capsys):
+    out = tmp_path / "family.json"
+    plots = tmp_path / "figs"
+    assert main(["--family", "random-leo", "--episodes", "2", "--method", "impulsive", "--method",
+                 "sliding_mode_strict", "--method", "fuel_optimal", "--json", str(out), "--plots", str(plots)]) == 0
+    doc = json.loads(out.read_text())["family"]["random-leo"]
+    assert doc["split"] == "test" and doc["episodes"] == 2 and doc["protocol"] == "strict"
+    assert [r["scenario"] for r in doc["episode_records"]] == ["random-leo/test/0", "random-leo/test/1"]
+    summary = doc["summary"]
+    assert summary["fuel_optimal"]["success_rate"] == 1.0
+    assert summary["fuel_optimal"]["ratio_to_floor_max"] == pytest.approx(1.0, rel=1e-6)
+    assert summary["impulsive"]["success_rate"] is None  # impulses are not flown to succeed
+    assert summary["impulsive"]["ratio_to_floor_max"] < 1.0  # the impulsive figure lies below any floor
+    assert (plots / "random-leo-test-ratio.png").is_file()
+    assert "family random-leo, test split" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--json", "/no/such/folder/x.json"], "does not exist"),
+    (["--json", ""], "empty"),
+    (["--family", "random-leo", "--scenario", "paper-leo"], "without --scenario"),
+    (["--episodes", "3"], "go with --family"),
+    (["--family", "random-leo", "--episodes", "0"], "whole number >= 1"),
+    (["--family", "paper-leo"], "invalid choice"),
+    (["--method", "warp"], "unknown method"),
+])
+def test_cli_refuses_bad_arguments_before_any_work(argv, message, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_refuses_a_directory_as_json_and_a_file_as_plots(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["--json", str(tmp_path)])
+    assert "is a directory" in capsys.readouterr().err
+    existing = tmp_path / "f.png"
+    existing.write_text("")
+    with pytest.raises(SystemExit):
+        main(["--plots", str(existing)])
+    assert "not a folder" in capsys.readouterr().err
+
+
+def test_cli_scenario_file_error_exits_2(tmp_path, capsys):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"scenarios": [_entry(t_f=None)]}))
+    with pytest.raises(SystemExit) as info:
+        main(["--scenario-file", str(path)])
+    assert info.value.code == 2
+    assert "missing key 't_f'" in capsys.readouterr().err
