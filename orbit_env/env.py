@@ -48,7 +48,7 @@ class ObservationScale:
     @classmethod
     def for_scenario(cls, scenario: ScenarioLike | str) -> "ObservationScale":
         """The scale an environment built on ``scenario`` (or a family, or an id) uses."""
-        scenario = get_scenario(scenario)
+        scenario = _base_scenario(scenario)
         length = scenario.length_scale
         horizon = scenario.t_end if isinstance(scenario, Scenario) else scenario.max_t_end
         return cls(length=length, time=math.sqrt(length**3 / scenario.mu), horizon=horizon)
@@ -132,9 +132,11 @@ def decode_observation(observation, scale: ObservationScale) -> DecodedObservati
     This is the one way a classical controller reads the environment; the inverse of
     :func:`encode_observation` up to float32 rounding.
     """
-    obs = np.asarray(observation, dtype=np.float64)
+    obs = errors.real_array(observation, "observation")
     if obs.shape[-1:] != (OBS_SIZE,):
-        raise ValueError(f"an observation has {OBS_SIZE} entries, got shape {obs.shape}")
+        raise OrbitEnvInputError(f"an observation has {OBS_SIZE} entries, got shape {obs.shape}")
+    if not isinstance(scale, ObservationScale):
+        raise OrbitEnvInputError(f"scale must be an ObservationScale; got {errors.describe(scale)}")
     length, speed, time = scale.length, scale.speed, scale.time
     state = np.stack(
         [obs[..., 0] * length, obs[..., 1], obs[..., 2] * speed, obs[..., 3] / time], axis=-1
