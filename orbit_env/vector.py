@@ -357,7 +357,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
         duration = t_next - self._t
         with np.errstate(all="ignore"):  # a diverging copy is reported below, not warned about
             u_r, u_theta, spent = self._physics_step(self._x, a, duration, self._thrust_limit, self._max_step, self._mu)
-        if not math.isfinite(self._x.sum()):  # one sum catches NaN and inf in any copy
+            diverged = not math.isfinite(self._x.sum())  # one sum catches NaN and inf in any copy
+        if diverged:
             self._diverged(np.flatnonzero(~np.isfinite(self._x).all(axis=0)))
         self._t = t_next
         self._step_index += 1
