@@ -11,13 +11,16 @@ API found (tests named ``test_regression_*``). The longer fuzz is ``scripts/fuzz
 from __future__ import annotations
 
 import math
+import tempfile
 import time
+from pathlib import Path
 
 import gymnasium
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from hypothesis.configuration import set_hypothesis_home_dir
 
 from orbit_env import (
     MU_EARTH,
@@ -40,6 +43,9 @@ from orbit_env import (
 from orbit_env import errors
 from orbit_env.constants import G0, R_EARTH
 from orbit_env.dynamics import angular_momentum, specific_energy
+
+# Hypothesis's caches go to the temporary directory, not a .hypothesis folder in the checkout.
+set_hypothesis_home_dir(str(Path(tempfile.gettempdir()) / "orbit-env-hypothesis"))
 
 FAMILY = (OrbitEnvInputError, ResetNeeded)
 FAST = settings(max_examples=60, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
