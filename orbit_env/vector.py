@@ -355,11 +355,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
         t_next = step_end_times(self._step_index, self._control_step, self._t_f, self._t_end,
                                 self._n_before, self._n_after)
         duration = t_next - self._t
-        with np.errstate(all="ignore"):  # a diverging copy is reported below, not warned about
+        with np.errstate(all="ignore"):  # a diverging copy ends (see _end_codes) and is reported below
             u_r, u_theta, spent = self._physics_step(self._x, a, duration, self._thrust_limit, self._max_step, self._mu)
-            diverged = not math.isfinite(self._x.sum())  # one sum catches NaN and inf in any copy
-        if diverged:
-            self._diverged(np.flatnonzero(~np.isfinite(self._x).all(axis=0)))
         self._t = t_next
         self._step_index += 1
         self._delta_v = self._delta_v + spent
@@ -375,6 +372,10 @@ class BatchedOrbitTransferEnv(VectorEnv):
             return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
 
         done = np.flatnonzero(terminated)
+        # Every non-finite state ends its episode (_end_codes), so checking the ended copies is enough.
+        finite = np.isfinite(self._x[:, done]).all(axis=0)
+        if not finite.all():
+            self._diverged(done[~finite])
         terminal_errors = np.full((len(_TERMINAL_ERROR_KEYS), n), np.nan)
         success = np.zeros(n, dtype=bool)
         for i in done.tolist():
@@ -488,7 +489,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
         r, theta, r_dot, theta_dot = self._x
         bounds = self._bounds
         with np.errstate(invalid="ignore", over="ignore"):
-            outside = ((r_dot * r_dot + (r * theta_dot) ** 2 > bounds.speed_sq)
+            # Written so that NaN anywhere in the state counts as outside (or as a crash, for r).
+            outside = (~(r_dot * r_dot + (r * theta_dot) ** 2 <= bounds.speed_sq)
                        | ~((bounds.theta_low <= theta) & (theta <= bounds.theta_high)))
             # Lowest priority first: each later test overrides (crash > escape > bounds > time).
             codes = np.where(self._step_index >= self._n_steps, _FINAL_TIME, _RUNNING)
