@@ -182,10 +182,11 @@ class FamilyEvaluation:
             ratios = np.array([r.ratio_to_floor for r in ok if r.ratio_to_floor is not None])
             seconds = np.array([r.seconds for r in rows])
             analytic = all(r.success is None and not r.error for r in rows)
+            never_run = all(r.error for r in rows)
             out[name] = {
                 "episodes": len(rows),
                 "successes": len(ok),
-                "success_rate": None if analytic else len(ok) / len(rows),
+                "success_rate": None if analytic or never_run else len(ok) / len(rows),
                 "ratio_to_floor_median": float(np.median(ratios)) if ratios.size else None,
                 "ratio_to_floor_p90": float(np.percentile(ratios, 90)) if ratios.size else None,
                 "ratio_to_floor_max": float(ratios.max()) if ratios.size else None,
@@ -271,7 +272,10 @@ def format_family_table(evaluation: FamilyEvaluation) -> str:
              f"{sum(f is not None for f in evaluation.floors)}/{len(evaluation.floors)} floors found)",
              head, "-" * len(head)]
     for name, s in evaluation.summary().items():
-        rate = "n/a" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f} %"
+        if s["errors"] == s["episodes"]:
+            rate = "not run"
+        else:
+            rate = "n/a" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f} %"
         lines.append(f"{name:20s} {rate:>9s} {_fmt(s['ratio_to_floor_median'], '15.4f'):>15s} "
                      f"{_fmt(s['ratio_to_floor_p90'], '8.4f'):>8s} {_fmt(s['ratio_to_floor_max'], '8.4f'):>8s} "
                      f"{s['wall_time_s_total']:15.1f}")

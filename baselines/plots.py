@@ -124,10 +124,12 @@ def write_family_histogram(evaluation, directory: str) -> Path:
         high = max(v.max() for v in ratios.values())
         bins = np.linspace(low, max(high, low * (1 + 1e-6)), 40)
         for name, values in ratios.items():
-            ax.hist(values, bins=bins, histtype="step", lw=1.5,
-                    label=f"{name} ({values.size} of {len(evaluation.rows)})")
+            analytic = all(rows[j].success is None for rows in evaluation.rows
+                           for j in [evaluation.methods.index(name)])
+            note = "analytic, not flown" if analytic else f"{values.size} of {len(evaluation.rows)} succeed"
+            ax.hist(values, bins=bins, histtype="step", lw=1.5, label=f"{name} ({note})")
     ax.axvline(1.0, color="k", lw=0.8, ls=":", label="floor")
-    ax.set_xlabel("ΔV ÷ minimum-fuel floor (successful episodes)")
+    ax.set_xlabel("ΔV ÷ minimum-fuel floor (successful episodes; impulsive: every member)")
     ax.set_ylabel("episodes")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

@@ -42,7 +42,7 @@ from baselines.fuel_optimal import (
 )
 from baselines.harness import run_episode
 from orbit_env import G0, SCENARIOS, Scenario, circular_state, polar_to_cartesian
-from orbit_env.scenarios import circle_to_circle_time
+from orbit_env.scenarios import circle_to_circle_time, hohmann_delta_v
 
 #: Cached data files stay small.
 MAX_FILE_BYTES = 300 * 1024
@@ -104,13 +104,6 @@ def solution(name: str):
 @functools.cache
 def episode(name: str):
     return run_episode(FuelOptimalController(ALL[name]), ALL[name])
-
-
-def hohmann_delta_v(r1: float, r2: float, mu: float) -> float:
-    """Two-impulse Hohmann delta-V between circles of radii r1, r2 (km), km/s."""
-    a = 0.5 * (r1 + r2)
-    return (abs(math.sqrt(mu * (2.0 / r1 - 1.0 / a)) - math.sqrt(mu / r1))
-            + abs(math.sqrt(mu / r2) - math.sqrt(mu * (2.0 / r2 - 1.0 / a))))
 
 
 def is_circular(state, mu: float) -> bool:
@@ -274,21 +267,28 @@ def _comparison_cases():
                 yield name, method
 
 
+#: (scenario, method) pairs that miss the strict success criterion at t_f, and why: a miss cannot
+#: be compared with the floor, so each is listed here rather than skipped, and a listed pair that
+#: starts to succeed fails the test (take it off the list; its delta-V is then compared).
+EXPECTED_MISSES = {
+    ("paper-leo", "fbl_lq"): "the printed S_f is a soft terminal weight: 0.318 km, 1.038 m/s at t_f",
+    ("paper-leo", "sliding_mode"): "the paper's impulsive reference cannot be followed by t_f (13 km)",
+    ("small-leo", "sliding_mode"): "the paper's impulsive reference cannot be followed by t_f",
+    ("small-leo-theta-free", "sliding_mode"): "the paper's impulsive reference cannot be followed by t_f",
+}
+
+
 @pytest.mark.parametrize("name,method", list(_comparison_cases()))
 def test_delta_v_at_most_every_other_successful_controller(name, method):
     """Strict protocol: a method that meets the success criterion at t_f spends at least the floor."""
     scenario = ALL[name]
-    try:
-        factory = load_method(method)
-    except (ImportError, AttributeError) as exc:
-        pytest.skip(f"{method} is not available: {exc}")
-    try:
-        flown_scenario = factory.scenario_for_protocol(scenario, "strict")
-        other = run_episode(factory(flown_scenario), flown_scenario, method=method)
-    except ValueError as exc:
-        pytest.skip(f"{method} does not apply to {name}: {exc}")
-    if not other.success:
-        pytest.skip(f"{method} does not meet the success criterion on {name}: {other.terminal_error}")
+    factory = load_method(method)
+    flown_scenario = factory.scenario_for_protocol(scenario, "strict")
+    other = run_episode(factory(flown_scenario), flown_scenario, method=method)
+    if (name, method) in EXPECTED_MISSES:
+        assert not other.success, f"{method} now succeeds on {name}: remove it from EXPECTED_MISSES"
+        return
+    assert other.success, f"{method} misses on {name}: {other.terminal_error}"
     assert solution(name).delta_v <= other.delta_v_t_f_km_s
 
 
