@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Union
 import numpy as np
 
 from orbit_env.constants import G0, MU_EARTH, R_EARTH
+from orbit_env.errors import OrbitEnvInputError
 from orbit_env.kepler import circular_state
 
 if TYPE_CHECKING:
@@ -433,7 +434,7 @@ class ScenarioFamily:
         set_(self, "final_radius_range", self._range("final_radius_range", final, R_EARTH))
         a_lo, a_hi = self._range("angle_range", self.angle_range, 0.0)
         if not (a_hi < 2.0 * math.pi) or (a_lo <= math.pi <= a_hi):
-            raise ValueError(
+            raise OrbitEnvInputError(
                 f"angle_range must lie inside (0, pi) or (pi, 2 pi), got {self.angle_range!r}"
             )
         set_(self, "angle_range", (a_lo, a_hi))
@@ -441,7 +442,7 @@ class ScenarioFamily:
         for name in ("max_impulsive_ratio", "max_burn_fraction"):
             value = float(getattr(self, name))
             if not value > 0.0:
-                raise ValueError(f"{name} must be > 0 (or inf for no margin), got {getattr(self, name)!r}")
+                raise OrbitEnvInputError(f"{name} must be > 0 (or inf for no margin), got {getattr(self, name)!r}")
             set_(self, name, value)
         # A corner draw validates the rest of the parameters once, with Scenario's own checks.
         set_(self, "_example", self._build(self.radius_range[1], self.final_radius_range[0], a_hi,
@@ -452,9 +453,9 @@ class ScenarioFamily:
         try:
             lo, hi = (float(v) for v in values)
         except (TypeError, ValueError):
-            raise ValueError(f"{name} must be two numbers (low, high), got {values!r}") from None
+            raise OrbitEnvInputError(f"{name} must be two numbers (low, high), got {values!r}") from None
         if not (low_exclusive < lo <= hi and math.isfinite(hi)):
-            raise ValueError(f"{name} must satisfy {low_exclusive} < low <= high < inf, got {values!r}")
+            raise OrbitEnvInputError(f"{name} must satisfy {low_exclusive} < low <= high < inf, got {values!r}")
         return lo, hi
 
     def _build(self, r0: float, rf: float, angle: float, factor: float, name: str | None = None) -> Scenario:
@@ -497,7 +498,7 @@ class ScenarioFamily:
                 continue  # a geometry Lambert cannot solve: not a member
             if self.within_margins(scenario):
                 return scenario
-        raise ValueError(
+        raise OrbitEnvInputError(
             f"family {self.name!r}: {MAX_REDRAWS} draws in a row missed the feasibility margins "
             f"(max_impulsive_ratio {self.max_impulsive_ratio}, max_burn_fraction {self.max_burn_fraction}); "
             "widen them or change the ranges"
@@ -509,9 +510,9 @@ class ScenarioFamily:
         Its name is ``"<family>/<split>/<index>"``.
         """
         if split not in SPLITS:
-            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+            raise OrbitEnvInputError(f"split must be one of {SPLITS}, got {split!r}")
         if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
-            raise ValueError(f"index must be an integer >= 0, got {index!r}")
+            raise OrbitEnvInputError(f"index must be an integer >= 0, got {index!r}")
         entropy = int(index) if split == "train" else [TEST_SPLIT_ENTROPY, int(index)]
         return self.sample(np.random.default_rng(entropy), name=f"{self.name}/{split}/{int(index)}")
 
@@ -643,11 +644,11 @@ def get_scenario(scenario: "ScenarioLike | str") -> ScenarioLike:
     try:
         return SCENARIOS[scenario]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown scenario {scenario!r}; known: {sorted(SCENARIOS)}") from None
+        raise OrbitEnvInputError(f"unknown scenario {scenario!r}; known: {sorted(SCENARIOS)}") from None
 
 
 # -- scenario files --------------------------------------------------------------------------------
-class ScenarioFileError(ValueError):
+class ScenarioFileError(OrbitEnvInputError):
     """A scenario file that cannot be read, or an entry in it that is not a valid scenario."""
 
 
