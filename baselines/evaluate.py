@@ -361,24 +361,17 @@ def _check_output_dir(parser: argparse.ArgumentParser, option: str, path: str | 
         parser.error(f"{option} {path!r}: {str(existing)!r} is not writable")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return value
+def _whole_number(minimum: int):
+    """An argparse type: a whole number >= ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {minimum}, got {text!r}")
+        return value
+    return parse
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -399,9 +392,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", choices=SPLITS, default="test",
                         help="with --family: the held-out test split (default; floors cached) or the "
                              "train split (member i is reset(seed=i)'s draw)")
-    parser.add_argument("--episodes", type=_positive_int, default=100,
+    parser.add_argument("--episodes", type=_whole_number(1), default=100,
                         help="with --family: how many members (default 100)")
-    parser.add_argument("--seed", type=_non_negative_int, default=0,
+    parser.add_argument("--seed", type=_whole_number(0), default=0,
                         help="with --family: the first member's index (default 0)")
     parser.add_argument("--protocol", choices=[*PROTOCOLS, "both"], default=None,
                         help="paper: the paper's reading, reproducing its numbers; strict: every method "

@@ -409,6 +409,14 @@ class _Transcription:
                 lb[-1, i] = ub[-1, i] = self.xf[i]
         return lb.ravel(), ub.ravel()
 
+    def cartesian_bounds(self, lb_x: np.ndarray, ub_x: np.ndarray) -> dict:
+        """IPOPT bounds of the Cartesian-thrust stages: vec(X) in [lb_x, ub_x], |a_k| <= 1
+        (components in [-1, 1], the defects zero, then the n constraints |a_k|^2 <= 1)."""
+        n = self.n
+        return {"lbx": np.concatenate([lb_x, -np.ones(2 * n)]), "ubx": np.concatenate([ub_x, np.ones(2 * n)]),
+                "lbg": np.concatenate([np.zeros(4 * n), np.full(n, -np.inf)]),
+                "ubg": np.concatenate([np.zeros(4 * n), np.ones(n)])}
+
     def initial_states(self) -> np.ndarray:
         """vec(X) of the initial guess: the scenario's reference arc at the grid times."""
         guess = self.scenario.reference_trajectory.state(self.times) / self.units.state
@@ -449,6 +457,11 @@ def _ipopt_options(tol: float, max_iter: int, verbose: bool) -> dict:
         "ipopt.mumps_mem_percent": 4000,
         "ipopt.linear_solver": "mumps",
     }
+
+
+def _stage_failed(tx: "_Transcription", stage: str, status: str) -> "FuelOptimalError":
+    """The error for an IPOPT stage that returned ``status`` without success."""
+    return FuelOptimalError(f"fuel-optimal solver failed for {tx.scenario.name!r}: IPOPT, {stage}, returned {status}")
 
 
 def _stage_stats(solver, seconds: float) -> dict:
@@ -566,19 +579,14 @@ def _energy_stage(tx: "_Transcription", options: dict, stages: dict) -> tuple[np
     t0 = time.perf_counter()
     result = solver(
         x0=np.concatenate([tx.initial_states(), np.zeros(2 * n)]),
-        lbx=np.concatenate([lb_x, -np.ones(2 * n)]), ubx=np.concatenate([ub_x, np.ones(2 * n)]),
-        lbg=np.concatenate([np.zeros(4 * n), np.full(n, -np.inf)]),
-        ubg=np.concatenate([np.zeros(4 * n), np.ones(n)]),
+        **tx.cartesian_bounds(lb_x, ub_x),
     )
     stages["energy"] = _stage_stats(solver, time.perf_counter() - t0)
     if not stages["energy"]["success"]:
         status = stages["energy"]["status"]
         if status in _INFEASIBLE_STATUSES:
             raise _infeasible_error(tx, options, status)
-        raise FuelOptimalError(
-            f"fuel-optimal solver failed for {tx.scenario.name!r}: IPOPT, minimum-energy "
-            f"(feasibility) stage, returned {status}"
-        )
+        raise _stage_failed(tx, "minimum-energy (feasibility) stage", status)
     z = np.array(result["x"]).ravel()
     n_states = 4 * (n + 1)
     return z[:n_states], z[n_states:].reshape(n, 2)
@@ -606,10 +614,7 @@ def _throttle_angle_stage(tx: "_Transcription", options: dict, stages: dict, sta
                     ubx=np.concatenate([ub_x, np.ones(n), np.full(n, np.inf)]), lbg=0.0, ubg=0.0)
     stages["fuel"] = _stage_stats(solver, time.perf_counter() - t0)
     if not stages["fuel"]["success"]:
-        raise FuelOptimalError(
-            f"fuel-optimal solver failed for {tx.scenario.name!r}: IPOPT, minimum-fuel stage, "
-            f"returned {stages['fuel']['status']}"
-        )
+        raise _stage_failed(tx, "minimum-fuel stage", stages["fuel"]["status"])
     z = np.array(result["x"]).ravel()
     n_states = 4 * (n + 1)
     return z[:n_states], _polar_thrust(z[n_states:n_states + n], z[n_states + n:]), np.array(result["lam_g"]).ravel()
@@ -635,9 +640,7 @@ def _smoothing_stage(tx: "_Transcription", options: dict, stages: dict, states: 
     warm = dict(options, **{"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                             "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9})
     solver = ca.nlpsol("fuel_optimal_smoothing", "ipopt", nlp, warm)
-    bounds = dict(lbx=np.concatenate([lb_x, -np.ones(2 * n)]), ubx=np.concatenate([ub_x, np.ones(2 * n)]),
-                  lbg=np.concatenate([np.zeros(4 * n), np.full(n, -np.inf)]),
-                  ubg=np.concatenate([np.zeros(4 * n), np.ones(n)]))
+    bounds = tx.cartesian_bounds(lb_x, ub_x)
     z = np.concatenate([states, a.ravel()])
     lam_g = lam_x = None
     steps = []
@@ -648,10 +651,7 @@ def _smoothing_stage(tx: "_Transcription", options: dict, stages: dict, states: 
         step = _stage_stats(solver, 0.0)
         steps.append({"delta": value, "status": step["status"], "iterations": step["iterations"]})
         if not step["success"]:
-            raise FuelOptimalError(
-                f"fuel-optimal solver failed for {tx.scenario.name!r}: IPOPT, smoothing continuation "
-                f"at delta = {value:g}, returned {step['status']}"
-            )
+            raise _stage_failed(tx, f"smoothing continuation at delta = {value:g}", step["status"])
         z = np.array(result["x"]).ravel()
         lam_g = np.array(result["lam_g"]).ravel()
         lam_x = np.array(result["lam_x"]).ravel()
@@ -703,10 +703,7 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
         round_stats = _stage_stats(polish, time.perf_counter() - t0)
         rounds.append(round_stats)
         if not round_stats["success"]:
-            raise FuelOptimalError(
-                f"fuel-optimal solver failed for {tx.scenario.name!r}: IPOPT, polish round "
-                f"{len(rounds)}, returned {round_stats['status']}"
-            )
+            raise _stage_failed(tx, f"polish round {len(rounds)}", round_stats["status"])
         z = np.array(result["x"]).ravel()
         lam_g = np.array(result["lam_g"]).ravel()
         states = z[:n_states]
@@ -816,9 +813,7 @@ def _infeasible_error(tx: "_Transcription", options: dict, status: str) -> "Fuel
     solver = ca.nlpsol("fuel_optimal_least_miss", "ipopt", nlp, dict(options, **{"ipopt.tol": 1e-8}))
     result = solver(
         x0=np.concatenate([tx.initial_states(), np.zeros(2 * n)]),
-        lbx=np.concatenate([lb_x, -np.ones(2 * n)]), ubx=np.concatenate([ub_x, np.ones(2 * n)]),
-        lbg=np.concatenate([np.zeros(4 * n), np.full(n, -np.inf)]),
-        ubg=np.concatenate([np.zeros(4 * n), np.ones(n)]),
+        **tx.cartesian_bounds(lb_x, ub_x),
     )
     z = np.array(result["x"]).ravel()
     a = z[4 * (n + 1):].reshape(n, 2)

@@ -581,34 +581,32 @@ FAMILY_ANGLE_RANGE = (2.8, 3.05)
 FAMILY_TIME_FACTOR_RANGE = (0.97, 1.03)
 
 
-def random_leo() -> ScenarioFamily:
-    """LEO raises like Example 1: 6700-7000 km up to 7100-7500 km, |u| <= 0.1 g, 10 s steps."""
+def _circular_family(name: str, radius_range, final_radius_range, thrust_limit: float, description: str) -> ScenarioFamily:
+    """A registered family: the shared angle, time and margin settings, 10 s control steps."""
     return ScenarioFamily(
-        name="random-leo",
-        radius_range=(6700.0, 7000.0),
-        final_radius_range=(7100.0, 7500.0),
+        name=name,
+        radius_range=radius_range,
+        final_radius_range=final_radius_range,
         angle_range=FAMILY_ANGLE_RANGE,
         time_factor_range=FAMILY_TIME_FACTOR_RANGE,
+        thrust_limit=thrust_limit,
         control_step=10.0,
         max_impulsive_ratio=FAMILY_MAX_IMPULSIVE_RATIO,
         max_burn_fraction=FAMILY_MAX_BURN_FRACTION,
-        description="Random coplanar LEO raises (6700-7000 -> 7100-7500 km), |u| <= 0.1 g",
+        description=description,
     )
+
+
+def random_leo() -> ScenarioFamily:
+    """LEO raises like Example 1: 6700-7000 km up to 7100-7500 km, |u| <= 0.1 g, 10 s steps."""
+    return _circular_family("random-leo", (6700.0, 7000.0), (7100.0, 7500.0), 0.1 * G0,
+                            "Random coplanar LEO raises (6700-7000 -> 7100-7500 km), |u| <= 0.1 g")
 
 
 def random_leo_lower() -> ScenarioFamily:
     """LEO lowerings, the inward mirror of :func:`random_leo`: 7100-7500 km down to 6700-7000 km."""
-    return ScenarioFamily(
-        name="random-leo-lower",
-        radius_range=(7100.0, 7500.0),
-        final_radius_range=(6700.0, 7000.0),
-        angle_range=FAMILY_ANGLE_RANGE,
-        time_factor_range=FAMILY_TIME_FACTOR_RANGE,
-        control_step=10.0,
-        max_impulsive_ratio=FAMILY_MAX_IMPULSIVE_RATIO,
-        max_burn_fraction=FAMILY_MAX_BURN_FRACTION,
-        description="Random coplanar LEO lowerings (7100-7500 -> 6700-7000 km), |u| <= 0.1 g",
-    )
+    return _circular_family("random-leo-lower", (7100.0, 7500.0), (6700.0, 7000.0), 0.1 * G0,
+                            "Random coplanar LEO lowerings (7100-7500 -> 6700-7000 km), |u| <= 0.1 g")
 
 
 def random_meo() -> ScenarioFamily:
@@ -617,18 +615,8 @@ def random_meo() -> ScenarioFamily:
     Radius ratios 1.7-2.9 and 2.5-4.1 km/s of delta-V over 1.5-3 hours: a harder scale than
     the LEO families (the observation's unit is 20000 km) with burns of 10-20 minutes.
     """
-    return ScenarioFamily(
-        name="random-meo",
-        radius_range=(6800.0, 7200.0),
-        final_radius_range=(12000.0, 20000.0),
-        angle_range=FAMILY_ANGLE_RANGE,
-        time_factor_range=FAMILY_TIME_FACTOR_RANGE,
-        thrust_limit=0.3 * G0,
-        control_step=10.0,
-        max_impulsive_ratio=FAMILY_MAX_IMPULSIVE_RATIO,
-        max_burn_fraction=FAMILY_MAX_BURN_FRACTION,
-        description="Random coplanar LEO -> MEO transfers (6800-7200 -> 12000-20000 km), |u| <= 0.3 g",
-    )
+    return _circular_family("random-meo", (6800.0, 7200.0), (12000.0, 20000.0), 0.3 * G0,
+                            "Random coplanar LEO -> MEO transfers (6800-7200 -> 12000-20000 km), |u| <= 0.3 g")
 
 
 #: The registry: scenario id -> Scenario or ScenarioFamily. Gymnasium ids and tests iterate it.
