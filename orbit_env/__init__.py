@@ -36,6 +36,7 @@ from orbit_env.kepler import (
 )
 from orbit_env.lambert import LambertBatchSolution, LambertError, LambertSolution, lambert, lambert_batch
 from orbit_env.reference import ReferenceTrajectory, reference_for_scenario
+from orbit_env.perturbations import PerturbationConfig, PerturbedOrbitTransferEnv
 from orbit_env.scenarios import SCENARIOS, Scenario, ScenarioFamily, TerminalError, get_scenario
 from orbit_env.vector import BatchedOrbitTransferEnv
 
@@ -59,7 +60,7 @@ if "orbit_env/OrbitTransfer-v0" not in registry:
 __all__ = [
     "ENV_IDS", "G0", "MU_EARTH", "OMEGA_EARTH", "R_EARTH", "SCENARIOS", "OBSERVATION_NAMES",
     "BatchedOrbitTransferEnv", "DecodedObservation", "LambertBatchSolution", "LambertError", "LambertSolution", "ObservationScale", "OrbitTransferEnv",
-    "OrbitEnvInputError", "OrbitalElements", "ReferenceTrajectory", "ResetNeeded", "Scenario", "ScenarioFamily",
+    "OrbitEnvInputError", "OrbitalElements", "PerturbationConfig", "PerturbedOrbitTransferEnv", "ReferenceTrajectory", "ResetNeeded", "Scenario", "ScenarioFamily",
     "TerminalError",
     "cartesian_to_polar", "circular_state", "control_matrix", "decode_observation",
     "elements_from_polar", "encode_observation", "get_scenario", "gravity_terms",
