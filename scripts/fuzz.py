@@ -418,6 +418,20 @@ def run(cases: int, seed: int, timeout: float, progress_every: int = 500) -> dic
             "by_category": counts, "examples": examples}
 
 
+def _warm_up() -> None:
+    """Compile the batched env's numba kernel (when numba is installed) before any case is timed.
+
+    Its first call compiles for several seconds (over 10 s on a loaded machine): a one-time cost
+    of the installation, not a hang of the API, so it is paid here, outside the cases.
+    """
+    try:
+        env = BatchedOrbitTransferEnv("paper-leo", 2, control_step=30.0, backend="numba")
+    except ValueError:
+        return  # numba is not installed: the numpy backend has nothing to compile
+    env.reset(seed=0)
+    env.step(np.zeros((2, 2), dtype=np.float32))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=10_000, help="number of cases (default 10000)")
@@ -428,6 +442,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.cases < 1 or not (math.isfinite(args.timeout) and args.timeout > 0):
         parser.error("--cases must be >= 1 and --timeout a finite number > 0")
     np.seterr(all="ignore")  # warnings are not outcomes; non-finite outputs are counted
+    _warm_up()
     report = run(args.cases, args.seed, args.timeout)
     Path(args.json).write_text(json.dumps(report, indent=2, default=str))
     print(json.dumps({k: report[k] for k in ("cases",) + OUTCOMES}))

@@ -25,7 +25,7 @@ FAMILIES = {name: s for name, s in SCENARIOS.items() if isinstance(s, ScenarioFa
 #: The floors of these test splits are still being solved (resume with
 #: `python -m baselines.fuel_optimal --regenerate --family ID`); the completeness test of each
 #: is an expected failure until its file holds all TEST_SPLIT_SIZE members.
-INCOMPLETE_TEST_SPLITS: set[str] = {"random-meo"}
+INCOMPLETE_TEST_SPLITS: set[str] = set()
 #: A floor is solved to IPOPT's 1e-10; two solves of one problem agree far below this.
 FLOOR_RELATIVE = 1e-6
 
