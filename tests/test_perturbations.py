@@ -365,3 +365,16 @@ def test_reference_controllers_run_through_the_harness(method, scenario_id, pert
     assert result.end_reason == "final_time"
     assert np.isfinite(result.delta_v_km_s) and result.delta_v_km_s > 0.5 * fuel_reference(scenario)
     assert np.isfinite(result.states).all()
+
+
+# -- Monte Carlo -----------------------------------------------------------------------------------
+def test_monte_carlo_statistics_and_reproducibility():
+    from baselines.monte_carlo import monte_carlo
+
+    first = monte_carlo("fuel_optimal", "paper-geo", "harsh", draws=2, seed=1)
+    again = monte_carlo("fuel_optimal", "paper-geo", "harsh", draws=2, seed=1)
+    assert first.draws == 2 and first.errors == 0 and len(first.delta_v_km_s) == 2
+    assert first.delta_v_median_km_s == pytest.approx(float(np.median(first.delta_v_km_s)))
+    assert 0.0 <= first.success_rate <= 1.0 and first.wall_time_s > 0.0
+    assert first.delta_v_km_s == again.delta_v_km_s and first.seeds == again.seeds
+    assert first.delta_v_km_s[0] != first.delta_v_km_s[1]  # independent draws
