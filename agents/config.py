@@ -77,6 +77,12 @@ def _env_kwargs_ok(value: Any) -> bool:
     return isinstance(value, dict) and all(k in ENV_KWARGS_RULES and ENV_KWARGS_RULES[k].test(v) for k, v in value.items())
 
 
+#: How ``train.py`` runs the copies: ``dummy``, a DummyVecEnv of single environments with the
+#: per-copy wrappers (agents/wrappers.py, agents/features.py); ``batched``, one
+#: agents.vec_env.OrbitVecEnv with the same aids on arrays (agents/batched_wrappers.py).
+VEC_ENVS = ("dummy", "batched")
+
+
 def _rules() -> dict[str, Rule]:
     from agents.wrappers import ACTION_MODES, SHAPING_TARGETS
 
@@ -112,6 +118,7 @@ def _rules() -> dict[str, Rule]:
         "use_sde": _BOOL,
         "sde_sample_freq": _int_at_least(-1),
         "action_mode": _choice(*ACTION_MODES),
+        "vec_env": _choice(*VEC_ENVS),
     }
 
 
@@ -124,6 +131,7 @@ DEFAULTS: dict[str, Any] = {
     "normalize_observations": False, "normalize_rewards": False, "checkpoint_freq": 100_000, "env_kwargs": {},
     "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
     "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
+    "vec_env": "dummy",
 }
 
 
@@ -182,6 +190,9 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
         out["n_timesteps"] = int(out["n_timesteps"])
     if out.get("predicted_miss_features") and not out.get("error_features"):
         raise ConfigError(f"{where}: predicted_miss_features needs error_features: true")
+    if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
+        raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
+                          "allowed with it: 'target', 'coast' (or use vec_env: dummy)")
     if out.get("n_steps", 2) * out.get("n_envs", 1) < 2:
         raise ConfigError(f"{where}: n_steps * n_envs must be at least 2 (PPO normalizes advantages over the "
                           f"rollout), got n_steps={out.get('n_steps')} and n_envs={out.get('n_envs', 1)}")

@@ -31,17 +31,48 @@ def n_features(predicted: bool) -> int:
 
 def _tolerance_errors(state: np.ndarray, target: np.ndarray, scenario: Scenario) -> np.ndarray:
     """[radial, along-track, r_dot, circumferential speed] errors in tolerance units, shape (..., 4)."""
+    return tolerance_errors(state, target, scenario.position_tolerance, scenario.velocity_tolerance,
+                            scenario.enforced[1])
+
+
+def tolerance_errors(state: np.ndarray, target: np.ndarray, position_tolerance, velocity_tolerance,
+                     along_track) -> np.ndarray:
+    """[radial, along-track, r_dot, circumferential speed] errors in tolerance units, shape (..., 4).
+
+    ``state``, ``target``: polar states (..., 4) (km, rad, km/s, rad/s); the tolerances (km,
+    km/s) and ``along_track`` (whether the polar angle is enforced) are one scenario's values or
+    arrays of the leading shape, one per row (the copies of a batched environment).
+    """
     d_theta = state[..., 1] - target[..., 1]
-    along = target[..., 0] * d_theta if scenario.enforced[1] else np.zeros_like(d_theta)
+    if isinstance(along_track, (bool, np.bool_)):
+        along = target[..., 0] * d_theta if along_track else np.zeros_like(d_theta)
+    else:
+        along = np.where(along_track, target[..., 0] * d_theta, 0.0)
     circumferential = state[..., 0] * state[..., 3] - target[..., 0] * target[..., 3]
     return np.stack(
         [
-            (state[..., 0] - target[..., 0]) / scenario.position_tolerance,
-            along / scenario.position_tolerance,
-            (state[..., 2] - target[..., 2]) / scenario.velocity_tolerance,
-            circumferential / scenario.velocity_tolerance,
+            (state[..., 0] - target[..., 0]) / position_tolerance,
+            along / position_tolerance,
+            (state[..., 2] - target[..., 2]) / velocity_tolerance,
+            circumferential / velocity_tolerance,
         ],
         axis=-1,
+    )
+
+
+def signed_log(raw: np.ndarray) -> np.ndarray:
+    """``sign(e) log(1 + |e|)`` as float32: the squashing of every error feature."""
+    return (np.sign(raw) * np.log1p(np.abs(raw))).astype(np.float32)
+
+
+def feature_space(base: gym.spaces.Box, predicted: bool) -> gym.spaces.Box:
+    """``base`` (the environment's observation space) grown by the :func:`n_features` entries."""
+    count = n_features(predicted)
+    bound = np.float32(50.0)  # log1p of 1e21 tolerances: never reached by a bounded state
+    return gym.spaces.Box(
+        np.concatenate([base.low, np.full(count, -bound, np.float32)]),
+        np.concatenate([base.high, np.full(count, bound, np.float32)]),
+        dtype=np.float32,
     )
 
 
@@ -66,7 +97,7 @@ def error_features(observation: np.ndarray, scale: ObservationScale, scenario: S
         to_go = (decoded.t_f - decoded.t).reshape(-1)
         coasted = np.array([coast_to(x, dt, scenario) for x, dt in zip(flat_state, to_go)]).reshape(state.shape)
         raw = np.concatenate([raw, _tolerance_errors(coasted, target, scenario)], axis=-1)
-    return (np.sign(raw) * np.log1p(np.abs(raw))).astype(np.float32)
+    return signed_log(raw)
 
 
 class ErrorFeatures(gym.ObservationWrapper):
@@ -75,14 +106,7 @@ class ErrorFeatures(gym.ObservationWrapper):
     def __init__(self, env: gym.Env, *, predicted: bool = False):
         super().__init__(env)
         self.predicted = bool(predicted)
-        base = env.observation_space
-        count = n_features(self.predicted)
-        bound = np.float32(50.0)  # log1p of 1e21 tolerances: never reached by a bounded state
-        self.observation_space = gym.spaces.Box(
-            np.concatenate([base.low, np.full(count, -bound, np.float32)]),
-            np.concatenate([base.high, np.full(count, bound, np.float32)]),
-            dtype=np.float32,
-        )
+        self.observation_space = feature_space(env.observation_space, self.predicted)
 
     def observation(self, observation):
         base = self.env.unwrapped

@@ -74,7 +74,10 @@ def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
     finally:
         probe.close()
     # The environment's own reward: shaping is a training aid, not the task.
-    venv = make_vec_env(env_id, {**hyper, "shaping_weight": 0.0}, n_envs, seed, render_mode=render_mode)
+    # A DummyVecEnv whatever vec_env the run trained with: the same observations, and callers may
+    # reach each copy's wrappers (venv.envs).
+    venv = make_vec_env(env_id, {**hyper, "shaping_weight": 0.0, "vec_env": "dummy"}, n_envs, seed,
+                        render_mode=render_mode)
     bare = venv.venv if isinstance(venv, VecNormalize) else venv
     statistics_path = models / "vecnormalize.pkl"
     if statistics_path.is_file():

@@ -87,13 +87,36 @@ def _atomic_save_normalization(vec_normalize, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def _scenario_of(env_id: str, env_kwargs: dict[str, Any]):
+    """The scenario (id) ``gym.make(env_id, **env_kwargs)`` flies: the id's registered one, or env_kwargs'."""
+    import gymnasium as gym
+
+    import orbit_env  # noqa: F401  (registers the ids)
+
+    return env_kwargs.get("scenario", gym.spec(env_id).kwargs.get("scenario", "paper-leo"))
+
+
 def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int, *, render_mode: str | None = None):
-    """A DummyVecEnv of ``n_envs`` Monitor-wrapped copies, in a VecNormalize if configured."""
+    """``n_envs`` copies with the config's shaping, features and action mode, in a VecNormalize if configured.
+
+    With ``vec_env: dummy`` (the default) a DummyVecEnv of Monitor-wrapped single environments,
+    each in the per-copy wrappers; with ``vec_env: batched`` one :class:`agents.vec_env.OrbitVecEnv`
+    in :class:`agents.batched_wrappers.BatchedLearningAids` (the same numbers, computed on arrays;
+    ``render_mode`` "human" falls back to the DummyVecEnv).
+    """
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     import orbit_env  # noqa: F401  (registers the ids)
+
+    if config.get("vec_env", "dummy") == "batched" and render_mode in (None, "rgb_array"):
+        from agents.batched_wrappers import batched_training_env
+
+        venv = batched_training_env(_scenario_of(env_id, dict(config.get("env_kwargs", {}))), config, n_envs,
+                                    render_mode=render_mode)
+        venv.seed(seed)
+        return _normalized(venv, config)
 
     from agents.features import ErrorFeatures
     from agents.wrappers import TargetDistanceShaping, ThrottleSteeringActions
@@ -125,6 +148,13 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int, *,
 
     venv = DummyVecEnv([factory(rank) for rank in range(n_envs)])
     venv.seed(seed)
+    return _normalized(venv, config)
+
+
+def _normalized(venv, config: dict[str, Any]):
+    """``venv`` in a VecNormalize when the config normalizes observations or rewards."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
     if config.get("normalize_observations", False) or config.get("normalize_rewards", False):
         venv = VecNormalize(
             venv,

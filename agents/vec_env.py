@@ -88,6 +88,8 @@ class OrbitVecEnv(VecEnv):
         self._paths: list[list[np.ndarray]] = [[] for _ in range(n)]
         self._last_thrust = np.zeros((n, 2))
         self._renderers: list[Any] = [None] * n
+        #: The last step's rewards in float64 (``step_wait`` returns them as float32, as SB3 does).
+        self.last_rewards = np.zeros(n)
         super().__init__(n, env.single_observation_space, env.single_action_space)
 
     # -- the VecEnv protocol -------------------------------------------------------------------
@@ -142,6 +144,8 @@ class OrbitVecEnv(VecEnv):
                 self._episode_lengths[i] = 0
                 if self._render_mode is not None:
                     self._start_path(i)
+        # The float64 rewards, before SB3's float32: wrappers that add to them do so at full precision.
+        self.last_rewards = rewards
         return observations, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:

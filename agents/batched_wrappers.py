@@ -1,0 +1,274 @@
+"""The learning aids of :mod:`agents.wrappers` and :mod:`agents.features`, for all copies at once.
+
+``train.py`` builds, per copy, ``TargetDistanceShaping`` (potential-based shaping), ``ErrorFeatures``
+(log-scale errors, optionally of the state coasted to t_f) and ``ThrottleSteeringActions`` around
+each single environment, in a DummyVecEnv. :class:`BatchedLearningAids` computes the same rewards,
+observations and actions on :class:`agents.vec_env.OrbitVecEnv` with array operations: every
+step's Kepler coasts (the shaping potential's zero-effort miss, the predicted-miss features of
+the observations and of finished copies' terminal observations) are one call of
+:func:`agents.batched_kepler.coast_batch`. The numbers agree with the per-copy wrappers to
+round-off (tests/test_batched_training.py).
+
+Units: km, s, rad, km/s, rad/s, as in the environment.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn, VecEnvWrapper
+
+from agents.batched_kepler import coast_batch
+from agents.features import feature_space, signed_log, tolerance_errors
+from agents.vec_env import OrbitVecEnv
+from agents.wrappers import ACTION_MODES, throttle_steering_to_thrust
+from orbit_env import decode_observation
+from orbit_env.scenarios import Scenario
+
+#: The shaping targets computed here (``"reference"`` needs each copy's reference trajectory).
+BATCHED_SHAPING_TARGETS = ("target", "coast")
+
+
+class BatchedAidsError(ValueError):
+    """An argument :class:`BatchedLearningAids` cannot take; the message names it, its value and what is allowed."""
+
+
+def state_distance_batch(state: np.ndarray, goal: np.ndarray, enforced: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Array form of :func:`orbit_env.scenarios.state_distance`: rows (n, 4) of states and goals.
+
+    ``enforced`` (n, 4) or (4,) bool: goal components not enforced take the state's own value.
+    Returns the position (km) and velocity (km/s) distances, each (n,).
+    """
+    goal = np.where(enforced, goal, state)
+    r, theta, r_dot, theta_dot = state.T
+    rg, thetag, r_dotg, theta_dotg = goal.T
+    position = np.sqrt((r - rg) ** 2 + 4.0 * r * rg * np.sin(0.5 * (theta - thetag)) ** 2)
+    c, s, cg, sg = np.cos(theta), np.sin(theta), np.cos(thetag), np.sin(thetag)
+    vx = r_dot * c - r * theta_dot * s
+    vy = r_dot * s + r * theta_dot * c
+    vgx = r_dotg * cg - rg * theta_dotg * sg
+    vgy = r_dotg * sg + rg * theta_dotg * cg
+    return position, np.hypot(vx - vgx, vy - vgy)
+
+
+class _CopyParameters:
+    """What the aids need of each copy's scenario, as arrays (n,): target, tolerances, enforced."""
+
+    def __init__(self, scenarios: list[Scenario], target: np.ndarray):
+        self.scenarios = scenarios
+        self.target = target  # (n, 4)
+        first = scenarios[0]
+        if all(s is first for s in scenarios):
+            self.position_tolerance = first.position_tolerance
+            self.velocity_tolerance = first.velocity_tolerance
+            self.enforced = np.array(first.enforced, dtype=bool)
+        else:
+            self.position_tolerance = np.array([s.position_tolerance for s in scenarios])
+            self.velocity_tolerance = np.array([s.velocity_tolerance for s in scenarios])
+            self.enforced = np.array([s.enforced for s in scenarios], dtype=bool)
+
+    @property
+    def along_track(self):
+        return bool(self.enforced[1]) if self.enforced.ndim == 1 else self.enforced[:, 1]
+
+    def rows(self, index: np.ndarray) -> "_CopyParameters":
+        out = object.__new__(_CopyParameters)
+        out.scenarios = [self.scenarios[i] for i in index.tolist()]
+        out.target = self.target[index]
+        if self.enforced.ndim == 1:
+            out.position_tolerance, out.velocity_tolerance, out.enforced = (
+                self.position_tolerance, self.velocity_tolerance, self.enforced)
+        else:
+            out.position_tolerance = self.position_tolerance[index]
+            out.velocity_tolerance = self.velocity_tolerance[index]
+            out.enforced = self.enforced[index]
+        return out
+
+
+class BatchedLearningAids(VecEnvWrapper):
+    """Shaping, error features and the action mode of ``train.py``'s stack, on an OrbitVecEnv.
+
+    Args:
+        venv: the :class:`~agents.vec_env.OrbitVecEnv` to wrap (its batched environment is read
+            directly: states, times, targets).
+        shaping_weight: weight of the potential-based shaping (0: none), as
+            :class:`agents.wrappers.TargetDistanceShaping`'s ``weight``.
+        gamma: the discount of the shaping term ``gamma * Phi(s') - Phi(s)``.
+        towards: what the potential measures, one of :data:`BATCHED_SHAPING_TARGETS`.
+        error_features: append :func:`agents.features.error_features` to the observations.
+        predicted: with ``error_features``, also the errors of the state coasted to t_f.
+        action_mode: one of :data:`agents.wrappers.ACTION_MODES`.
+
+    Rewards are the environment's (float64, from ``venv.last_rewards``) plus the shaping term,
+    returned as float32, as a DummyVecEnv stores them. ``infos[i]["episode"]`` keeps the
+    environment's own return (the shaping is not in it), as Monitor inside the shaping does.
+    ``terminal_observation`` carries its features too.
+    """
+
+    def __init__(self, venv: OrbitVecEnv, *, shaping_weight: float = 0.0, gamma: float = 0.99,
+                 towards: str = "target", error_features: bool = False, predicted: bool = False,
+                 action_mode: str = "cartesian"):
+        if not isinstance(venv, OrbitVecEnv):
+            raise BatchedAidsError(f"venv must be an agents.vec_env.OrbitVecEnv, got {type(venv).__name__}")
+        if towards not in BATCHED_SHAPING_TARGETS:
+            raise BatchedAidsError(f"shaping_towards {towards!r} is not available on the batched environment; "
+                                   f"allowed: {BATCHED_SHAPING_TARGETS} (use vec_env: dummy for 'reference')")
+        if action_mode not in ACTION_MODES:
+            raise BatchedAidsError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        if predicted and not error_features:
+            raise BatchedAidsError("predicted=True needs error_features=True")
+        self.shaping_weight = float(shaping_weight)
+        self.gamma = float(gamma)
+        self.towards = towards
+        self.error_features = bool(error_features)
+        self.predicted = bool(predicted)
+        self.action_mode = action_mode
+        observation_space = venv.observation_space
+        if self.error_features:
+            observation_space = feature_space(observation_space, self.predicted)
+        action_space = venv.action_space
+        if action_mode == "throttle_steering":
+            action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        super().__init__(venv, observation_space=observation_space, action_space=action_space)
+        self.batched = venv.env
+        self._potential = np.zeros(venv.num_envs)
+        self._before: _CopyParameters | None = None
+        self._cached: _CopyParameters | None = None
+
+    # -- the VecEnv protocol -------------------------------------------------------------------
+    def reset(self) -> np.ndarray:
+        observations = self.venv.reset()
+        self._cached = None
+        parameters = self._parameters()
+        observations, _, potential = self._aids(observations, parameters, None, None)
+        self._potential = potential
+        return observations
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self.action_mode == "throttle_steering":
+            actions = throttle_steering_to_thrust(actions)
+        # Finished copies are reset inside the step: their terminal observations belong to the
+        # scenarios they are flying now.
+        self._before = self._parameters() if self.error_features else None
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        observations, _, dones, infos = self.venv.step_wait()
+        rewards = np.asarray(self.venv.last_rewards, dtype=np.float64)
+        done = np.flatnonzero(dones)
+        terminal = np.array([infos[i]["terminal_observation"] for i in done.tolist()]) if done.size else None
+        observations, terminal, potential = self._aids(observations, self._parameters(), terminal, done)
+        if self.shaping_weight:
+            shaping = self.gamma * np.where(dones, 0.0, potential) - self._potential
+            self._potential = potential
+            rewards = rewards + shaping
+        for k, i in enumerate(done.tolist()):
+            if terminal is not None:
+                infos[i]["terminal_observation"] = terminal[k]
+        return observations, rewards.astype(np.float32), dones, infos
+
+    # -- the aids ------------------------------------------------------------------------------
+    def _parameters(self) -> _CopyParameters:
+        # One scenario for every copy (reset with no per-copy initial state): nothing changes
+        # between steps, since an automatic reset flies the base scenario again.
+        base = self.batched.base_scenario
+        cached = self._cached
+        if cached is not None and isinstance(base, Scenario):
+            return cached
+        parameters = _CopyParameters(list(self.batched.scenarios), self.batched._target.T.copy())
+        if isinstance(base, Scenario) and all(s is base for s in parameters.scenarios):
+            self._cached = parameters
+        return parameters
+
+    def _potential_of(self, state: np.ndarray, coasted: np.ndarray | None, parameters: _CopyParameters) -> np.ndarray:
+        """The shaping potential Phi of each copy (TargetDistanceShaping._phi, on arrays)."""
+        if self.towards == "coast":
+            position, velocity = state_distance_batch(coasted, parameters.target, parameters.enforced)
+        else:
+            free_angle = parameters.enforced.copy()
+            free_angle[..., 1] = False
+            position, velocity = state_distance_batch(state, parameters.target, free_angle)
+        return -self.shaping_weight * self.batched.terminal_weight * (
+            position / parameters.position_tolerance + velocity / parameters.velocity_tolerance)
+
+    def _aids(self, observations: np.ndarray, parameters: _CopyParameters, terminal: np.ndarray | None,
+              done: np.ndarray | None):
+        """Observations (and terminal observations) with their features, and the potential Phi.
+
+        One Kepler call coasts the rows of every purpose: the copies' states to their t_f (for
+        the shaping), the observed states to the observed t_f and the terminal observations' states
+        (for the predicted-miss features).
+        """
+        n = self.num_envs
+        env = self.batched
+        rows, durations, scenarios = [], [], []
+        state = None
+        shaping_coast = bool(self.shaping_weight) and self.towards == "coast"
+        if self.shaping_weight:
+            state = env._x.T.copy()
+        if shaping_coast:
+            rows.append(state)
+            durations.append(env._t_f - env._t)
+            scenarios += parameters.scenarios
+        batches = []
+        if self.error_features:
+            batches.append((observations, parameters))
+            if terminal is not None and done is not None and done.size:
+                batches.append((terminal, self._before.rows(done)))
+        decoded = []
+        for obs, params in batches:
+            feature_state, to_go = self._decode(obs, params)
+            decoded.append((feature_state, params))
+            if self.predicted:
+                rows.append(feature_state)
+                durations.append(to_go)
+                scenarios += params.scenarios
+        coasted = None
+        if rows:
+            coasted = coast_batch(np.concatenate(rows), np.concatenate(durations), env._mu, scenarios)
+        offset = 0
+        potential = np.zeros(n)
+        if self.shaping_weight:
+            if shaping_coast:
+                potential = self._potential_of(state, coasted[:n], parameters)
+                offset = n
+            else:
+                potential = self._potential_of(state, None, parameters)
+        out = []
+        for (obs, _), (feature_state, params) in zip(batches, decoded):
+            raw = tolerance_errors(feature_state, params.target, params.position_tolerance,
+                                   params.velocity_tolerance, params.along_track)
+            if self.predicted:
+                count = len(feature_state)
+                ahead = coasted[offset:offset + count]
+                offset += count
+                raw = np.concatenate([raw, tolerance_errors(ahead, params.target, params.position_tolerance,
+                                                            params.velocity_tolerance, params.along_track)], axis=-1)
+            out.append(np.concatenate([obs, signed_log(raw)], axis=-1))
+        if not self.error_features:
+            return observations, terminal, potential
+        return out[0], (out[1] if len(out) > 1 else terminal), potential
+
+    def _decode(self, observations: np.ndarray, parameters: _CopyParameters) -> tuple[np.ndarray, np.ndarray]:
+        """The state the features see (exact target plus the observed errors) and the time to go, s."""
+        decoded = decode_observation(observations, self.batched.observation_scale)
+        return parameters.target + decoded.error, decoded.t_f - decoded.t
+
+
+def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, render_mode: str | None = None,
+                         backend: str = "auto") -> VecEnvWrapper | OrbitVecEnv:
+    """An OrbitVecEnv of ``n_envs`` copies with the config's learning aids (no normalization)."""
+    env_kwargs = dict(config.get("env_kwargs", {}))
+    venv = OrbitVecEnv(scenario, n_envs, control_step=env_kwargs.get("control_step"),
+                       terminal_weight=float(env_kwargs.get("terminal_weight", 0.1)), backend=backend,
+                       render_mode=render_mode)
+    shaping = float(config.get("shaping_weight", 0.0))
+    features = bool(config.get("error_features", False))
+    action_mode = str(config.get("action_mode", "cartesian"))
+    if not (shaping or features or action_mode != "cartesian"):
+        return venv
+    return BatchedLearningAids(venv, shaping_weight=shaping, gamma=float(config.get("gamma", 0.99)),
+                               towards=str(config.get("shaping_towards", "target")), error_features=features,
+                               predicted=bool(config.get("predicted_miss_features", False)), action_mode=action_mode)

@@ -1,0 +1,138 @@
+"""train.py's batched stack (``vec_env: batched``) computes what the per-copy wrappers compute.
+
+The shaping rewards, error features (current and predicted at t_f) and terminal observations of
+``agents.batched_wrappers.BatchedLearningAids`` on an OrbitVecEnv are checked against the
+DummyVecEnv of single environments in ``TargetDistanceShaping`` / ``ErrorFeatures`` on the same
+random actions; the array Kepler coast against ``orbit_env.kepler.kepler_propagate`` row by row.
+"""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.batched_kepler import coast_batch, kepler_propagate_batch, kepler_propagate_rows  # noqa: E402
+from agents.batched_wrappers import BatchedAidsError, BatchedLearningAids  # noqa: E402
+from agents.config import ConfigError, apply_overrides, check_config, load_config  # noqa: E402
+from agents.train import main, make_vec_env  # noqa: E402
+from agents.vec_env import OrbitVecEnv  # noqa: E402
+from agents.wrappers import coast_to  # noqa: E402
+from orbit_env import MU_EARTH, SCENARIOS  # noqa: E402
+from orbit_env.kepler import kepler_propagate  # noqa: E402
+
+#: Agreement asked of the batched aids: relative to the size of the quantity (the shaping term is
+#: a difference of potentials of ~1e3-1e5, so it is measured against the potential).
+RTOL = 1e-9
+#: Every implementation of the coast agrees with the scalar one to round-off.
+KEPLER_RTOL = 1e-11
+SEED = 20261215
+
+
+def _random_states(rng, scenario_id: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Polar states around the scenario's start, a few of them on hyperbolas, and coast times (s)."""
+    start = np.array(SCENARIOS[scenario_id].initial_state)
+    states = start * (1.0 + rng.normal(0.0, [0.05, 0.0, 0.0, 0.05], (n, 4)))
+    states[:, 1] = rng.uniform(-10.0, 10.0, n)
+    states[:, 2] = rng.normal(0.0, 0.5, n)
+    states[:8, 3] *= 1.6  # above escape speed
+    return states, rng.uniform(-5000.0, 30000.0, n)
+
+
+@pytest.mark.parametrize("scenario_id", ["paper-leo", "paper-geo"])
+@pytest.mark.parametrize("propagate", [kepler_propagate_batch, kepler_propagate_rows])
+def test_array_kepler_coast_matches_the_scalar_one_row_by_row(scenario_id, propagate):
+    states, durations = _random_states(np.random.default_rng(SEED), scenario_id, 400)
+    expected = np.array([kepler_propagate(x, dt, MU_EARTH) for x, dt in zip(states, durations)])
+    coasted, ok = propagate(states, durations, MU_EARTH)
+    assert ok.all()
+    scale = np.abs(expected).max(axis=0)  # theta_dot and r_dot pass through 0: compare per column's size
+    assert np.all(np.abs(coasted - expected) <= KEPLER_RTOL * np.maximum(np.abs(expected), 1e-3 * scale))
+
+
+def test_coast_batch_keeps_zero_durations_and_hands_rejected_rows_to_coast_to():
+    scenario = SCENARIOS["paper-leo"]
+    r = scenario.initial_state[0]
+    escape = np.sqrt(2.0 * MU_EARTH / r) / r  # a parabola: Kepler's equations do not apply
+    states = np.array([scenario.initial_state, (r, 0.3, 0.0, escape), scenario.initial_state])
+    durations = np.array([0.0, 600.0, 1200.0])
+    coasted = coast_batch(states, durations, MU_EARTH, [scenario])
+    assert np.array_equal(coasted[0], states[0])
+    for i in (1, 2):
+        np.testing.assert_allclose(coasted[i], coast_to(states[i], durations[i], scenario), rtol=1e-12)
+    assert not kepler_propagate_batch(states[1:2], durations[1:2], MU_EARTH)[1][0]
+    assert not kepler_propagate_rows(states[1:2], durations[1:2], MU_EARTH)[1][0]
+
+
+def _potentials(dummy) -> np.ndarray:
+    return np.array([env.get_wrapper_attr("_potential") for env in dummy.envs])
+
+
+def _compare_stacks(env_id: str, config: dict, n_envs: int, steps: int, seed: int = 0) -> int:
+    """Step both stacks on the same random actions; returns how many episodes ended."""
+    config = {**config, "normalize_observations": False, "normalize_rewards": False}
+    dummy = make_vec_env(env_id, config, n_envs, seed)
+    batched = make_vec_env(env_id, {**config, "vec_env": "batched"}, n_envs, seed)
+    assert isinstance(batched, BatchedLearningAids) and batched.observation_space == dummy.observation_space
+    np.testing.assert_allclose(batched.reset(), dummy.reset(), rtol=RTOL, atol=0.0)
+    rng = np.random.default_rng(SEED)
+    ended = 0
+    for _ in range(steps):
+        # Mostly coasting with bursts of thrust: the shaping term is then mostly a cancellation.
+        actions = (rng.uniform(-1.0, 1.0, (n_envs, 2)) * (rng.uniform(size=(n_envs, 1)) < 0.3)).astype(np.float32)
+        before = _potentials(dummy)
+        obs_d, rew_d, done_d, info_d = dummy.step(actions)
+        obs_b, rew_b, done_b, info_b = batched.step(actions)
+        assert np.array_equal(done_b, done_d)
+        assert np.all(np.abs(rew_b - rew_d) <= RTOL * np.maximum(np.abs(before), 1.0) + np.spacing(np.abs(rew_d)))
+        np.testing.assert_allclose(obs_b, obs_d, rtol=RTOL, atol=1e-12)
+        for i in np.flatnonzero(done_d).tolist():
+            ended += 1
+            np.testing.assert_allclose(info_b[i]["terminal_observation"], info_d[i]["terminal_observation"],
+                                       rtol=RTOL, atol=1e-12)
+            assert info_b[i]["episode"]["r"] == pytest.approx(info_d[i]["episode"]["r"], rel=RTOL)
+            assert info_b[i]["success"] == info_d[i]["success"]
+    return ended
+
+
+def test_batched_stack_matches_the_per_copy_wrappers_on_paper_leo():
+    # The LEO recipe (coast shaping, current and predicted-miss features); 300 steps > one episode.
+    assert _compare_stacks("orbit_env/PaperLEO-v0", load_config("orbit_env/PaperLEO-v0"), 3, 300) >= 3
+
+
+def test_batched_stack_matches_the_per_copy_wrappers_on_paper_geo():
+    # The GEO recipe with the predicted-miss features added; 300 steps > one 200-step episode.
+    config = {**load_config("orbit_env/PaperGEO-v0"), "predicted_miss_features": True}
+    assert _compare_stacks("orbit_env/PaperGEO-v0", config, 3, 300) >= 3
+
+
+def test_batched_stack_matches_with_target_shaping_and_throttle_steering_across_episodes():
+    config = {**load_config("orbit_env/PaperGEO-v0"), "shaping_towards": "target", "action_mode": "throttle_steering",
+              "env_kwargs": {"control_step": 10.0, "terminal_weight": 0.1}}
+    assert _compare_stacks("orbit_env/PaperGEO-v0", config, 2, 100) >= 8
+
+
+def test_batched_stack_matches_on_a_family_where_each_copy_flies_its_own_draw():
+    # Terminal observations carry the features of the scenario that ended, not of the next draw.
+    config = {**load_config("orbit_env/RandomLEO-v0"), "env_kwargs": {"control_step": 200.0, "terminal_weight": 0.1}}
+    assert _compare_stacks("orbit_env/RandomLEO-v0", config, 3, 60, seed=5) >= 3
+
+
+def test_vec_env_switch_is_validated_and_defaults_to_the_dummy_stack():
+    config = load_config("orbit_env/PaperLEO-v0")
+    assert "vec_env" not in config  # the shipped recipes keep the DummyVecEnv
+    with pytest.raises(ConfigError, match=r"vec_env must be one of \('dummy', 'batched'\), got 'subproc'"):
+        apply_overrides(config, ["vec_env=subproc"])
+    with pytest.raises(ConfigError, match="shaping_towards 'reference' is not available with vec_env 'batched'"):
+        check_config({**config, "vec_env": "batched", "shaping_towards": "reference"}, "test")
+    with pytest.raises(BatchedAidsError, match="allowed: \\('target', 'coast'\\)"):
+        BatchedLearningAids(OrbitVecEnv("paper-leo", 2), shaping_weight=1.0, towards="reference")
+    assert isinstance(BatchedAidsError("x"), ValueError)
+
+
+def test_train_py_trains_on_the_batched_stack(tmp_path):
+    run = tmp_path / "run"
+    assert main(["--env", "orbit_env/PaperLEO-v0", "--log-dir", str(run), "--timesteps", "128", "--n-envs", "8",
+                 "--no-progress-bar", "--hyperparams", "vec_env=batched", "n_steps=16", "batch_size=64",
+                 "n_epochs=1"]) == 0
+    assert (run / "model.zip").is_file() and (run / "vecnormalize.pkl").is_file()
+    assert "vec_env: batched" in (run / "config.yml").read_text()
