@@ -26,6 +26,7 @@ import json
 import math
 import signal
 import sys
+import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -366,11 +367,165 @@ def case_order(rng):
     fly(env, env._observation(), rng, steps=200)
 
 
+# -- the layers above the core: the evaluate command line, training configs, model files ----------
+#: What the layers above the core may raise for bad input: the core's family, their own
+#: ValueError subclasses, and argparse's exit 2 (see ``_run_layer_case``).
+LAYER_FAMILY = FAMILY
+_TMP = Path(tempfile.mkdtemp(prefix="orbit-env-fuzz-"))
+
+
+def _layer_family():
+    """The error family of the layers above the core (imported on first use: agents loads torch)."""
+    global LAYER_FAMILY
+    if LAYER_FAMILY is FAMILY:
+        from agents.config import ConfigError
+        from agents.errors import ModelLoadError
+        from baselines.fuel_optimal import FuelOptimalError
+
+        LAYER_FAMILY = FAMILY + (ConfigError, ModelLoadError, FuelOptimalError)
+    return LAYER_FAMILY
+
+
+class CommandLineExit(Exception):
+    """argparse refused the arguments (exit 2): the command line's form of a family error."""
+
+
+def _quiet_main(main, argv):
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        try:
+            code = main(argv)
+        except SystemExit as exit_:
+            if exit_.code == 2:
+                raise CommandLineExit(str(argv)) from None
+            raise RuntimeError(f"exit code {exit_.code!r} for {argv}") from None  # counted as non-family
+    if code not in (0, None):
+        raise RuntimeError(f"return code {code!r} for {argv}")
+
+
+def _hostile_scenario_entry(rng):
+    """A scenario-file entry: valid and cheap (short, coarse grid, so the floor solves in a second),
+    or with hostile values, unknown or missing keys."""
+    r0, rf = float(rng.uniform(6700.0, 7300.0)), float(rng.uniform(6700.0, 7300.0))
+    entry = {"name": f"fuzz-{int(rng.integers(1000))}", "initial_state": list(circular_state(r0, 0.0)),
+             "target_state": list(circular_state(rf, float(rng.uniform(0.3, 1.2)))),
+             "t_f": float(rng.uniform(600.0, 1200.0)), "thrust_limit_g": float(rng.uniform(0.05, 0.5)),
+             "control_step": 60.0}
+    for _ in range(int(rng.integers(0, 3))):
+        key = ["name", "initial_state", "target_state", "t_f", "thrust_limit_g", "thrust_limit", "control_step",
+               "max_integration_step", "enforced", "reference", "position_tolerance", "velocity_tolerance",
+               "description", "tf", "mass"][rng.integers(15)]
+        if rng.uniform() < 0.15:
+            entry.pop(key, None)
+            continue
+        typical = {"t_f": 900.0, "thrust_limit_g": 0.1, "thrust_limit": 1e-3, "control_step": 60.0,
+                   "max_integration_step": 60.0, "position_tolerance": 1.0, "velocity_tolerance": 1e-3}.get(key, 1.0)
+        value = hostile(rng, typical)
+        if key in ("initial_state", "target_state"):
+            value = hostile_state(rng)
+        elif key == "enforced":
+            value = [["r", "theta"], ["phi"], [], "r", [1, 2], ["r", "r"]][rng.integers(6)]
+        entry[key] = value.tolist() if isinstance(value, np.ndarray) else value
+    return entry
+
+
+def _json_safe(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    return repr(value)
+
+
+def case_evaluate_cli(rng):
+    from baselines.evaluate import main
+
+    _layer_family()
+    argv = ["--method", "impulsive", "--protocol", "strict"]
+    kind = rng.integers(4)
+    if kind == 0:
+        argv += ["--scenario", ["paper-geo", "paper-leo", "random-leo", "nope", ""][rng.integers(5)]]
+    elif kind == 1:
+        path = _TMP / f"s{int(rng.integers(10**6))}{['.json', '.yml', '.txt', ''][rng.integers(4)]}"
+        document = {"scenarios": [_hostile_scenario_entry(rng) for _ in range(int(rng.integers(1, 3)))]}
+        if rng.uniform() < 0.1:
+            document = [document, 5, "x", None][rng.integers(4)]
+        text = json.dumps(_json_safe(document)) if rng.uniform() < 0.9 else "{not: [valid"
+        path.write_text(text)
+        argv += ["--scenario-file", str(path)]
+    elif kind == 2:
+        argv += ["--family", ["random-leo", "random-meo", "paper-leo", "x"][rng.integers(4)],
+                 "--episodes", str(["1", "0", "-3", "x", "1.5", "2"][rng.integers(6)]),
+                 "--seed", str(["0", "-1", "y", "99"][rng.integers(4)]),
+                 "--split", ["test", "train", "validation"][rng.integers(3)]]
+    else:
+        argv += [["--bogus", "--episodes", "--seed"][rng.integers(3)], "3"]
+    if rng.uniform() < 0.4:
+        argv += ["--json", [str(_TMP / "out.json"), "", str(_TMP), "/no/such/dir/x.json", str(_TMP / "out.json/x")][rng.integers(5)]]
+    if rng.uniform() < 0.2:
+        blocker = _TMP / "a-file"
+        blocker.write_text("")
+        argv += ["--plots", [str(blocker), "", str(_TMP / "figs")][rng.integers(3)]]
+    _quiet_main(main, argv)
+
+
+def case_train_config(rng):
+    from agents.config import allowed_keys, apply_overrides, check_config
+
+    _layer_family()
+    keys = allowed_keys()
+    if rng.uniform() < 0.5:
+        config = {keys[rng.integers(len(keys))]: hostile(rng, [1e-3, 64.0, 0.99, 1e5][rng.integers(4)])
+                  for _ in range(int(rng.integers(1, 4)))}
+        if rng.uniform() < 0.2:
+            config = [config, None, 5, "x"][rng.integers(4)]
+        check_config(config, "fuzz")
+    else:
+        overrides = [f"{keys[rng.integers(len(keys))]}={['1e5', 'nan', '-5', '0', '2', 'x', '[1, 2]', '{a: 1}', '', '1.0e-4', 'true'][rng.integers(11)]}"
+                     for _ in range(int(rng.integers(1, 3)))]
+        if rng.uniform() < 0.2:
+            overrides.append(["=3", "novalue", "a==b", "k=: ["][rng.integers(4)])
+        apply_overrides({}, overrides)
+
+
+_SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "agents" / "models" / "orbit_env__PaperGEO-v0" / "model.zip"
+
+
+def case_model_load(rng):
+    from agents.ppo import load_normalization, load_sb3_model
+
+    _layer_family()
+    path = _TMP / f"m{int(rng.integers(10**6))}.zip"
+    kind = rng.integers(5)
+    if kind == 0:  # truncated shipped model
+        data = _SHIPPED_MODEL.read_bytes()
+        path.write_bytes(data[: int(rng.integers(0, len(data)))])
+    elif kind == 1:
+        path.write_bytes(rng.bytes(int(rng.integers(0, 4096))))
+    elif kind == 2:
+        path = _TMP  # a folder
+    elif kind == 3:
+        path = _TMP / "missing.zip"
+    else:
+        path.write_bytes(b"")
+    if rng.uniform() < 0.8:
+        load_sb3_model(path, device="cpu")
+    else:
+        load_normalization(path)
+
+
 SCENARIOS_LIST = [orbit_env.SCENARIOS["paper-leo"], orbit_env.SCENARIOS["paper-geo"], orbit_env.SCENARIOS["random-leo"]]
 CATEGORIES = {
     "scenario": case_scenario, "family": case_family, "constructor": case_constructor, "reset": case_reset,
     "step": case_step, "batched": case_batched, "lambert": case_lambert, "lambert_batch": case_lambert_batch,
     "kepler_dynamics": case_kepler, "calling_order": case_order,
+    "evaluate_cli": case_evaluate_cli, "train_config": case_train_config, "model_load": case_model_load,
 }
 
 
@@ -393,16 +548,19 @@ def run(cases: int, seed: int, timeout: float, progress_every: int = 500) -> dic
         try:
             CATEGORIES[name](rng)
             outcome, detail = "ok", None
-        except FAMILY:
+        except (*FAMILY, CommandLineExit):
             outcome, detail = "family_errors", None
         except Violation as violation:
             outcome, detail = violation.kind, str(violation)
         except Hang:
             outcome, detail = "hangs", f"longer than {timeout} s"
-        except Exception as error:  # noqa: BLE001  (counting these is the point)
-            frame = traceback.extract_tb(error.__traceback__)[-1]
-            outcome = "non_family_exceptions"
-            detail = f"{type(error).__name__}: {error} (at {Path(frame.filename).name}:{frame.lineno})"
+        except Exception as error:  # the layers above the core have their own family members
+            if isinstance(error, LAYER_FAMILY):
+                outcome, detail = "family_errors", None
+            else:
+                frame = traceback.extract_tb(error.__traceback__)[-1]
+                outcome = "non_family_exceptions"
+                detail = f"{type(error).__name__}: {error} (at {Path(frame.filename).name}:{frame.lineno})"
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0.0)
         counts[name][outcome] += 1
