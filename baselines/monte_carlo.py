@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from baselines.evaluate import load_method
-from orbit_env import Scenario, get_scenario
+from orbit_env import Scenario, errors, get_scenario
 from orbit_env.env import clip_start_observations, encode_observation
 from orbit_env.perturbations import PerturbationConfig, PerturbedOrbitTransferEnv, perturbation_config
 
@@ -63,12 +63,12 @@ class MonteCarloResult:
 
     def line(self) -> str:
         """One summary line for a terminal."""
-        def fmt(value, spec):
-            return "-" if value is None else format(value, spec)
+        def fmt(value, spec, scale=1.0):
+            return "-" if value is None else format(scale * value, spec)
         return (f"{self.scenario:10s} {self.method:20s} {self.preset:9s} n={self.draws:3d} "
                 f"success={self.success_rate:6.1%} dV med={fmt(self.delta_v_median_km_s, '.6f')} "
                 f"p90={fmt(self.delta_v_p90_km_s, '.6f')} km/s  pos p90={fmt(self.position_error_p90_km, '.4f')} km  "
-                f"vel p90={fmt(None if self.velocity_error_p90_km_s is None else 1e3 * self.velocity_error_p90_km_s, '.4f')} m/s  "
+                f"vel p90={fmt(self.velocity_error_p90_km_s, '.4f', 1e3)} m/s  "
                 f"errors={self.errors}  {self.wall_time_s:.1f} s")
 
 
@@ -122,8 +122,7 @@ def monte_carlo(
     preset = perturbations if isinstance(perturbations, str) else "custom"
     config = perturbation_config(perturbations)
     scenario = get_scenario(scenario)
-    if draws < 1:
-        raise ValueError(f"draws must be >= 1; got {draws!r}")
+    draws = errors.integer(draws, "draws", low=1)
     started = time.perf_counter()
     factory = load_method(method)
     flown = factory.scenario_for_protocol(scenario, protocol) if hasattr(factory, "scenario_for_protocol") else scenario
@@ -176,8 +175,8 @@ def main(argv: list[str] | None = None) -> int:
             results.append(asdict(result))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:
-            json.dump({"command": "python -m baselines.monte_carlo " + " ".join(sys.argv[1:] if argv is None else argv), "results": results},
-                      handle, indent=1)
+            command = "python -m baselines.monte_carlo " + " ".join(sys.argv[1:] if argv is None else argv)
+            json.dump({"command": command, "results": results}, handle, indent=1)
     return 0
 
 

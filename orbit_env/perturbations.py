@@ -64,7 +64,7 @@ import numpy as np
 
 from orbit_env import errors
 from orbit_env.constants import G0, R_EARTH
-from orbit_env.dynamics import _derivative, limit_thrust, rk4_zoh, substeps_for
+from orbit_env.dynamics import _derivative, limit_thrust, rk4_zoh, state_derivative, substeps_for
 from orbit_env.env import (
     OrbitTransferEnv,
     _as_action,
@@ -107,7 +107,8 @@ def j2_radial_acceleration(r: float, mu: float, j2: float = J2_EARTH, radius: fl
     From the zonal potential U = (mu / r) [1 - J2 (R/r)^2 P2(sin phi)] with P2(0) = -1/2 in the
     equatorial plane (phi = 0): U = mu / r + J2 mu R^2 / (2 r^3), so the extra radial
     acceleration is dU/dr + mu / r^2 = -(3/2) J2 mu R^2 / r^4, and there is no out-of-plane or
-    circumferential part (Curtis, Ch. 12, J2 perturbing acceleration, with z = 0).
+    circumferential part (Curtis, Ch. 12, J2 perturbing acceleration, with z = 0). Plain floats,
+    unchecked (it is on the integrator's hot path).
 
     Args:
         r: radius, km.
@@ -120,18 +121,19 @@ def j2_radial_acceleration(r: float, mu: float, j2: float = J2_EARTH, radius: fl
 
 
 def perturbed_state_derivative(state, thrust, mu: float, j2: float = J2_EARTH) -> np.ndarray:
-    """X_dot of Eqs. (1)-(2) plus the equatorial J2 radial acceleration (km, rad, km/s, rad/s, km/s^2)."""
-    r, theta, r_dot, theta_dot = (float(v) for v in state)
-    u_r, u_theta = (float(v) for v in thrust)
-    a, b, c, d = _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
-    return np.array([a, b, c + j2_radial_acceleration(r, mu, j2), d])
+    """X_dot of Eqs. (1)-(2) plus the equatorial J2 radial acceleration (km, rad, km/s, rad/s, km/s^2).
+
+    Checked like :func:`orbit_env.dynamics.state_derivative` (OrbitEnvInputError for bad input).
+    """
+    derivative = state_derivative(state, thrust, mu)
+    derivative[2] += j2_radial_acceleration(float(state[0]), mu, errors.real_number(j2, "j2", low=0.0))
+    return derivative
 
 
 def _derivative_j2(r, theta, r_dot, theta_dot, u_r, u_theta, mu, j2):
     # The paper's f(X) + B u from its one home, plus the J2 term in r_ddot.
     a, b, c, d = _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
-    r2 = r * r
-    return a, b, c - 1.5 * j2 * mu * R_EARTH * R_EARTH / (r2 * r2), d
+    return a, b, c + j2_radial_acceleration(r, mu, j2), d
 
 
 def rk4_zoh_j2(r, theta, r_dot, theta_dot, u_r, u_theta, duration, n_substeps, mu, j2=J2_EARTH):
@@ -435,7 +437,8 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
             u_r, u_theta = factor * (c * u_r - s * u_theta), factor * (s * u_r + c * u_theta)
         magnitude = math.hypot(u_r, u_theta)
         if ve is not None:
-            available = ve * math.log(self._mass_ratio / draws.dry_mass_ratio) if self._mass_ratio > draws.dry_mass_ratio else 0.0
+            left = self._mass_ratio / draws.dry_mass_ratio
+            available = ve * math.log(left) if left > 1.0 else 0.0  # delta-V left, km/s
             if magnitude * duration > available:
                 # Out of propellant within this step: burn what is left, spread over the step.
                 scale = available / (magnitude * duration) if magnitude > 0.0 else 0.0
