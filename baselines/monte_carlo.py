@@ -22,7 +22,7 @@ import numpy as np
 from baselines.evaluate import load_method
 from orbit_env import Scenario, errors, get_scenario
 from orbit_env.env import clip_start_observations, encode_observation
-from orbit_env.perturbations import PerturbationConfig, PerturbedOrbitTransferEnv, perturbation_config
+from orbit_env.perturbations import PRESETS, PerturbationConfig, PerturbedOrbitTransferEnv, perturbation_config
 
 #: The errors one draw may end with (a controller's own ValueError family included); others
 #: propagate.
@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", nargs="+", default=["paper-leo", "paper-geo"])
     parser.add_argument("--methods", nargs="+", default=["sliding_mode_strict", "fbl_lq", "fuel_optimal"])
-    parser.add_argument("--preset", default="realistic")
+    parser.add_argument("--preset", default="realistic", choices=sorted(PRESETS))
     parser.add_argument("--draws", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--replan-from-first-fix", action="store_true",
