@@ -10,7 +10,9 @@ One run measures, on the machine it runs on:
 * Lambert solves/s, scalar and batched;
 * one episode of each reference controller that loads (env-steps/s and seconds);
 * SB3 PPO (MlpPolicy 64x64) during ``learn()``, on the batched adapter and on a DummyVecEnv of
-  8 single environments, with torch.set_num_threads(1) and (2) (env-steps/s).
+  8 single environments, with torch.set_num_threads(1) and (2) (env-steps/s); and on train.py's
+  stack with ``vec_env: batched`` (N = 256, n_steps 64, batch 4096, 4 epochs, 1 thread), with the
+  share of learn()'s time its environment side takes.
 
 Every rate is also given as a ratio to the baseline's env-steps/s (``x_baseline``). Rates are
 medians over repeats of time-boxed loops; the machine (cores, CPU model, load average, library
@@ -404,6 +406,77 @@ def bench_ppo(scenario_id: str, batched_envs: int, rollout: int, rollouts: int, 
     return rows
 
 
+def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int = 256, n_steps: int = 64,
+                            batch_size: int = 4096, n_epochs: int = 4, rollouts: int = 3) -> list[dict[str, Any]]:
+    """PPO env-steps/s during learn() on ``train.py``'s stack with ``vec_env: batched``.
+
+    The environment stack ``train.py`` builds from the YAML entry of the scenario's id (shaping,
+    error features, control step, normalization) on one OrbitVecEnv of ``num_envs`` copies, with
+    the large-batch PPO settings the batched env is for (``n_steps`` a rollout per copy,
+    ``batch_size``, ``n_epochs``), 1 torch thread, ``rollouts`` updates after one warm-up update
+    (Numba's first compilation). ``env_share`` is the fraction of learn()'s wall time spent in the
+    VecEnv's ``step`` (normalization, shaping, features and the physics).
+    """
+    try:
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.vec_env import VecEnvWrapper
+
+        from agents.config import load_config
+        from agents.train import make_vec_env
+    except ImportError as error:
+        return [{"skipped": f"torch / stable-baselines3 not importable: {error}"}]
+    from orbit_env import ENV_IDS
+
+    env_id = ENV_IDS.get(scenario_id)
+    if env_id is None:
+        return [{"skipped": f"{scenario_id} has no registered id"}]
+
+    class StepClock(VecEnvWrapper):
+        """Adds up the seconds spent in the wrapped VecEnv's step."""
+
+        seconds = 0.0
+
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            start = time.perf_counter()
+            out = self.venv.step_wait()
+            self.seconds += time.perf_counter() - start
+            return out
+
+        def step_async(self, actions):
+            start = time.perf_counter()
+            self.venv.step_async(actions)
+            self.seconds += time.perf_counter() - start
+
+    config = {**load_config(env_id), "vec_env": "batched"}
+    threads_before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        env = StepClock(make_vec_env(env_id, config, num_envs, 0))
+        model = PPO("MlpPolicy", env, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs,
+                    gamma=float(config.get("gamma", 0.99)), policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64]))},
+                    device="cpu", seed=0, verbose=0)
+        per_rollout = n_steps * num_envs
+        model.learn(total_timesteps=per_rollout, progress_bar=False)  # warm-up: Numba compiles
+        env.seconds = 0.0
+        steps_before = model.num_timesteps
+        start = time.perf_counter()
+        model.learn(total_timesteps=per_rollout * rollouts, progress_bar=False, reset_num_timesteps=False)
+        elapsed = time.perf_counter() - start
+        env.close()
+    finally:
+        torch.set_num_threads(threads_before)
+    steps = model.num_timesteps - steps_before
+    return [_with_ratio({
+        "vec_env": f"train.py stack, batched, for {env_id} (N={num_envs})", "num_envs": num_envs, "torch_threads": 1,
+        "n_steps": n_steps, "n_epochs": n_epochs, "batch_size": batch_size, "env_steps": steps, "seconds": elapsed,
+        "env_steps_per_s": steps / elapsed, "env_seconds": env.seconds, "env_share": env.seconds / elapsed,
+    }, "env_steps_per_s", baseline)]
+
+
 # --------------------------------------------------------------------------------------------
 # The command
 # --------------------------------------------------------------------------------------------
@@ -476,6 +549,8 @@ def main(argv: list[str] | None = None) -> int:
           + (f"{fo['seconds']:.1f} s, delta-V {fo['delta_v_km_s']:.6f} km/s" if "seconds" in fo else fo["skipped"]))
 
     report["ppo"] = bench_ppo(args.scenario, 16 if quick else 64, 32 if quick else 2048, 2, baseline)
+    report["ppo"] += bench_ppo_batched_stack(args.scenario, baseline, **(
+        {"num_envs": 16, "n_steps": 8, "batch_size": 64, "n_epochs": 1, "rollouts": 1} if quick else {}))
     _print_rows("PPO learn(), MlpPolicy 64x64 (env-steps/s)", report["ppo"], "env_steps_per_s",
                 lambda r: f"{r.get('vec_env')} torch threads={r.get('torch_threads')}")
 

@@ -1,6 +1,10 @@
 # PPO hyperparameters keyed by Gymnasium id (plain mappings: nothing here is evaluated as code).
 # Keys and the values each may hold: agents/config.py (_rules; allowed_keys() lists them); anything else is an error.
 # Command-line overrides: python train.py --env ID --hyperparams learning_rate=1e-4 n_steps=512
+# vec_env: dummy (the default, every recipe below) or batched: the copies as one agents.vec_env.OrbitVecEnv
+# with the shaping, features and normalization on arrays (agents/batched_wrappers.py; the same numbers).
+# It is for large batches (docs/ppo.md, "Throughput"), e.g.
+#   python train.py --env orbit_env/PaperLEO-v0 --n-envs 256 --hyperparams vec_env=batched n_steps=64 batch_size=4096 n_epochs=4
 
 orbit_env/PaperLEO-v0:
   n_timesteps: 3000000
