@@ -224,7 +224,9 @@ def evaluate_family(family_id: str, *, split: str = "test", episodes: int = 100,
     The floor of each member comes from the package's cache (the test split) or is solved now
     (its solve time is reported); a member whose floor cannot be found has no ratios.
     """
-    family = SCENARIOS[family_id]
+    family = SCENARIOS.get(family_id) if isinstance(family_id, str) else None
+    if not isinstance(family, ScenarioFamily):
+        raise ValueError(f"family_id must be one of {FAMILIES}, got {family_id!r}")
     result = FamilyEvaluation(family_id, split, seed, protocol, list(methods))
     started = time.perf_counter()
     for k, member in enumerate(family.members(split, episodes, start=seed)):

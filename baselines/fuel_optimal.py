@@ -501,6 +501,11 @@ def solve_fuel_optimal(
         FuelOptimalError: when IPOPT fails otherwise, the result violates the necessary
             conditions beyond their tolerances, or the flown result misses the success criterion.
     """
+    scenario = _one_scenario(scenario)
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (0.0 < tol < 1.0):
+        raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {tol!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
+        raise FuelOptimalError(f"max_iter must be a whole number >= 1, got {max_iter!r}")
     tx = _Transcription(scenario)
     started = time.perf_counter()
     log = _progress_printer(scenario, tx.n, started) if progress else (lambda _msg: None)
@@ -551,6 +556,17 @@ def solve_fuel_optimal(
         )
     log(f"done: delta-V {solution.delta_v:.6f} km/s, {len(solution.burns)} burns")
     return solution
+
+
+def _one_scenario(scenario) -> Scenario:
+    """A Scenario (or the registered one of an id); a family or anything else is a clear error."""
+    from orbit_env import get_scenario
+
+    resolved = get_scenario(scenario)
+    if not isinstance(resolved, Scenario):
+        raise FuelOptimalError(f"the floor is solved for one Scenario at a time, not the family {resolved.name!r}: "
+                               "pass one of its members (family.member('test', i))")
+    return resolved
 
 
 def _progress_printer(scenario: Scenario, n_steps: int, started: float):
@@ -894,6 +910,7 @@ def load_solution(scenario: Scenario, path: Path | None = None) -> FuelOptimalSo
 
 def fuel_optimal_solution(scenario: Scenario, *, use_cache: bool = True, **options) -> FuelOptimalSolution:
     """The cached solution of ``scenario`` when one matches exactly, otherwise a fresh solve."""
+    scenario = _one_scenario(scenario)
     if use_cache:
         cached = load_solution(scenario) or load_family_solution(scenario)
         if cached is not None:

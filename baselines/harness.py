@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orbit_env import OrbitTransferEnv, Scenario
+from orbit_env.errors import OrbitEnvInputError
 
 
 @dataclass
@@ -47,6 +48,9 @@ class EpisodeResult:
 
 def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: int = 0) -> EpisodeResult:
     """Fly one episode of ``scenario`` with ``policy`` (anything with SB3's ``predict``)."""
+    if not callable(getattr(policy, "predict", None)):
+        raise OrbitEnvInputError(f"policy must have SB3's predict(observation, state, episode_start, "
+                                 f"deterministic) method; got {type(policy).__name__}")
     env = OrbitTransferEnv(scenario)
     obs, info = env.reset(seed=seed)
     times, states, thrusts = [info["t"]], [info["state"]], []

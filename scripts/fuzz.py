@@ -577,11 +577,15 @@ def run(cases: int, seed: int, timeout: float, progress_every: int = 500) -> dic
 
 
 def _warm_up() -> None:
-    """Compile the batched env's numba kernel (when numba is installed) before any case is timed.
-
-    Its first call compiles for several seconds (over 10 s on a loaded machine): a one-time cost
-    of the installation, not a hang of the API, so it is paid here, outside the cases.
+    """Pay the one-time costs before any case is timed: import the layers above the core (torch
+    and stable-baselines3 take several seconds to import, over 10 s on a loaded machine) and
+    compile the batched env's numba kernel (when numba is installed). Neither is a hang of the API.
     """
+    import agents.ppo  # noqa: F401
+    import baselines.evaluate  # noqa: F401
+    import stable_baselines3  # noqa: F401
+
+    _layer_family()
     try:
         env = BatchedOrbitTransferEnv("paper-leo", 2, control_step=30.0, backend="numba")
     except ValueError:

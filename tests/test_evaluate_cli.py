@@ -148,3 +148,24 @@ def test_cli_scenario_file_error_exits_2(tmp_path, capsys):
         main(["--scenario-file", str(path)])
     assert info.value.code == 2
     assert "missing key 't_f'" in capsys.readouterr().err
+
+
+# -- the baselines' Python entry points answer bad input with the error family -----------------
+def test_baselines_entry_points_reject_bad_input_clearly():
+    from baselines.evaluate import evaluate_family
+    from baselines.fuel_optimal import FuelOptimalError, fuel_optimal_solution, solve_fuel_optimal
+    from baselines.harness import run_episode
+    from orbit_env import OrbitEnvInputError
+
+    with pytest.raises(OrbitEnvInputError, match="unknown scenario"):
+        solve_fuel_optimal(5)
+    with pytest.raises(FuelOptimalError, match="one Scenario at a time"):
+        fuel_optimal_solution("random-leo")
+    with pytest.raises(FuelOptimalError, match="tol must be"):
+        solve_fuel_optimal("paper-geo", tol=float("nan"))
+    with pytest.raises(FuelOptimalError, match="max_iter must be"):
+        solve_fuel_optimal("paper-geo", max_iter=0)
+    with pytest.raises(OrbitEnvInputError, match="predict"):
+        run_episode(None, "paper-geo")
+    with pytest.raises(ValueError, match="family_id must be one of"):
+        evaluate_family("paper-leo", methods=["impulsive"], episodes=1)
