@@ -102,6 +102,9 @@ PRIMER_TOLERANCE = 1e-8
 FREED_THROTTLE = 0.1
 #: Polish rounds (each frees the steps that violate the necessary conditions).
 MAX_POLISH_ROUNDS = 8
+#: The largest grid the NLP is built for: 18,000 steps (a 5 h transfer on a 1 s grid) already take
+#: tens of minutes here; beyond this a coarser control step is the answer, not a longer wait.
+MAX_STEPS = 20_000
 #: The returned history's necessary conditions hold to these (checked before it is returned): the
 #: primer's side of 1 on every step, and the burn directions along the primer.
 NECESSARY_CONDITION_TOLERANCE = 1e-6
@@ -506,6 +509,13 @@ def solve_fuel_optimal(
         raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {tol!r}")
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
         raise FuelOptimalError(f"max_iter must be a whole number >= 1, got {max_iter!r}")
+    n_steps = sum(1 for t in scenario.step_end_times() if t <= scenario.t_f)
+    if n_steps > MAX_STEPS:
+        raise FuelOptimalError(
+            f"the floor of {scenario.name!r} would have {n_steps} control steps up to t_f; this solver "
+            f"handles at most {MAX_STEPS} (t_f / control_step = {scenario.t_f:g} s / {scenario.control_step:g} s): "
+            "use a longer control step"
+        )
     tx = _Transcription(scenario)
     started = time.perf_counter()
     log = _progress_printer(scenario, tx.n, started) if progress else (lambda _msg: None)

@@ -417,7 +417,7 @@ def _hostile_scenario_entry(rng):
         key = ["name", "initial_state", "target_state", "t_f", "thrust_limit_g", "thrust_limit", "control_step",
                "max_integration_step", "enforced", "reference", "position_tolerance", "velocity_tolerance",
                "description", "tf", "mass"][rng.integers(15)]
-        if rng.uniform() < 0.15:
+        if rng.uniform() < 0.15 and key != "control_step":
             entry.pop(key, None)
             continue
         typical = {"t_f": 900.0, "thrust_limit_g": 0.1, "thrust_limit": 1e-3, "control_step": 60.0,
@@ -428,6 +428,16 @@ def _hostile_scenario_entry(rng):
         elif key == "enforced":
             value = [["r", "theta"], ["phi"], [], "r", [1, 2], ["r", "r"]][rng.integers(6)]
         entry[key] = value.tolist() if isinstance(value, np.ndarray) else value
+    # Valid entries stay short (at most ~100 steps of at least 10 s) whatever was mutated, so
+    # the time limit catches hangs, not an honest evaluation of a long grid (a 1 s grid over
+    # 1000 s takes its floor ~15 s to solve here).
+    for key, limit in (("control_step", 10.0), ("max_integration_step", 10.0)):
+        value = entry.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 < value < limit:
+            entry[key] = 60.0
+    value = entry.get("t_f")
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value > 6000.0:
+        entry["t_f"] = 1200.0
     return entry
 
 

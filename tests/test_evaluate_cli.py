@@ -169,3 +169,13 @@ def test_baselines_entry_points_reject_bad_input_clearly():
         run_episode(None, "paper-geo")
     with pytest.raises(ValueError, match="family_id must be one of"):
         evaluate_family("paper-leo", methods=["impulsive"], episodes=1)
+
+
+def test_the_floor_refuses_a_grid_too_large_to_solve():
+    from baselines.fuel_optimal import MAX_STEPS, FuelOptimalError, solve_fuel_optimal
+    from orbit_env import SCENARIOS
+
+    fine = SCENARIOS["paper-leo"].replace(control_step=0.1, max_integration_step=0.1)
+    assert fine.t_f / fine.control_step > MAX_STEPS
+    with pytest.raises(FuelOptimalError, match="longer control step"):
+        solve_fuel_optimal(fine)
