@@ -46,12 +46,21 @@ class EpisodeResult:
     extras: dict = field(default_factory=dict)
 
 
-def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: int = 0) -> EpisodeResult:
-    """Fly one episode of ``scenario`` with ``policy`` (anything with SB3's ``predict``)."""
+def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: int = 0,
+                env: OrbitTransferEnv | None = None) -> EpisodeResult:
+    """Fly one episode of ``scenario`` with ``policy`` (anything with SB3's ``predict``).
+
+    ``env`` flies it on another environment of the same scenario (e.g. a
+    ``orbit_env.perturbations.PerturbedOrbitTransferEnv``); by default a plain
+    ``OrbitTransferEnv(scenario)``. The harness closes it at the end either way.
+    """
     if not callable(getattr(policy, "predict", None)):
         raise OrbitEnvInputError(f"policy must have SB3's predict(observation, state, episode_start, "
                                  f"deterministic) method; got {type(policy).__name__}")
-    env = OrbitTransferEnv(scenario)
+    if env is None:
+        env = OrbitTransferEnv(scenario)
+    elif not isinstance(env, OrbitTransferEnv):
+        raise OrbitEnvInputError(f"env must be an OrbitTransferEnv (or a subclass), got {type(env).__name__}")
     obs, info = env.reset(seed=seed)
     times, states, thrusts = [info["t"]], [info["state"]], []
     delta_v_t_f = None

@@ -4,9 +4,10 @@
 fbl_lq fuel_optimal --preset realistic --draws 20`` prints one line per (scenario, method) and
 optionally writes JSON. Units: km, km/s, s.
 
-The episode loop below mirrors :func:`baselines.harness.run_episode` (which builds an
-unperturbed ``OrbitTransferEnv`` itself and so cannot fly a perturbed one yet); it should be
-replaced by ``run_episode(..., env=...)`` once the harness takes an environment.
+The episode loop below mirrors :func:`baselines.harness.run_episode` (which takes the perturbed
+environment as ``env=``) but for one step the harness has no place for yet: the policy first
+sees the noise-free start (planning on the ground); giving the harness that option would let
+this loop go.
 """
 
 from __future__ import annotations

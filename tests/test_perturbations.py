@@ -354,14 +354,13 @@ def test_check_env(preset):
     ("sliding_mode_strict", "paper-leo", PRESETS["realistic"]),
     ("fuel_optimal", "paper-geo", PRESETS["realistic"].replace(position_noise_m=0.0, velocity_noise_mm_s=0.0)),
 ])
-def test_reference_controllers_run_through_the_harness(method, scenario_id, perturbations, monkeypatch):
-    """run_episode builds OrbitTransferEnv(scenario) itself; swap the class it builds."""
+def test_reference_controllers_run_through_the_harness(method, scenario_id, perturbations):
+    """The one harness flies a perturbed environment through its ``env`` argument."""
     from baselines.evaluate import load_method
 
-    monkeypatch.setattr(baselines.harness, "OrbitTransferEnv",
-                        lambda scenario: PerturbedOrbitTransferEnv(scenario, perturbations=perturbations))
     scenario = get_scenario(scenario_id)
-    result = baselines.harness.run_episode(load_method(method)(scenario), scenario, seed=4)
+    env = PerturbedOrbitTransferEnv(scenario, perturbations=perturbations)
+    result = baselines.harness.run_episode(load_method(method)(scenario), scenario, seed=4, env=env)
     assert result.end_reason == "final_time"
     assert np.isfinite(result.delta_v_km_s) and result.delta_v_km_s > 0.5 * fuel_reference(scenario)
     assert np.isfinite(result.states).all()
