@@ -399,3 +399,16 @@ def test_ppo_learns_two_iterations_on_the_adapter():
     assert model.num_timesteps == 64
     action, _ = model.predict(env.reset(), deterministic=True)
     assert action.shape == (4, 2)
+
+
+def test_sb3_adapter_keeps_the_float64_rewards_of_each_step():
+    # agents.batched_wrappers adds the shaping to these, at the precision a DummyVecEnv adds it.
+    pytest.importorskip("stable_baselines3")
+    from agents.vec_env import OrbitVecEnv
+
+    env = OrbitVecEnv("paper-geo", 2, control_step=2.0)
+    env.reset()
+    _, rewards, _, _ = env.step(np.ones((2, 2), dtype=np.float32))
+    assert env.last_rewards.dtype == np.float64
+    np.testing.assert_array_equal(env.last_rewards.astype(np.float32), rewards)
+    assert np.all(env.last_rewards < 0.0)  # full thrust spends fuel
