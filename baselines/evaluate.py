@@ -417,6 +417,15 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--split, --episodes and --seed go with --family")
     _check_output_file(parser, "--json", args.json)
     _check_output_dir(parser, "--plots", args.plots)
+    try:
+        return _run(parser, args, methods)
+    except OutputError as exc:
+        print(f"orbit-env evaluate: error: {exc} (the tables above were computed; nothing was written)",
+              file=sys.stderr)
+        return 1
+
+
+def _run(parser: argparse.ArgumentParser, args, methods: list[str]) -> int:
     if args.family:
         if args.protocol == "both":
             parser.error("--protocol both is for single scenarios; a family is evaluated under one protocol")
@@ -439,7 +448,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.plots:
         from baselines.plots import write_figures
 
-        for path in write_figures(results, args.plots):
+        try:
+            paths = write_figures(results, args.plots)
+        except OSError as exc:
+            raise OutputError(f"cannot write --plots into {args.plots!r}: {exc.strerror or exc}") from None
+        for path in paths:
             print(f"wrote {path}")
     return 0
 
@@ -453,15 +466,32 @@ def _main_family(args, methods: list[str]) -> int:
     if args.plots:
         from baselines.plots import write_family_histogram
 
-        print(f"wrote {write_family_histogram(evaluation, args.plots)}")
+        try:
+            path = write_family_histogram(evaluation, args.plots)
+        except OSError as exc:
+            raise OutputError(f"cannot write --plots into {args.plots!r}: {exc.strerror or exc}") from None
+        print(f"wrote {path}")
     return 0
 
 
+class OutputError(OSError):
+    """The results could not be written (a full disk, a folder that vanished): said in one line."""
+
+
 def _write_json(path: str, document: dict) -> None:
-    """Write ``document`` atomically (a temporary file beside ``path``, then a rename)."""
+    """Write ``document`` atomically (a temporary file beside ``path``, then a rename).
+
+    Raises:
+        OutputError: when the file system refuses (the temporary file is removed, ``path`` is
+            left as it was).
+    """
     target = Path(path)
     tmp = target.with_name(f".{target.name}.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(document, fh, indent=2, default=float)
-    tmp.replace(target)
+    try:
+        with open(tmp, "w") as fh:
+            json.dump(document, fh, indent=2, default=float)
+        tmp.replace(target)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write --json {path!r}: {exc.strerror or exc}") from None
     print(f"wrote {path}")

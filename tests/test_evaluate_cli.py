@@ -179,3 +179,23 @@ def test_the_floor_refuses_a_grid_too_large_to_solve():
     assert fine.t_f / fine.control_step > MAX_STEPS
     with pytest.raises(FuelOptimalError, match="longer control step"):
         solve_fuel_optimal(fine)
+
+
+def test_a_full_disk_is_one_line_and_exit_1_not_a_traceback(tmp_path, monkeypatch, capsys):
+    import builtins
+    import errno
+
+    real_open = builtins.open
+    out = tmp_path / "r.json"
+
+    def full_disk(file, mode="r", *args, **kwargs):
+        if str(file).endswith(".r.json.tmp") and "w" in mode:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_open(file, mode, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", full_disk)
+    code = main(["--scenario", "paper-geo", "--protocol", "strict", "--method", "impulsive", "--json", str(out)])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "No space left on device" in err and "nothing was written" in err
+    assert not out.exists() and not (tmp_path / ".r.json.tmp").exists()
