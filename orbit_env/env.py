@@ -309,6 +309,16 @@ class OrbitTransferEnv(gym.Env):
         return observation, self._info(0.0, 0.0)
 
     def step(self, action):
+        a_r, a_theta = self._command(action)
+        u_r, u_theta = a_r * self._thrust_limit, a_theta * self._thrust_limit
+        duration = self._times[self._step_index] - self._t
+        start = self._x
+        x = rk4_zoh(*start, u_r, u_theta, duration, substeps_for(duration, self._max_step), self._mu)
+        return self._conclude_step(start, u_r, u_theta, duration, x)
+
+    # -- the two halves of a step that every variant of the environment shares ---------------------
+    def _command(self, action) -> tuple[float, float]:
+        """The validated normalized command of ``action``, its magnitude bounded by 1."""
         if self._ended:
             raise ResetNeeded("call reset() before step()" if self.scenario is None
                               else "the episode has ended; call reset() before step()")
@@ -319,16 +329,16 @@ class OrbitTransferEnv(gym.Env):
         if not (math.isfinite(a_r) and math.isfinite(a_theta)):
             raise OrbitEnvInputError(f"action must be finite, got {action!r}")
         # Bound the normalized command first: a huge finite action cannot overflow that way.
-        a_r, a_theta = limit_thrust(a_r, a_theta, 1.0)
-        u_r, u_theta = a_r * self._thrust_limit, a_theta * self._thrust_limit
-        t_next = self._times[self._step_index]
-        duration = t_next - self._t
-        start = self._x
-        self._x = x = rk4_zoh(*start, u_r, u_theta, duration, substeps_for(duration, self._max_step), self._mu)
+        return limit_thrust(a_r, a_theta, 1.0)
+
+    def _conclude_step(self, start, u_r: float, u_theta: float, duration: float, x):
+        """Book a step that flew from ``start`` to ``x`` under thrust (u_r, u_theta) km/s^2 for
+        ``duration`` s: time, delta-V, end and rewards, observation and info (Gymnasium's 5-tuple)."""
+        self._x = x
         if not math.isfinite(x[0] + x[1] + x[2] + x[3]):  # one check catches NaN and inf anywhere
             self._ended = True
             raise OrbitEnvInputError(_divergence_message(self.scenario, start, (u_r, u_theta), duration, x))
-        self._t = t_next
+        self._t = self._times[self._step_index]
         self._step_index += 1
         spent = math.hypot(u_r, u_theta) * duration
         self._delta_v += spent
@@ -352,15 +362,20 @@ class OrbitTransferEnv(gym.Env):
         except OverflowError:
             self._ended = True
             raise OrbitEnvInputError(_divergence_message(self.scenario, start, (u_r, u_theta), duration, x)) from None
-        observation = self._observation()
-        if terminated and reason != "final_time":
-            observation = np.clip(observation, self.observation_space.low, self.observation_space.high)
+        observation = self._step_observation(terminated and reason != "final_time")
         info = self._info(reward_fuel, reward_terminal)
         if info_extra:
             info.update(info_extra)
         if self.render_mode == "human":
             self.render()
         return observation, reward_fuel + reward_terminal, terminated, False, info
+
+    def _step_observation(self, ended_early: bool) -> np.ndarray:
+        """The observation after a step; an early end (crash, escape, bounds) is clipped into the space."""
+        observation = self._observation()
+        if ended_early:
+            observation = np.clip(observation, self.observation_space.low, self.observation_space.high)
+        return observation
 
     def _end_reason(self) -> str | None:
         r, theta, r_dot, theta_dot = self._x

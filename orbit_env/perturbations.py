@@ -64,17 +64,14 @@ import numpy as np
 
 from orbit_env import errors
 from orbit_env.constants import G0, R_EARTH
-from orbit_env.dynamics import _derivative, limit_thrust, rk4_zoh, state_derivative, substeps_for
+from orbit_env.dynamics import _derivative, rk4_zoh, state_derivative, substeps_for
 from orbit_env.env import (
     OrbitTransferEnv,
-    _as_action,
-    _divergence_message,
     clip_start_observations,
     encode_observation,
     fuel_reference,
-    terminal_reward,
 )
-from orbit_env.errors import OrbitEnvInputError, ResetNeeded
+from orbit_env.errors import OrbitEnvInputError
 from orbit_env.kepler import cartesian_to_polar, polar_to_cartesian
 from orbit_env.scenarios import ScenarioLike
 
@@ -402,15 +399,7 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
         config = self.perturbations
         if not config.active:
             return super().step(action)
-        if self._ended:
-            raise ResetNeeded("call reset() before step()" if self.scenario is None
-                              else "the episode has ended; call reset() before step()")
-        if type(action) is not np.ndarray or action.dtype.kind != "f" or action.shape != (2,):
-            action = _as_action(action)
-        a_r, a_theta = float(action[0]), float(action[1])
-        if not (math.isfinite(a_r) and math.isfinite(a_theta)):
-            raise OrbitEnvInputError(f"action must be finite, got {action!r}")
-        a_r, a_theta = limit_thrust(a_r, a_theta, 1.0)
+        a_r, a_theta = self._command(action)
         draws = self.episode_draws
         ve = None if config.specific_impulse_s is None else config.specific_impulse_s * G0
         # u_max(t_k) = F / m_k with F = m_0 * thrust_limit: the bound rises as mass is spent.
@@ -453,47 +442,22 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
             x = rk4_zoh_j2(*start, u_r, u_theta, duration, substeps, self._mu)
         else:
             x = rk4_zoh(*start, u_r, u_theta, duration, substeps, self._mu)
-        self._x = x
-        if not math.isfinite(x[0] + x[1] + x[2] + x[3]):
-            self._ended = True
-            raise OrbitEnvInputError(_divergence_message(self.scenario, start, (u_r, u_theta), duration, x))
-        self._t = t_next
-        self._step_index += 1
-        spent = magnitude * duration
-        self._delta_v += spent
-        self._last_thrust = (u_r, u_theta)
         self._last_command = commanded
         self._last_thrust_limit = u_max
         self._last_missed = missed
-        if self.render_mode is not None:
-            self._path.append(self._x)
-        try:
-            reason = self._end_reason()
-            terminated = reason is not None
-            reward_fuel = -spent / self._dv_ref
-            reward_terminal = 0.0
-            info_extra = None
-            if terminated:
-                self._ended = True
-                error = self.scenario.terminal_error(self._x)
-                reward_terminal = terminal_reward(self.scenario, error, self.terminal_weight)
-                if not math.isfinite(reward_terminal):
-                    raise OverflowError
-                info_extra = {"end_reason": reason, "terminal_error": error.as_dict(), "success": error.success}
-        except OverflowError:
-            self._ended = True
-            raise OrbitEnvInputError(_divergence_message(self.scenario, start, (u_r, u_theta), duration, x)) from None
+        return self._conclude_step(start, u_r, u_theta, duration, x)
+
+    def _step_observation(self, ended_early: bool) -> np.ndarray:
+        """The observation of the navigation solution (the true state when navigation is exact)."""
+        config = self.perturbations
+        if not config.active:
+            return super()._step_observation(ended_early)
         self._navigation_state = self._navigated(self._x) if config.navigation_errors else self._x
         observation = encode_observation(self._navigation_state, self._target, self._t, self.scenario.t_f,
                                          self.observation_scale)
-        if config.navigation_errors or (terminated and reason != "final_time"):
+        if config.navigation_errors or ended_early:
             observation = np.clip(observation, self.observation_space.low, self.observation_space.high)
-        info = self._info(reward_fuel, reward_terminal)
-        if info_extra:
-            info.update(info_extra)
-        if self.render_mode == "human":
-            self.render()
-        return observation, reward_fuel + reward_terminal, terminated, False, info
+        return observation
 
     def _info(self, reward_fuel: float, reward_terminal: float) -> dict[str, Any]:
         info = super()._info(reward_fuel, reward_terminal)
