@@ -102,6 +102,10 @@ PRIMER_TOLERANCE = 1e-8
 FREED_THROTTLE = 0.1
 #: Polish rounds (each frees the steps that violate the necessary conditions).
 MAX_POLISH_ROUNDS = 8
+#: Grids of up to this many steps are solved directly, from both starts; longer ones coarse to fine.
+DIRECT_STEPS = 1000
+#: How many fine steps one step of the coarse grid spans (coarse to fine).
+REFINEMENT_FACTOR = 10
 #: The largest grid the NLP is built for: 18,000 steps (a 5 h transfer on a 1 s grid) already take
 #: tens of minutes here; beyond this a coarser control step is the answer, not a longer wait.
 MAX_STEPS = 20_000
@@ -323,12 +327,39 @@ def _assemble(scenario: Scenario, times, throttle, angle, primer, stats, from_ca
 
 
 # -- the transcription ---------------------------------------------------------------------------
+#: Decision variables per control step: the state at its start (4) and its two control variables.
+STEP_VARIABLES = 6
+
+
+def _energy_cost(c0, c1, _delta):
+    """Minimum-energy cost of a step per unit weight: |a|^2 (Cartesian controls)."""
+    return c0 * c0 + c1 * c1
+
+
+def _fuel_cost(c0, _c1, _delta):
+    """Minimum-fuel cost of a step per unit weight: the throttle s (throttle-angle controls)."""
+    return c0
+
+
+def _smoothed_fuel_cost(c0, c1, delta):
+    """The smoothed fuel cost sqrt(|a|^2 + delta^2) - delta (Cartesian controls)."""
+    return (c0 * c0 + c1 * c1 + delta * delta) ** 0.5 - delta
+
+
 class _Transcription:
     """The multiple-shooting NLP of one scenario in CasADi (nondimensional).
 
-    Decision vector, stage 1: [X (4 x (n+1), column-major), A (2 x n)];
-    stages 2-3: [X, S (n), ALPHA (n)]. The constraints are the n defects (4 each), grouped by
-    RK4 sub-step count; stage 1 adds |A_k|^2 <= 1.
+    Decision vector, interleaved by step so that every constraint touches neighbouring entries:
+    w = [x_0, c_0, x_1, c_1, ..., x_{n-1}, c_{n-1}, x_n], x_k the state at t_k (4) and c_k the two
+    control variables of step k: the Cartesian thrust a_k = u_k / u_max (``polar=False``) or the
+    throttle and angle (s_k, alpha_k), a_k = s_k (cos alpha_k, sin alpha_k) (``polar=True``).
+    Constraints, per step: the defect x_{k+1} - RK4(x_k, a_k, dt_k) (4), then, where the thrust is
+    Cartesian, |a_k|^2 <= 1 (``bounded=True``).
+
+    Derivatives: each step's constraint Jacobian (4 or 5 x 6) and Hessian of the Lagrangian (6 x 6)
+    are one small SX function, mapped over the steps and cast onto the NLP's block pattern, instead
+    of CasADi's graph colouring over the whole expression graph. Same values (IPOPT takes the same
+    iterates), and on Example 1 about 40 % less time per iteration.
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -337,7 +368,7 @@ class _Transcription:
         self.ca = ca
         self.scenario = scenario
         self.units = CanonicalUnits.for_scenario(scenario)
-        self.times, substeps = _grid(scenario)
+        self.times, self.substeps = _grid(scenario)
         self.n = n = self.times.size - 1
         self.dt = np.diff(self.times) / self.units.time
         # Cost weights: dt_k / dt_max, so a full step costs about 1 and the objective is the burn
@@ -345,26 +376,26 @@ class _Transcription:
         # kick (1e-5 relative) fall below IPOPT's dual tolerance and it stops short of the bounds.
         self.weights = self.dt / self.dt.max()
         self.u_max = scenario.thrust_limit / self.units.acceleration
-
-        x = ca.SX.sym("x", 4)
-        a = ca.SX.sym("a", 2)
-        h = ca.SX.sym("h")
-        self.step = {}
-        self.step_jacobian = {}
-        for m in sorted(set(int(v) for v in substeps)):
-            x_next = self._rk4(x, a, h, m)
-            self.step[m] = ca.Function(f"rk4_{m}", [x, a, h], [x_next])
-            self.step_jacobian[m] = ca.Function(f"rk4_{m}_da", [x, a, h], [ca.jacobian(x_next, a)])
-        # Steps grouped by sub-step count (usually one group, or two when the shortened last step
-        # needs fewer sub-steps), each group evaluated with one mapped function.
-        self.groups = [(m, np.flatnonzero(substeps == m)) for m in sorted(self.step)]
-
-        self.X = ca.MX.sym("X", 4, n + 1)
-        self.A = ca.MX.sym("A", 2, n)
-        self.S = ca.MX.sym("S", 1, n)
-        self.ALPHA = ca.MX.sym("ALPHA", 1, n)
         self.x0 = np.asarray(scenario.initial_state, dtype=float) / self.units.state
         self.xf = _final_target(scenario) / self.units.state
+        # Steps grouped by RK4 sub-step count (usually one group, or two when the shortened last
+        # step needs fewer sub-steps); each group is evaluated by one mapped function.
+        self.groups = [(int(m), np.flatnonzero(self.substeps == m)) for m in np.unique(self.substeps)]
+        order = np.concatenate([idx for _, idx in self.groups])
+        self._step_order = None if np.array_equal(order, np.arange(n)) else [int(i) for i in np.argsort(order)]
+
+        self.W = ca.MX.sym("w", STEP_VARIABLES * n + 4)
+        blocks = ca.reshape(self.W[:STEP_VARIABLES * n], STEP_VARIABLES, n)
+        self.X = blocks[:4, :]  # x_0 .. x_{n-1}
+        self.C = blocks[4:, :]
+        self.x_final = self.W[STEP_VARIABLES * n:]
+        self.X_next = ca.horzcat(blocks[:4, 1:], self.x_final)  # x_1 .. x_n
+        x, a, h = ca.SX.sym("x", 4), ca.SX.sym("a", 2), ca.SX.sym("h")
+        x_next = {m: self._rk4(x, a, h, m) for m, _ in self.groups}
+        self._flow = {m: ca.Function(f"rk4_{m}", [x, a, h], [x_next[m]]) for m in x_next}
+        self._state_jacobian = {m: ca.Function(f"rk4_{m}_dx", [x, a, h], [ca.jacobian(x_next[m], x)]) for m in x_next}
+        self._thrust_jacobian = {m: ca.Function(f"rk4_{m}_da", [x, a, h], [ca.jacobian(x_next[m], a)]) for m in x_next}
+        self._patterns: dict = {}
 
     def _rk4(self, x, a, h, m):
         """m classical RK4 sub-steps of length h/m under constant thrust a (Eq. 1-2, mu = 1)."""
@@ -390,58 +421,218 @@ class _Transcription:
             y = y + sub / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
         return y
 
-    def defects(self, thrust):
-        """The defect constraints X_{k+1} - RK4(X_k, a_k, dt_k) for symbolic thrust (2 x n)."""
+    # -- the per-step functions and their assembly
+    def _step_functions(self, m: int, polar: bool, cost, bounded: bool) -> dict:
+        """The SX functions of one step with m RK4 sub-steps: its end state, the nonzeros of its
+        constraint-Jacobian block (column by column) and of the upper triangle of its Hessian block."""
+        ca = self.ca
+        x, c, h, weight = ca.SX.sym("x", 4), ca.SX.sym("c", 2), ca.SX.sym("h"), ca.SX.sym("weight")
+        lam, mu, sigma, delta = ca.SX.sym("lam", 4), ca.SX.sym("mu", int(bounded)), ca.SX.sym("sigma"), ca.SX.sym("delta")
+        a = ca.vertcat(c[0] * ca.cos(c[1]), c[0] * ca.sin(c[1])) if polar else c
+        x_next = self._rk4(x, a, h, m)
+        xc = ca.vertcat(x, c)
+        norm2 = ca.sumsqr(c)
+        jacobian = -ca.jacobian(x_next, xc)
+        columns = [jacobian[:, j] for j in range(STEP_VARIABLES)]
+        if bounded:
+            gradient = ca.gradient(norm2, c)
+            columns[4] = ca.vertcat(columns[4], gradient[0])
+            columns[5] = ca.vertcat(columns[5], gradient[1])
+        # CasADi's Lagrangian: sigma f + lam_g^T g, with g = x_{k+1} - RK4(...) and |a|^2.
+        lagrangian = sigma * weight * cost(c[0], c[1], delta) - ca.dot(lam, x_next)
+        if bounded:
+            lagrangian += mu[0] * norm2
+        hessian = ca.hessian(lagrangian, xc)[0]
+        upper = [hessian[i, j] for j in range(STEP_VARIABLES) for i in range(j + 1)]
+        return {
+            "step": ca.Function(f"step_{m}", [x, c, h], [x_next]),
+            "jacobian": ca.Function(f"step_{m}_jac", [x, c, h], [ca.densify(ca.vertcat(*columns))]),
+            "hessian": ca.Function(f"step_{m}_hess", [x, c, h, weight, lam, mu, sigma, delta],
+                                   [ca.densify(ca.vertcat(*upper))]),
+        }
+
+    def _mapped(self, functions: dict, key: str, inputs: list) -> "object":
+        """functions[m][key] evaluated on every step (inputs with n columns, or 1 to broadcast),
+        one column per step in step order."""
         ca = self.ca
         parts = []
         for m, idx in self.groups:
-            idx_list = [int(i) for i in idx]
-            nxt = [int(i) + 1 for i in idx]
-            mapped = self.step[m].map(len(idx_list))
-            propagated = mapped(self.X[:, idx_list], thrust[:, idx_list], ca.DM(self.dt[idx]).T)
-            parts.append(ca.vec(self.X[:, nxt] - propagated))
-        return ca.vertcat(*parts)
+            cols = [int(i) for i in idx]
+            args = [value if value.shape[1] == 1 else value[:, cols] for value in inputs]
+            parts.append(functions[m][key].map(len(cols))(*args))
+        out = ca.horzcat(*parts)
+        return out if self._step_order is None else out[:, self._step_order]
 
-    def state_bounds(self, final: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds on vec(X): the initial state fixed, the enforced final components fixed (if ``final``)."""
-        lb = np.full((self.n + 1, 4), -np.inf)
-        ub = np.full((self.n + 1, 4), np.inf)
-        lb[0] = ub[0] = self.x0
+    def _jacobian_pattern(self, bounded: bool):
+        """The Jacobian's variable part (the steps' -d RK4 / d(x, c) and d|a|^2 / dc blocks) and its
+        constant part (+1 on x_{k+1} in each defect), as a Sparsity and a DM."""
+        key = ("jacobian", bounded)
+        if key not in self._patterns:
+            ca, n = self.ca, self.n
+            rows_per_step = 4 + int(bounded)
+            steps = np.arange(n)
+            block_rows, block_cols = [], []
+            for j in range(STEP_VARIABLES):
+                height = rows_per_step if j >= 4 else 4
+                block_rows.append(np.arange(height))
+                block_cols.append(np.full(height, j))
+            block_rows, block_cols = np.concatenate(block_rows), np.concatenate(block_cols)
+            rows = (steps[:, None] * rows_per_step + block_rows[None, :]).ravel()
+            cols = (steps[:, None] * STEP_VARIABLES + block_cols[None, :]).ravel()
+            shape = (rows_per_step * n, STEP_VARIABLES * n + 4)
+            variable = ca.Sparsity.triplet(*shape, rows.tolist(), cols.tolist())
+            id_rows = (steps[:, None] * rows_per_step + np.arange(4)[None, :]).ravel()
+            id_cols = ((steps[:, None] + 1) * STEP_VARIABLES + np.arange(4)[None, :]).ravel()
+            identity = ca.DM(ca.Sparsity.triplet(*shape, id_rows.tolist(), id_cols.tolist()), 1.0)
+            self._patterns[key] = (variable, identity)
+        return self._patterns[key]
+
+    def _hessian_pattern(self):
+        """The upper triangles of the n 6 x 6 diagonal blocks of the Hessian (x_n's block is zero)."""
+        if "hessian" not in self._patterns:
+            ca, n = self.ca, self.n
+            upper_rows = np.array([i for j in range(STEP_VARIABLES) for i in range(j + 1)])
+            upper_cols = np.array([j for j in range(STEP_VARIABLES) for _ in range(j + 1)])
+            offsets = (np.arange(n) * STEP_VARIABLES)[:, None]
+            size = STEP_VARIABLES * n + 4
+            self._patterns["hessian"] = ca.Sparsity.triplet(
+                size, size, (offsets + upper_rows).ravel().tolist(), (offsets + upper_cols).ravel().tolist())
+        return self._patterns["hessian"]
+
+    def nlp(self, *, polar: bool, cost, bounded: bool, objective=None) -> tuple[dict, dict]:
+        """The NLP {x, p, f, g} of one stage and the nlpsol options that supply its derivatives.
+
+        ``cost(c0, c1, delta)`` is the per-unit-weight cost of a step (delta the NLP's parameter
+        ``p``, used by the smoothing stage); the objective is sum_k w_k cost. ``objective``, an MX
+        expression of ``W``, replaces it; then CasADi differentiates it (no derivative options).
+        """
+        ca, n = self.ca, self.n
+        delta = ca.MX.sym("delta")
+        h_row, w_row = ca.DM(self.dt).T, ca.DM(self.weights).T
+        functions = {m: self._step_functions(m, polar, cost, bounded) for m, _ in self.groups}
+        rows = [self.X_next - self._mapped(functions, "step", [self.X, self.C, h_row])]
+        if bounded:
+            rows.append(ca.sum1(self.C**2))
+        g = ca.vec(ca.vertcat(*rows))
+        if objective is not None:
+            return {"x": self.W, "p": delta, "f": objective, "g": g}, {}
+        f = ca.sum2(w_row * cost(self.C[0, :], self.C[1, :], delta))
+        variable, identity = self._jacobian_pattern(bounded)
+        jac_nonzeros = self._mapped(functions, "jacobian", [self.X, self.C, h_row])
+        jac_g = ca.Function("jac_g", [self.W, delta], [g, ca.sparsity_cast(ca.vec(jac_nonzeros), variable) + identity],
+                            ["x", "p"], ["g", "jac_g_x"])
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        lam = ca.reshape(lam_g, 4 + int(bounded), n)
+        mu = lam[4:, :] if bounded else ca.MX(0, 1)
+        hess_nonzeros = self._mapped(functions, "hessian", [self.X, self.C, h_row, w_row, lam[:4, :], mu, lam_f, delta])
+        hess_lag = ca.Function("hess_lag", [self.W, delta, lam_f, lam_g],
+                               [ca.sparsity_cast(ca.vec(hess_nonzeros), self._hessian_pattern())],
+                               ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        return {"x": self.W, "p": delta, "f": f, "g": g}, {"jac_g": jac_g, "hess_lag": hess_lag}
+
+    # -- vectors in and out of the NLP's layout
+    def pack(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """w from the states (n + 1, 4) and the control variables (n, 2)."""
+        table = np.zeros((self.n + 1, STEP_VARIABLES))
+        table[:, :4] = states
+        table[:-1, 4:] = controls
+        return table.ravel()[:STEP_VARIABLES * self.n + 4]
+
+    def unpack(self, w) -> tuple[np.ndarray, np.ndarray]:
+        """The states (n + 1, 4) and the control variables (n, 2) of w."""
+        table = np.concatenate([np.asarray(w, dtype=float).ravel(), np.zeros(2)]).reshape(self.n + 1, STEP_VARIABLES)
+        return table[:, :4].copy(), table[:-1, 4:].copy()
+
+    def variable_bounds(self, control_lower, control_upper, final: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """lbx, ubx: x_0 fixed, the enforced final components fixed (if ``final``), the control
+        variables within the given bounds (each broadcast to (n, 2))."""
+        n = self.n
+        lower = np.full((n + 1, STEP_VARIABLES), -np.inf)
+        upper = np.full((n + 1, STEP_VARIABLES), np.inf)
+        lower[:-1, 4:] = np.broadcast_to(control_lower, (n, 2))
+        upper[:-1, 4:] = np.broadcast_to(control_upper, (n, 2))
+        lower[0, :4] = upper[0, :4] = self.x0
         for i, keep in enumerate(self.scenario.enforced):
             if keep and final:
-                lb[-1, i] = ub[-1, i] = self.xf[i]
-        return lb.ravel(), ub.ravel()
+                lower[n, i] = upper[n, i] = self.xf[i]
+        size = STEP_VARIABLES * n + 4
+        return lower.ravel()[:size], upper.ravel()[:size]
 
-    def cartesian_bounds(self, lb_x: np.ndarray, ub_x: np.ndarray) -> dict:
-        """IPOPT bounds of the Cartesian-thrust stages: vec(X) in [lb_x, ub_x], |a_k| <= 1
-        (components in [-1, 1], the defects zero, then the n constraints |a_k|^2 <= 1)."""
-        n = self.n
-        return {"lbx": np.concatenate([lb_x, -np.ones(2 * n)]), "ubx": np.concatenate([ub_x, np.ones(2 * n)]),
-                "lbg": np.concatenate([np.zeros(4 * n), np.full(n, -np.inf)]),
-                "ubg": np.concatenate([np.zeros(4 * n), np.ones(n)])}
+    def constraint_bounds(self, bounded: bool) -> tuple[np.ndarray, np.ndarray]:
+        """lbg, ubg: the defects zero; |a_k|^2 <= 1 where ``bounded``."""
+        if not bounded:
+            return np.zeros(4 * self.n), np.zeros(4 * self.n)
+        return (np.tile([0.0, 0.0, 0.0, 0.0, -np.inf], self.n), np.tile([0.0, 0.0, 0.0, 0.0, 1.0], self.n))
+
+    def defect_multipliers(self, lam_g, bounded: bool) -> np.ndarray:
+        """The defect multipliers lambda_k, shape (n, 4), from an NLP's lam_g."""
+        return np.asarray(lam_g, dtype=float).reshape(self.n, 4 + int(bounded))[:, :4].copy()
 
     def initial_states(self) -> np.ndarray:
-        """vec(X) of the initial guess: the scenario's reference arc at the grid times."""
+        """The states of the initial guess, (n + 1, 4): the scenario's reference arc at the grid times."""
         guess = self.scenario.reference_trajectory.state(self.times) / self.units.state
         guess[0] = self.x0
-        return guess.ravel()
+        return guess
 
-    def primer(self, z_states: np.ndarray, thrust: np.ndarray, lam_g: np.ndarray) -> np.ndarray:
+    def _per_step(self, functions: dict, steps: np.ndarray, states: np.ndarray, thrust: np.ndarray) -> list:
+        """functions[m] evaluated numerically on the given steps (grouped by sub-step count):
+        [(positions in ``steps``, the mapped output as an array)]."""
+        out = []
+        for m, _ in self.groups:
+            where = np.flatnonzero(self.substeps[steps] == m)
+            if where.size:
+                idx = steps[where]
+                value = functions[m].map(idx.size)(states[where].T, thrust[where].T, self.dt[idx][None, :])
+                out.append((where, np.array(value)))
+        return out
+
+    def flow_from_nodes(self, node_states: np.ndarray, coarse_of: np.ndarray, thrust: np.ndarray) -> np.ndarray:
+        """States (n + 1, 4) flown step by step under ``thrust`` (n, 2) from the states of a coarse
+        grid's nodes (``node_states``, one per coarse node), fine step k lying in coarse step
+        ``coarse_of[k]``: each coarse step's first fine state is its node's, the last state the
+        coarse final state."""
+        n = self.n
+        first = np.r_[True, coarse_of[1:] != coarse_of[:-1]]
+        first_steps = np.flatnonzero(first)
+        offset = np.arange(n) - first_steps[coarse_of]
+        states = np.empty((n + 1, 4))
+        states[first_steps] = node_states[coarse_of[first_steps]]
+        states[n] = node_states[-1]
+        starts_node = np.r_[first, True]
+        for q in range(int(offset.max()) + 1):
+            steps = np.flatnonzero(offset == q)
+            for where, value in self._per_step(self._flow, steps, states[steps], thrust[steps]):
+                targets = steps[where] + 1
+                keep = ~starts_node[targets]
+                states[targets[keep]] = value.T[keep]
+        return states
+
+    def adjoint_recursion(self, states: np.ndarray, thrust: np.ndarray, lam_last: np.ndarray) -> np.ndarray:
+        """Defect multipliers (n, 4) from lambda_{n-1} by the discrete adjoint recursion
+        lambda_{k-1} = (d RK4_k / d x_k)^T lambda_k (stationarity in each free state x_k)."""
+        n = self.n
+        steps = np.arange(n)
+        jac = np.empty((n, 4, 4))
+        for where, value in self._per_step(self._state_jacobian, steps, states[:-1], thrust):
+            jac[where] = value.reshape(4, where.size, 4).transpose(1, 0, 2)
+        lam = np.empty((n, 4))
+        lam[-1] = lam_last
+        for k in range(n - 1, 0, -1):
+            lam[k - 1] = jac[k].T @ lam[k]
+        return lam
+
+    def primer(self, states: np.ndarray, thrust: np.ndarray, lam: np.ndarray) -> np.ndarray:
         """The discrete primer p_k = (dX_{k+1}/da_k)^T lambda_k / w_k, shape (n, 2).
 
         CasADi's Lagrangian is f + lam_g^T g with g_k = X_{k+1} - RK4(X_k, a_k), so stationarity
         in a_k reads w_k d|a_k|/da_k = (dRK4/da_k)^T lambda_k: the right side over w_k is what a
         burn aligns with and what must exceed 1 in magnitude for a full-throttle step.
         """
-        X = z_states.reshape(self.n + 1, 4)
         out = np.empty((self.n, 2))
-        offset = 0
         for m, idx in self.groups:
-            lam = lam_g[offset:offset + 4 * idx.size].reshape(idx.size, 4)
-            offset += 4 * idx.size
-            jac = self.step_jacobian[m].map(idx.size)(X[idx].T, thrust[idx].T, self.dt[idx][None, :])
+            jac = self._thrust_jacobian[m].map(idx.size)(states[idx].T, thrust[idx].T, self.dt[idx][None, :])
             jac = np.array(jac).reshape(4, idx.size, 2)  # map() puts the 4 x 2 blocks side by side
-            out[idx] = np.einsum("ikj,ki->kj", jac, lam) / self.weights[idx][:, None]
+            out[idx] = np.einsum("ikj,ki->kj", jac, lam[idx]) / self.weights[idx][:, None]
         return out
 
 
@@ -479,10 +670,14 @@ def solve_fuel_optimal(
 ) -> FuelOptimalSolution:
     """Solve the thrust-bounded minimum-fuel problem of ``scenario`` from scratch.
 
-    Stages (each a named function below): :func:`_energy_stage` (minimum energy under the bound,
-    the feasibility test), :func:`_smoothing_stage` (continuation from a smooth fuel cost to the
-    fuel cost; only when the first start, :func:`_throttle_angle_stage`, fails), :func:`_polish_stage` (exact bang-off-bang throttles, checked against the primer),
-    then :func:`_check_necessary_conditions` and a flight through the environment's integrator.
+    Grids of up to DIRECT_STEPS steps are solved directly (:func:`_solve_direct`): the
+    minimum-energy stage (the feasibility test), then both starts (throttle-angle, and the
+    smoothing continuation) each polished to an exact bang-off-bang history and checked; the
+    cheaper is returned and the two are compared in ``stats["starts"]``. Longer grids are solved
+    coarse to fine (:func:`_solve_refined`): the grid REFINEMENT_FACTOR times coarser first
+    (recursively), its solution carried onto the fine grid and polished there; if that fails the
+    direct solve runs on the fine grid. Every result passes :func:`_check_necessary_conditions`
+    and a flight through the environment's integrator.
 
     Args:
         scenario: the transfer: its grid (``step_end_times`` up to t_f, RK4 sub-steps no longer
@@ -490,8 +685,7 @@ def solve_fuel_optimal(
         tol: IPOPT's tolerance on the nondimensional NLP (each stage).
         max_iter: IPOPT's iteration limit (each stage).
         verbose: print IPOPT's iteration logs.
-        progress: print one line per stage to standard error (the solve of a long grid takes
-            minutes).
+        progress: print one line per stage to standard error.
 
     Returns:
         The solution, with its states flown through the environment's integrator and the figures
@@ -516,48 +710,26 @@ def solve_fuel_optimal(
             f"handles at most {MAX_STEPS} (t_f / control_step = {scenario.t_f:g} s / {scenario.control_step:g} s): "
             "use a longer control step"
         )
-    tx = _Transcription(scenario)
     started = time.perf_counter()
-    log = _progress_printer(scenario, tx.n, started) if progress else (lambda _msg: None)
-    options = _ipopt_options(tol, max_iter, verbose)
-    stages: dict = {}
-
-    states, a = _energy_stage(tx, options, stages)
-    log(f"minimum energy: {stages['energy']['status']} ({stages['energy']['iterations']} it)")
-    energy = (states, a)
-    try:
-        states, a, lam_g = _throttle_angle_stage(tx, options, stages, *energy)
-        log(f"minimum fuel: {stages['fuel']['status']} ({stages['fuel']['iterations']} it)")
-        z, lam_g, result = _polish_stage(tx, options, stages, states, a, lam_g)
-        conditions = _check_necessary_conditions(tx, z, lam_g)
-    except FuelOptimalError as exc:
-        # The second start: slower, but it cannot stall on the throttle-angle form's false
-        # stationary points. Why the first failed stays in the statistics.
-        stages["first_start_failed"] = str(exc)
-        log(f"first start failed ({exc}); smoothing continuation from the minimum-energy solution")
-        states, a, lam_g = _smoothing_stage(tx, options, stages, *energy)
-        log(f"smoothing continuation: {stages['smoothing']['status']} ({stages['smoothing']['iterations']} it)")
-        z, lam_g, result = _polish_stage(tx, options, stages, states, a, lam_g)
-        conditions = _check_necessary_conditions(tx, z, lam_g)
-    log(f"polish: {stages['polish']['rounds']} rounds ({stages['polish']['iterations']} it)")
-
-    n_states = 4 * (tx.n + 1)
-    throttle = np.clip(z[n_states:n_states + tx.n], 0.0, 1.0)
-    angle = z[n_states + tx.n:]
-    primer = tx.primer(z[:n_states], _polar_thrust(throttle, angle), lam_g)
+    log = _progress_printer(scenario, started) if progress else (lambda _msg: None)
+    solved = _solve(scenario, _ipopt_options(tol, max_iter, verbose), log)
+    tx = solved.tx
+    throttle = np.clip(solved.throttle, 0.0, 1.0)
+    primer = tx.primer(solved.states, _polar_thrust(throttle, solved.angle), solved.lam)
+    conditions = solved.conditions
     stats = {
         "method": "direct multiple shooting on the environment grid (ZOH, the env's RK4), CasADi + IPOPT",
         "solver": "ipopt",
         "casadi_version": tx.ca.__version__,
         "n_steps": tx.n,
-        "stages": stages,
+        "stages": solved.stages,
         "solve_seconds": round(time.perf_counter() - started, 3),
         "necessary_conditions": conditions,
         "primer_violation": conditions["primer_violation"],
         "primer_direction_error_rad": conditions["direction_error_rad"],
-        "max_defect": float(np.max(np.abs(np.array(result["g"]).ravel()))),
+        "max_defect": solved.max_defect,
     }
-    solution = _assemble(scenario, tx.times, throttle, angle, primer, stats, from_cache=False)
+    solution = _assemble(scenario, tx.times, throttle, solved.angle, primer, stats, from_cache=False)
     if not solution.terminal_error.success:
         err = solution.terminal_error
         raise FuelOptimalError(
@@ -566,6 +738,139 @@ def solve_fuel_optimal(
         )
     log(f"done: delta-V {solution.delta_v:.6f} km/s, {len(solution.burns)} burns")
     return solution
+
+
+@dataclass
+class _Solved:
+    """A polished, checked optimum on one grid (nondimensional states, defect multipliers)."""
+
+    tx: "_Transcription"
+    states: np.ndarray
+    throttle: np.ndarray
+    angle: np.ndarray
+    lam: np.ndarray
+    conditions: dict
+    max_defect: float
+    stages: dict
+
+    @property
+    def burn_time(self) -> float:
+        """sum throttle x dt (s): the delta-V over u_max, what the starts are compared by."""
+        return float(np.sum(np.clip(self.throttle, 0.0, 1.0) * np.diff(self.tx.times)))
+
+
+def _solve(scenario: Scenario, options: dict, log) -> _Solved:
+    """The floor of one scenario on its own grid: coarse to fine above DIRECT_STEPS, else direct."""
+    tx = _Transcription(scenario)
+    if tx.n <= DIRECT_STEPS:
+        return _solve_direct(tx, options, log)
+    try:
+        return _solve_refined(tx, options, log)
+    except FuelOptimalError as exc:
+        # An infeasible coarse grid does not make the fine one infeasible (it has more freedom),
+        # and a failed refinement is no verdict either: the direct solve decides.
+        log(f"coarse-to-fine failed ({exc}); solving the {tx.n}-step grid directly")
+        solved = _solve_direct(tx, options, log)
+        solved.stages["refinement_failed"] = str(exc)
+        return solved
+
+
+def _solve_direct(tx: "_Transcription", options: dict, log) -> _Solved:
+    """Minimum energy, then both starts each polished and checked; the cheaper is kept.
+
+    The second start (smoothing continuation) runs when the first fails, and on grids of up to
+    DIRECT_STEPS steps also when it succeeds, so that two independent local searches are compared:
+    their relative difference in delta-V is ``stages["starts"]["relative_difference"]``.
+    """
+    stages: dict = {}
+    energy = _energy_stage(tx, options, stages)
+    log(f"{tx.n} steps: minimum energy: {stages['energy']['status']} ({stages['energy']['iterations']} it)")
+    found: dict[str, _Solved] = {}
+    failures: dict[str, str] = {}
+    for start in ("throttle_angle", "smoothing"):
+        if start == "smoothing" and found and tx.n > DIRECT_STEPS:
+            break
+        start_stages = dict(energy=stages["energy"])
+        try:
+            if start == "throttle_angle":
+                states, a, lam = _throttle_angle_stage(tx, options, start_stages, *energy)
+            else:
+                states, a, lam = _smoothing_stage(tx, options, start_stages, *energy)
+            states, throttle, angle, lam, max_defect = _polish_stage(tx, options, start_stages, states, a, lam)
+            conditions = _check_necessary_conditions(tx, states, throttle, angle, lam)
+        except FuelOptimalError as exc:
+            failures[start] = str(exc)
+            log(f"{tx.n} steps: {start} start failed ({exc})")
+            continue
+        found[start] = _Solved(tx, states, throttle, angle, lam, conditions, max_defect, start_stages)
+        log(f"{tx.n} steps: {start} start: delta-V / u_max {found[start].burn_time:.6f} s "
+            f"({sum(v['iterations'] for v in start_stages.values())} it)")
+    if not found:
+        raise FuelOptimalError(f"both starts failed for {tx.scenario.name!r}: " +
+                               "; ".join(f"{k}: {v}" for k, v in failures.items()))
+    best_name = min(found, key=lambda k: found[k].burn_time)
+    best = found[best_name]
+    starts = {"kept": best_name, "failed": failures,
+              "burn_time_s": {k: v.burn_time for k, v in found.items()}}
+    if len(found) == 2:
+        times = list(starts["burn_time_s"].values())
+        starts["relative_difference"] = abs(times[0] - times[1]) / min(times)
+    best.stages = dict(best.stages, starts=starts)
+    if "throttle_angle" in failures:
+        best.stages["first_start_failed"] = failures["throttle_angle"]
+    return best
+
+
+def _coarse_scenario(scenario: Scenario) -> Scenario:
+    """The scenario on a grid REFINEMENT_FACTOR times coarser, whose nodes are nodes of the fine one.
+
+    Its RK4 sub-steps are no longer than the fine ones or 1/1000 of the initial circular period,
+    whichever is longer (and no longer than its control step): an accurate start is all the
+    coarse grid must give, the fine grid's own polish decides the result.
+    """
+    coarse_step = scenario.control_step * REFINEMENT_FACTOR
+    r0 = float(scenario.initial_state[0])
+    period = 2.0 * math.pi * math.sqrt(min(r0, float(scenario.target_state[0])) ** 3 / scenario.mu)
+    sub_step = min(coarse_step, max(scenario.max_integration_step, period / 1000.0))
+    return scenario.replace(name=f"{scenario.name} (coarse x{REFINEMENT_FACTOR})", control_step=coarse_step,
+                            max_integration_step=sub_step)
+
+
+def _solve_refined(tx: "_Transcription", options: dict, log) -> _Solved:
+    """Coarse to fine: the coarse grid's optimum carried onto this grid, then polished here.
+
+    Each fine step takes its coarse step's throttle and angle; the states are flown from the
+    coarse nodes; the defect multipliers come from the discrete adjoint recursion
+    lambda_{k-1} = (d RK4_k / d x_k)^T lambda_k started from REFINEMENT_FACTOR x the coarse
+    terminal multiplier (the fine cost counts each coarse step's burn in fine steps). Fine steps
+    within one coarse step of a switch start free, so each switch can move there.
+    """
+    coarse = _solve(_coarse_scenario(tx.scenario), options, log)
+    ctx = coarse.tx
+    factor = REFINEMENT_FACTOR
+    n = tx.n
+    coarse_of = np.arange(n) // factor
+    if coarse_of[-1] != ctx.n - 1 or not np.allclose(ctx.times[coarse_of], tx.times[coarse_of * factor]):
+        raise FuelOptimalError(f"the coarse grid of {tx.scenario.name!r} does not nest in its grid")
+    throttle = np.clip(coarse.throttle, 0.0, 1.0)[coarse_of]
+    angle = coarse.angle[coarse_of]
+    a = _polar_thrust(throttle, angle)
+    states = tx.flow_from_nodes(coarse.states * ctx.units.state / tx.units.state, coarse_of, a)
+    lam = tx.adjoint_recursion(states, a, factor * coarse.lam[-1])
+    on = coarse.throttle > 0.0
+    near_switch = (coarse.throttle > 0.0) & (coarse.throttle < 1.0)
+    near_switch[1:] |= on[1:] != on[:-1]
+    near_switch[:-1] |= on[1:] != on[:-1]
+    window = near_switch.copy()
+    window[1:] |= near_switch[:-1]
+    window[:-1] |= near_switch[1:]
+    stages = {"coarse": {"n_steps": ctx.n, "burn_time_s": coarse.burn_time, "stages": coarse.stages}}
+    states, throttle, angle, lam, max_defect = _polish_stage(tx, options, stages, states, a, lam, free=window[coarse_of])
+    conditions = _check_necessary_conditions(tx, states, throttle, angle, lam)
+    solved = _Solved(tx, states, throttle, angle, lam, conditions, max_defect, stages)
+    log(f"{tx.n} steps: refined from {ctx.n}: delta-V / u_max {solved.burn_time:.6f} s "
+        f"({stages['polish']['iterations']} it)")
+    return solved
 
 
 def _one_scenario(scenario) -> Scenario:
@@ -579,10 +884,10 @@ def _one_scenario(scenario) -> Scenario:
     return resolved
 
 
-def _progress_printer(scenario: Scenario, n_steps: int, started: float):
+def _progress_printer(scenario: Scenario, started: float):
     def log(message: str) -> None:
-        print(f"[fuel_optimal {scenario.name}, {n_steps} steps, {time.perf_counter() - started:6.1f} s] "
-              f"{message}", file=sys.stderr, flush=True)
+        print(f"[fuel_optimal {scenario.name}, {time.perf_counter() - started:6.1f} s] {message}",
+              file=sys.stderr, flush=True)
     return log
 
 
@@ -591,31 +896,35 @@ def _polar_thrust(throttle: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return np.stack([throttle * np.cos(angle), throttle * np.sin(angle)], axis=-1)
 
 
+def _polar_controls(a: np.ndarray) -> np.ndarray:
+    """Throttle and angle (n, 2) of the Cartesian thrust a (n, 2)."""
+    return np.stack([np.hypot(a[:, 0], a[:, 1]), np.arctan2(a[:, 1], a[:, 0])], axis=-1)
+
+
+def _solver(tx: "_Transcription", name: str, options: dict, *, polar: bool, cost, bounded: bool):
+    """An IPOPT solver of one stage's NLP, with the transcription's own derivatives."""
+    problem, derivatives = tx.nlp(polar=polar, cost=cost, bounded=bounded)
+    return tx.ca.nlpsol(name, "ipopt", problem, dict(options, **derivatives))
+
+
 def _energy_stage(tx: "_Transcription", options: dict, stages: dict) -> tuple[np.ndarray, np.ndarray]:
     """Stage 1: minimum energy sum w |a|^2 under |a| <= 1, from the reference arc: the feasibility test.
 
-    Returns vec(X) and a (n, 2). Raises :class:`FuelOptimalInfeasibleError` with the least
-    reachable miss when IPOPT finds the constraints cannot be met.
+    Returns the states (n + 1, 4) and a (n, 2). Raises :class:`FuelOptimalInfeasibleError` with the
+    least reachable miss when IPOPT finds the constraints cannot be met.
     """
-    ca, n = tx.ca, tx.n
-    lb_x, ub_x = tx.state_bounds()
-    nlp = {"x": ca.veccat(tx.X, tx.A), "f": ca.sum2(tx.weights[None, :] * ca.sum1(tx.A**2)),
-           "g": ca.vertcat(tx.defects(tx.A), ca.sum1(tx.A**2).T)}
-    solver = ca.nlpsol("fuel_optimal_energy", "ipopt", nlp, options)
+    solver = _solver(tx, "fuel_optimal_energy", options, polar=False, cost=_energy_cost, bounded=True)
+    lbx, ubx = tx.variable_bounds(-1.0, 1.0)
+    lbg, ubg = tx.constraint_bounds(bounded=True)
     t0 = time.perf_counter()
-    result = solver(
-        x0=np.concatenate([tx.initial_states(), np.zeros(2 * n)]),
-        **tx.cartesian_bounds(lb_x, ub_x),
-    )
+    result = solver(x0=tx.pack(tx.initial_states(), np.zeros((tx.n, 2))), p=0.0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     stages["energy"] = _stage_stats(solver, time.perf_counter() - t0)
     if not stages["energy"]["success"]:
         status = stages["energy"]["status"]
         if status in _INFEASIBLE_STATUSES:
             raise _infeasible_error(tx, options, status)
         raise _stage_failed(tx, "minimum-energy (feasibility) stage", status)
-    z = np.array(result["x"]).ravel()
-    n_states = 4 * (n + 1)
-    return z[:n_states], z[n_states:].reshape(n, 2)
+    return tx.unpack(result["x"])
 
 
 def _throttle_angle_stage(tx: "_Transcription", options: dict, stages: dict, states: np.ndarray,
@@ -626,24 +935,18 @@ def _throttle_angle_stage(tx: "_Transcription", options: dict, stages: dict, sta
     qualification holds at coasting steps (the epigraph form |a| <= s loses it at a = 0). Its
     weakness: at s = 0 the angle drops out, so a step can stop there with its direction pointing
     away from a primer longer than 1 (a stationary point of this form that is none of the
-    problem's); the polish turns such steps onto the primer. Returns vec(X), a, lam_g.
+    problem's); the polish turns such steps onto the primer. Returns the states, a and the
+    defect multipliers (n, 4).
     """
-    ca, n = tx.ca, tx.n
-    lb_x, ub_x = tx.state_bounds()
-    thrust = ca.vertcat(tx.S * ca.cos(tx.ALPHA), tx.S * ca.sin(tx.ALPHA))
-    nlp = {"x": ca.veccat(tx.X, tx.S, tx.ALPHA), "f": ca.sum2(tx.weights[None, :] * tx.S),
-           "g": tx.defects(thrust)}
-    solver = ca.nlpsol("fuel_optimal_fuel", "ipopt", nlp, options)
+    solver = _solver(tx, "fuel_optimal_fuel", options, polar=True, cost=_fuel_cost, bounded=False)
+    lbx, ubx = tx.variable_bounds([0.0, -np.inf], [1.0, np.inf])
     t0 = time.perf_counter()
-    result = solver(x0=np.concatenate([states, np.hypot(a[:, 0], a[:, 1]), np.arctan2(a[:, 1], a[:, 0])]),
-                    lbx=np.concatenate([lb_x, np.zeros(n), np.full(n, -np.inf)]),
-                    ubx=np.concatenate([ub_x, np.ones(n), np.full(n, np.inf)]), lbg=0.0, ubg=0.0)
+    result = solver(x0=tx.pack(states, _polar_controls(a)), p=0.0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
     stages["fuel"] = _stage_stats(solver, time.perf_counter() - t0)
     if not stages["fuel"]["success"]:
         raise _stage_failed(tx, "minimum-fuel stage", stages["fuel"]["status"])
-    z = np.array(result["x"]).ravel()
-    n_states = 4 * (n + 1)
-    return z[:n_states], _polar_thrust(z[n_states:n_states + n], z[n_states + n:]), np.array(result["lam_g"]).ravel()
+    states, controls = tx.unpack(result["x"])
+    return states, _polar_thrust(controls[:, 0], controls[:, 1]), tx.defect_multipliers(result["lam_g"], False)
 
 
 def _smoothing_stage(tx: "_Transcription", options: dict, stages: dict, states: np.ndarray,
@@ -654,88 +957,86 @@ def _smoothing_stage(tx: "_Transcription", options: dict, stages: dict, states: 
     components and no step can stall at a = 0 with a direction pointing away from the primer
     (the spurious stationary point of the throttle-angle form that made the old polish cycle).
     Its stationarity reads a_k / sqrt(|a_k|^2 + delta^2) = p_k: on coasts the small a_k points
-    along the primer, so the polish starts with the right directions. Returns vec(X), a, lam_g.
+    along the primer, so the polish starts with the right directions. Returns the states, a and
+    the defect multipliers (n, 4).
     """
-    ca, n = tx.ca, tx.n
-    lb_x, ub_x = tx.state_bounds()
-    delta = ca.MX.sym("delta")
-    norm2 = ca.sum1(tx.A**2)
-    nlp = {"x": ca.veccat(tx.X, tx.A), "p": delta,
-           "f": ca.sum2(tx.weights[None, :] * (ca.sqrt(norm2 + delta**2) - delta)),
-           "g": ca.vertcat(tx.defects(tx.A), norm2.T)}
     warm = dict(options, **{"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                             "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9})
-    solver = ca.nlpsol("fuel_optimal_smoothing", "ipopt", nlp, warm)
-    bounds = tx.cartesian_bounds(lb_x, ub_x)
-    z = np.concatenate([states, a.ravel()])
+    solver = _solver(tx, "fuel_optimal_smoothing", warm, polar=False, cost=_smoothed_fuel_cost, bounded=True)
+    lbx, ubx = tx.variable_bounds(-1.0, 1.0)
+    lbg, ubg = tx.constraint_bounds(bounded=True)
+    w = tx.pack(states, a)
     lam_g = lam_x = None
     steps = []
     t0 = time.perf_counter()
     for value in SMOOTHING:
         extra = {} if lam_g is None else {"lam_g0": lam_g, "lam_x0": lam_x}
-        result = solver(x0=z, p=value, **bounds, **extra)
+        result = solver(x0=w, p=value, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **extra)
         step = _stage_stats(solver, 0.0)
         steps.append({"delta": value, "status": step["status"], "iterations": step["iterations"]})
         if not step["success"]:
             raise _stage_failed(tx, f"smoothing continuation at delta = {value:g}", step["status"])
-        z = np.array(result["x"]).ravel()
+        w = np.array(result["x"]).ravel()
         lam_g = np.array(result["lam_g"]).ravel()
         lam_x = np.array(result["lam_x"]).ravel()
     stages["smoothing"] = {"status": steps[-1]["status"], "iterations": sum(s["iterations"] for s in steps),
                            "seconds": round(time.perf_counter() - t0, 3), "success": True, "steps": steps}
-    n_states = 4 * (n + 1)
+    states, a = tx.unpack(w)
     # The defect multipliers of the smoothed problem are those of the fuel problem's polish
     # start; the |a|^2 <= 1 ones have no counterpart there and are dropped.
-    return z[:n_states], z[n_states:].reshape(n, 2), lam_g[:4 * n]
+    return states, a, tx.defect_multipliers(lam_g, True)
 
 
 def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.ndarray,
-                  a: np.ndarray, lam_g: np.ndarray):
+                  a: np.ndarray, lam: np.ndarray, free: np.ndarray | None = None, first_mu: float | None = None):
     """Stage 3: throttle-angle form, throttles near a bound fixed on it, violators freed.
 
-    Throttles the smoothing left within SNAP of 0 or 1 are fixed on that bound (and the angles of
-    coasting steps fixed), the rest re-solved. After each round the discrete primer checks every
-    fixed step: a coasting step with |p| > 1 is freed with its angle turned onto p and a throttle
-    to start from (so that the descent direction is open to IPOPT), a full-throttle step with
-    p . d < 1 is freed likewise; free steps that ended on a bound are fixed there. Returns the
-    decision vector, the defect multipliers and IPOPT's last result.
+    Throttles the previous stage left within SNAP of 0 or 1 are fixed on that bound (and the
+    angles of coasting steps fixed), the rest re-solved. After each round the discrete primer
+    checks every fixed step: a coasting step with |p| > 1 is freed with its angle turned onto p
+    and a throttle to start from (so that the descent direction is open to IPOPT), a
+    full-throttle step with p . d < 1 is freed likewise; free steps that ended on a bound are
+    fixed there. Returns the states, throttle, angle, defect multipliers (n, 4) and the largest
+    defect of IPOPT's last iterate.
     """
-    ca, n = tx.ca, tx.n
-    n_states = 4 * (n + 1)
-    lb_x, ub_x = tx.state_bounds()
-    thrust = ca.vertcat(tx.S * ca.cos(tx.ALPHA), tx.S * ca.sin(tx.ALPHA))
-    fuel_nlp = {"x": ca.veccat(tx.X, tx.S, tx.ALPHA), "f": ca.sum2(tx.weights[None, :] * tx.S),
-                "g": tx.defects(thrust)}
     polish_options = dict(options, **{"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-9,
                                       "ipopt.warm_start_bound_push": 1e-12,
                                       "ipopt.warm_start_mult_bound_push": 1e-12})
-    polish = ca.nlpsol("fuel_optimal_polish", "ipopt", fuel_nlp, polish_options)
-    throttle = np.hypot(a[:, 0], a[:, 1])
-    angle = np.arctan2(a[:, 1], a[:, 0])
+    polish = _solver(tx, "fuel_optimal_polish", polish_options, polar=True, cost=_fuel_cost, bounded=False)
+    first = polish if first_mu is None else _solver(tx, "fuel_optimal_polish_first", dict(polish_options, **{"ipopt.mu_init": first_mu}), polar=True, cost=_fuel_cost, bounded=False)
+    throttle, angle = _polar_controls(a).T
     fixed_off = throttle < SNAP
     fixed_on = throttle > 1.0 - SNAP
+    window = free
+    if window is not None:
+        fixed_off &= ~window
+        fixed_on &= ~window
     rounds = []
     for _ in range(MAX_POLISH_ROUNDS):
         s0 = np.where(fixed_off, 0.0, np.where(fixed_on, 1.0, throttle))
-        lb_s = np.where(fixed_on, 1.0, 0.0)
-        ub_s = np.where(fixed_off, 0.0, 1.0)
         # A coasting step's angle does not enter the problem: fix it too (its Hessian is zero).
-        lb_a = np.where(fixed_off, angle, -np.inf)
-        ub_a = np.where(fixed_off, angle, np.inf)
+        lbx, ubx = tx.variable_bounds(np.stack([np.where(fixed_on, 1.0, 0.0), np.where(fixed_off, angle, -np.inf)], axis=-1),
+                                      np.stack([np.where(fixed_off, 0.0, 1.0), np.where(fixed_off, angle, np.inf)], axis=-1))
         t0 = time.perf_counter()
-        result = polish(x0=np.concatenate([states, s0, angle]),
-                        lbx=np.concatenate([lb_x, lb_s, lb_a]), ubx=np.concatenate([ub_x, ub_s, ub_a]),
-                        lbg=0.0, ubg=0.0, lam_g0=lam_g)
-        round_stats = _stage_stats(polish, time.perf_counter() - t0)
+        solver = polish if rounds else first
+        result = solver(x0=tx.pack(states, np.stack([s0, angle], axis=-1)), p=0.0, lbx=lbx, ubx=ubx,
+                        lbg=0.0, ubg=0.0, lam_g0=lam.ravel())
+        round_stats = _stage_stats(solver, time.perf_counter() - t0)
         rounds.append(round_stats)
         if not round_stats["success"]:
             raise _stage_failed(tx, f"polish round {len(rounds)}", round_stats["status"])
-        z = np.array(result["x"]).ravel()
-        lam_g = np.array(result["lam_g"]).ravel()
-        states = z[:n_states]
-        throttle = np.clip(z[n_states:n_states + n], 0.0, 1.0)
-        angle = z[n_states + n:].copy()
-        primer = tx.primer(states, _polar_thrust(throttle, angle), lam_g)
+        states, controls = tx.unpack(result["x"])
+        lam = tx.defect_multipliers(result["lam_g"], False)
+        throttle = np.clip(controls[:, 0], 0.0, 1.0)
+        angle = controls[:, 1].copy()
+        if window is not None:
+            # The window was free so that its switches could move; its steps now within SNAP of
+            # a bound are fixed there, as after a start, and the next round checks them all.
+            fixed_off |= window & (throttle < SNAP)
+            fixed_on |= window & (throttle > 1.0 - SNAP)
+            window = None
+            continue
+        primer = tx.primer(states, _polar_thrust(throttle, angle), lam)
         magnitude = np.hypot(primer[:, 0], primer[:, 1])
         along = primer[:, 0] * np.cos(angle) + primer[:, 1] * np.sin(angle)
         # Coasting needs |p| <= 1; a full-throttle step p . d >= 1 (its angle is optimized, so
@@ -767,26 +1068,26 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
     # steps: its barrier keeps them ~mu / |1 - |p|| away, and it stops once the complementarity
     # is below its absolute tolerance, which leaves throttles of 1e-6 next to a switch. The
     # change is far below the tolerances; the flight and the primer check that follow judge it.
-    throttle = z[n_states:n_states + n]
-    z[n_states:n_states + n] = np.where(throttle < SETTLED, 0.0, np.where(throttle > 1.0 - SETTLED, 1.0, throttle))
+    throttle = controls[:, 0]
+    throttle = np.where(throttle < SETTLED, 0.0, np.where(throttle > 1.0 - SETTLED, 1.0, throttle))
     stages["polish"] = {"status": rounds[-1]["status"], "iterations": sum(r["iterations"] for r in rounds),
                         "seconds": round(sum(r["seconds"] for r in rounds), 3), "success": True,
                         "rounds": len(rounds)}
-    return z, lam_g, result
+    max_defect = float(np.max(np.abs(np.array(result["g"]).ravel())))
+    return states, throttle, controls[:, 1].copy(), lam, max_defect
 
 
-def _check_necessary_conditions(tx: "_Transcription", z: np.ndarray, lam_g: np.ndarray) -> dict:
+def _check_necessary_conditions(tx: "_Transcription", states: np.ndarray, throttle: np.ndarray,
+                                angle: np.ndarray, lam: np.ndarray) -> dict:
     """The discrete Pontryagin conditions of the returned history, checked and reported.
 
     Coasting steps need |p| <= 1, full-throttle steps p . d >= 1, switching steps |p| = 1 (each to
     NECESSARY_CONDITION_TOLERANCE), and every thrusting step must point along p (its angle to p
     times its throttle within DIRECTION_TOLERANCE_RAD). Returns the largest violations; raises FuelOptimalError beyond them.
     """
-    scenario, n = tx.scenario, tx.n
-    n_states = 4 * (n + 1)
-    throttle = np.clip(z[n_states:n_states + n], 0.0, 1.0)
-    angle = z[n_states + n:]
-    primer = tx.primer(z[:n_states], _polar_thrust(throttle, angle), lam_g)
+    scenario = tx.scenario
+    throttle = np.clip(throttle, 0.0, 1.0)
+    primer = tx.primer(states, _polar_thrust(throttle, angle), lam)
     magnitude = np.hypot(primer[:, 0], primer[:, 1])
     along = primer[:, 0] * np.cos(angle) + primer[:, 1] * np.sin(angle)
     off = throttle <= 0.0
@@ -823,10 +1124,9 @@ def _infeasible_error(tx: "_Transcription", options: dict, status: str) -> "Fuel
     over the position tolerance, velocity components over the velocity tolerance) under the
     dynamics and |a| <= 1 with the final state free, and flies the result through the environment.
     """
-    ca, n, scenario = tx.ca, tx.n, tx.scenario
-    lb_x, ub_x = tx.state_bounds(final=False)
+    ca, scenario = tx.ca, tx.scenario
     units = tx.units
-    final = tx.X[:, n]
+    final = tx.x_final
     xf = tx.xf
     r_f = xf[0]
     # Each component's error in tolerance units (positions in km, velocities in km/s).
@@ -835,14 +1135,12 @@ def _infeasible_error(tx: "_Transcription", options: dict, status: str) -> "Fuel
     terms = [(final[0] - xf[0]) / pos_tol, r_f * (final[1] - xf[1]) / pos_tol,
              (final[2] - xf[2]) / vel_tol, r_f * (final[3] - xf[3]) / vel_tol]
     miss = sum(term**2 for term, keep in zip(terms, scenario.enforced) if keep)
-    nlp = {"x": ca.veccat(tx.X, tx.A), "f": miss * 1e-6, "g": ca.vertcat(tx.defects(tx.A), ca.sum1(tx.A**2).T)}
-    solver = ca.nlpsol("fuel_optimal_least_miss", "ipopt", nlp, dict(options, **{"ipopt.tol": 1e-8}))
-    result = solver(
-        x0=np.concatenate([tx.initial_states(), np.zeros(2 * n)]),
-        **tx.cartesian_bounds(lb_x, ub_x),
-    )
-    z = np.array(result["x"]).ravel()
-    a = z[4 * (n + 1):].reshape(n, 2)
+    problem, _ = tx.nlp(polar=False, cost=_energy_cost, bounded=True, objective=miss * 1e-6)
+    solver = ca.nlpsol("fuel_optimal_least_miss", "ipopt", problem, dict(options, **{"ipopt.tol": 1e-8}))
+    lbx, ubx = tx.variable_bounds(-1.0, 1.0, final=False)
+    lbg, ubg = tx.constraint_bounds(bounded=True)
+    result = solver(x0=tx.pack(tx.initial_states(), np.zeros((tx.n, 2))), p=0.0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    _, a = tx.unpack(result["x"])
     norm = np.maximum(np.hypot(a[:, 0], a[:, 1]), 1.0)
     controls = scenario.thrust_limit * a / norm[:, None]
     flown = propagate_controls(scenario, tx.times, controls)[-1]

@@ -29,13 +29,10 @@ def second_start_delta_v(scenario) -> float:
     options = fo._ipopt_options(1e-10, 3000, False)
     stages: dict = {}
     states, a = fo._energy_stage(tx, options, stages)
-    states, a, lam_g = fo._smoothing_stage(tx, options, stages, states, a)
-    z, lam_g, _ = fo._polish_stage(tx, options, stages, states, a, lam_g)
-    fo._check_necessary_conditions(tx, z, lam_g)
-    n_states = 4 * (tx.n + 1)
-    throttle = np.clip(z[n_states:n_states + tx.n], 0.0, 1.0)
-    return float(np.sum(throttle * np.diff(tx.times))) * scenario.thrust_limit
-
+    states, a, lam = fo._smoothing_stage(tx, options, stages, states, a)
+    states, throttle, angle, lam, _ = fo._polish_stage(tx, options, stages, states, a, lam)
+    fo._check_necessary_conditions(tx, states, throttle, angle, lam)
+    return float(np.sum(np.clip(throttle, 0.0, 1.0) * np.diff(tx.times))) * scenario.thrust_limit
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

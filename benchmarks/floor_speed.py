@@ -1,0 +1,85 @@
+"""How long the minimum-fuel floor takes from scratch on the transfers issue #10 names.
+
+Cases (all on 1 s grids, the cache bypassed):
+
+* ``paper-leo``: Example 1, 6778 -> 7378 km, 2,783 steps;
+* ``inward-mirror``: Example 1 reversed, 7378 -> 6778 km, same time and angle rate;
+* ``raise-6900-7400``: 6900 -> 7400 km over 3.03 rad in 2,900 s at 0.1 g;
+* ``leo-geo-5h``: 6778 -> 42164 km in 5 h at 1 g, polar angle free (18,000 steps).
+
+Usage: ``python -m benchmarks.floor_speed [--case NAME ...] [--json PATH]``. Prints one line per
+case (wall time, delta-V, the stages' iterations) and, with ``--json``, writes them with the
+machine's description. The README quotes the figures with the machine that made them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+from orbit_env import SCENARIOS, Scenario, circular_state
+from orbit_env.constants import G0, MU_EARTH
+
+
+def cases() -> dict[str, Scenario]:
+    """The transfers of the speed targets, by name."""
+    leo = SCENARIOS["paper-leo"]
+    mean_rate = math.sqrt(MU_EARTH / 7078.0**3)
+    return {
+        "paper-leo": leo,
+        "inward-mirror": leo.replace(name="inward-mirror", initial_state=circular_state(7378.0),
+                                     target_state=circular_state(6778.0, mean_rate * leo.t_f)),
+        # The README's scenario file (its rounded angular rates), on a 1 s grid.
+        "raise-6900-7400": Scenario(
+            name="raise-6900-7400", initial_state=(6900.0, 0.0, 0.0, 0.00110153),
+            target_state=(7400.0, 3.02836, 0.0, 0.00099179), t_f=2900.0, thrust_limit=0.1 * G0,
+            control_step=1.0, max_integration_step=1.0),
+        "leo-geo-5h": Scenario(
+            name="leo-geo-5h", initial_state=circular_state(6778.0),
+            target_state=circular_state(42164.0, 3.0), t_f=5 * 3600.0, thrust_limit=1.0 * G0,
+            control_step=1.0, max_integration_step=1.0, enforced=(True, False, True, True)),
+    }
+
+
+def run_case(name: str, scenario: Scenario, progress: bool) -> dict:
+    from baselines.fuel_optimal import solve_fuel_optimal
+
+    started = time.perf_counter()
+    solution = solve_fuel_optimal(scenario, progress=progress)
+    seconds = time.perf_counter() - started
+    stages = {key: value.get("iterations") for key, value in solution.stats["stages"].items()
+              if isinstance(value, dict)}
+    return {"case": name, "steps": solution.stats["n_steps"], "seconds": round(seconds, 2),
+            "delta_v_km_s": solution.delta_v, "burns": len(solution.burns), "iterations": stages,
+            "second_start": "first_start_failed" in solution.stats["stages"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    table = cases()
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.floor_speed", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--case", action="append", choices=sorted(table), help="a case to run (repeatable; default all)")
+    parser.add_argument("--json", metavar="PATH", help="write the results as JSON")
+    parser.add_argument("--progress", action="store_true", help="print the solver's progress lines")
+    args = parser.parse_args(argv)
+    results = []
+    for name in args.case or list(table):
+        row = run_case(name, table[name], args.progress)
+        results.append(row)
+        print(f"{name:16s} {row['steps']:6d} steps  {row['seconds']:8.2f} s  delta-V {row['delta_v_km_s']:.6f} km/s  "
+              f"{row['burns']} burns  iterations {row['iterations']}", flush=True)
+    if args.json:
+        report = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+                              "python": platform.python_version(), "load_average": os.getloadavg()},
+                  "results": results}
+        with open(args.json, "w", encoding="utf-8") as handle:
+            json.dump(report, handle, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
