@@ -20,13 +20,14 @@ Hessians) and IPOPT, a maintained interior-point NLP solver, in named stages:
    fuel problem, so this stage is also the feasibility test: when it is infeasible (t_f too short
    for the thrust bound), :class:`FuelOptimalInfeasibleError` says so, with the least terminal
    miss the bound can reach (a minimum-miss solve) as its evidence.
-2. minimum fuel, first start: sum s_k dt_k with a_k = s_k (cos alpha_k, sin alpha_k),
-   0 <= s_k <= 1, started from stage 1 (smooth, simple bounds, fast). At s = 0 the angle drops out,
-   so steps can stall there pointing away from a primer longer than 1; the polish restarts them.
-   When this start still fails (the polish does not settle, or the result fails the check), the
-   second start: a smoothing continuation on sum w (sqrt(|a|^2 + delta^2) - delta), delta from 1 to
-   1e-3, in Cartesian thrust (no false stationary points; its coasting thrust points along the
-   primer), then the polish.
+2. minimum fuel, from two starts, each polished (3) and checked (4). The first: sum s_k dt_k
+   with a_k = s_k (cos alpha_k, sin alpha_k), 0 <= s_k <= 1, started from stage 1 (smooth,
+   simple bounds, fast). At s = 0 the angle drops out, so steps can stall there pointing away
+   from a primer longer than 1; the polish restarts them. The second: a smoothing continuation
+   on sum w (sqrt(|a|^2 + delta^2) - delta), delta from 1 to 1e-3, in Cartesian thrust (no false
+   stationary points; its coasting thrust points along the primer). On grids of up to
+   DIRECT_STEPS steps both run and the cheaper result is kept, their relative difference in
+   ``stats["stages"]["starts"]``; on longer grids the second runs only when the first fails.
 3. polish: throttles within 1e-3 of a bound are fixed on it (and the angles of coasting steps
    fixed), the rest re-solved; steps that violate the discrete primer conditions are freed along
    their primer and stay free; at the end throttles within 1e-5 of a bound are put on it (IPOPT's
@@ -37,6 +38,17 @@ Hessians) and IPOPT, a maintained interior-point NLP solver, in named stages:
 4. the check: the necessary conditions below are verified on the returned history (figures in
    ``stats["necessary_conditions"]``), and the history is flown through the environment's
    integrator and must meet the success criterion.
+
+Grids longer than DIRECT_STEPS steps are solved coarse to fine: the same scenario on a grid
+REFINEMENT_FACTOR times coarser (whose nodes are nodes of the fine grid) is solved first, by
+these same rules (so an 18,000-step grid goes 180 -> 1,800 -> 18,000), its optimum carried onto
+the fine grid (throttle and angle per coarse step, states flown from the coarse nodes, defect
+multipliers by the discrete adjoint recursion) and polished there, with the steps within one
+coarse step of each switch free in the first round. What is returned is still an optimum of the
+fine grid's own NLP, checked by (4); when the refinement fails, the direct solve runs on the fine
+grid. Each IPOPT iteration costs time linear in the grid; the refinement cuts the iterations on
+the fine grid to a few dozen (measured: Example 1 from 14 s to 6 s, a 5 h LEO -> GEO raise on a
+1 s grid from over 20 min to under 1 min; ``benchmarks/floor_speed.py``).
 
 Necessary conditions (discrete Pontryagin, the KKT conditions of this NLP): with the defect
 multipliers lambda_k, the primer of step k is p_k = (dX_{k+1}/da_k)^T lambda_k / w_k, where w_k
@@ -106,8 +118,8 @@ MAX_POLISH_ROUNDS = 8
 DIRECT_STEPS = 1000
 #: How many fine steps one step of the coarse grid spans (coarse to fine).
 REFINEMENT_FACTOR = 10
-#: The largest grid the NLP is built for: 18,000 steps (a 5 h transfer on a 1 s grid) already take
-#: tens of minutes here; beyond this a coarser control step is the answer, not a longer wait.
+#: The largest grid the NLP is built for: 18,000 steps (a 5 h transfer on a 1 s grid) take about a
+#: minute and 0.3 GB here (coarse to fine); beyond this a coarser control step is the answer, not a longer wait.
 MAX_STEPS = 20_000
 #: The returned history's necessary conditions hold to these (checked before it is returned): the
 #: primer's side of 1 on every step, and the burn directions along the primer.
@@ -988,7 +1000,7 @@ def _smoothing_stage(tx: "_Transcription", options: dict, stages: dict, states: 
 
 
 def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.ndarray,
-                  a: np.ndarray, lam: np.ndarray, free: np.ndarray | None = None, first_mu: float | None = None):
+                  a: np.ndarray, lam: np.ndarray, free: np.ndarray | None = None):
     """Stage 3: throttle-angle form, throttles near a bound fixed on it, violators freed.
 
     Throttles the previous stage left within SNAP of 0 or 1 are fixed on that bound (and the
@@ -996,14 +1008,15 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
     checks every fixed step: a coasting step with |p| > 1 is freed with its angle turned onto p
     and a throttle to start from (so that the descent direction is open to IPOPT), a
     full-throttle step with p . d < 1 is freed likewise; free steps that ended on a bound are
-    fixed there. Returns the states, throttle, angle, defect multipliers (n, 4) and the largest
-    defect of IPOPT's last iterate.
+    fixed there. ``free`` (a mask of steps) leaves steps free in the first round whatever their
+    throttle, so that switches can move there (the coarse-to-fine start's windows); after it they
+    are fixed by SNAP like the others. Returns the states, throttle, angle, defect multipliers
+    (n, 4) and the largest defect of IPOPT's last iterate.
     """
     polish_options = dict(options, **{"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-9,
                                       "ipopt.warm_start_bound_push": 1e-12,
                                       "ipopt.warm_start_mult_bound_push": 1e-12})
     polish = _solver(tx, "fuel_optimal_polish", polish_options, polar=True, cost=_fuel_cost, bounded=False)
-    first = polish if first_mu is None else _solver(tx, "fuel_optimal_polish_first", dict(polish_options, **{"ipopt.mu_init": first_mu}), polar=True, cost=_fuel_cost, bounded=False)
     throttle, angle = _polar_controls(a).T
     fixed_off = throttle < SNAP
     fixed_on = throttle > 1.0 - SNAP
@@ -1018,10 +1031,9 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
         lbx, ubx = tx.variable_bounds(np.stack([np.where(fixed_on, 1.0, 0.0), np.where(fixed_off, angle, -np.inf)], axis=-1),
                                       np.stack([np.where(fixed_off, 0.0, 1.0), np.where(fixed_off, angle, np.inf)], axis=-1))
         t0 = time.perf_counter()
-        solver = polish if rounds else first
-        result = solver(x0=tx.pack(states, np.stack([s0, angle], axis=-1)), p=0.0, lbx=lbx, ubx=ubx,
+        result = polish(x0=tx.pack(states, np.stack([s0, angle], axis=-1)), p=0.0, lbx=lbx, ubx=ubx,
                         lbg=0.0, ubg=0.0, lam_g0=lam.ravel())
-        round_stats = _stage_stats(solver, time.perf_counter() - t0)
+        round_stats = _stage_stats(polish, time.perf_counter() - t0)
         rounds.append(round_stats)
         if not round_stats["success"]:
             raise _stage_failed(tx, f"polish round {len(rounds)}", round_stats["status"])
@@ -1265,9 +1277,15 @@ def save_family_solutions(family: ScenarioFamily, split: str, solutions: list[Fu
 
 
 def _compact_stats(stats: dict) -> dict:
+    """What a family cache keeps of a solve's statistics (the two starts' agreement among them)."""
     keep = ("solve_seconds", "primer_violation", "primer_direction_error_rad", "n_steps")
     out = {k: stats[k] for k in keep if k in stats}
-    out["first_start_failed"] = "first_start_failed" in stats.get("stages", {})
+    stages = stats.get("stages", {})
+    out["first_start_failed"] = "first_start_failed" in stages
+    starts = stages.get("starts")
+    if starts is not None:
+        out["start_kept"] = starts["kept"]
+        out["starts_relative_difference"] = starts.get("relative_difference")
     return out
 
 
@@ -1413,8 +1431,13 @@ def main(argv: list[str] | None = None) -> int:
                              f"(one of {families})")
     parser.add_argument("--regenerate", action="store_true",
                         help="solve from scratch and rewrite baselines/data/fuel_optimal_<id>[_test].npz")
+    parser.add_argument("--fresh", action="store_true",
+                        help="with --regenerate --family: solve every member again instead of keeping "
+                             "the members already cached (an interrupted run resumes without it)")
     parser.add_argument("--verbose", action="store_true", help="print IPOPT's logs")
     args = parser.parse_args(argv)
+    if args.fresh and not (args.regenerate and args.family):
+        parser.error("--fresh needs --regenerate and --family")
     status = 0
     for name in args.scenario or ([] if args.family else names):
         scenario = SCENARIOS[name]
@@ -1432,7 +1455,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.family or []:
         family = SCENARIOS[name]
         if args.regenerate:
-            path, failures = regenerate_family(family)
+            path, failures = regenerate_family(family, resume=not args.fresh)
             print(f"{name}: wrote {path} ({path.stat().st_size / 1024:.1f} KiB)")
             for line in failures:
                 print(f"  not solved: {line}", file=sys.stderr)

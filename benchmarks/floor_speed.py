@@ -7,9 +7,11 @@ Cases (all on 1 s grids, the cache bypassed):
 * ``raise-6900-7400``: 6900 -> 7400 km over 3.03 rad in 2,900 s at 0.1 g;
 * ``leo-geo-5h``: 6778 -> 42164 km in 5 h at 1 g, polar angle free (18,000 steps).
 
-Usage: ``python -m benchmarks.floor_speed [--case NAME ...] [--json PATH]``. Prints one line per
-case (wall time, delta-V, the stages' iterations) and, with ``--json``, writes them with the
-machine's description. The README quotes the figures with the machine that made them.
+Usage: ``python -m benchmarks.floor_speed [--case NAME ...] [--independent] [--json PATH]``.
+Prints one line per case (wall time, delta-V, the grids it was solved on) and, with ``--json``,
+writes them with the machine's description. ``--independent`` also solves each case by the
+independent N-burn shooting of ``tests/independent_min_fuel.py`` (SciPy only) and reports the
+relative difference. The README quotes the figures with the machine that made them.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import os
 import platform
 import sys
 import time
+from pathlib import Path
 
 from orbit_env import SCENARIOS, Scenario, circular_state
 from orbit_env.constants import G0, MU_EARTH
@@ -46,17 +49,32 @@ def cases() -> dict[str, Scenario]:
     }
 
 
-def run_case(name: str, scenario: Scenario, progress: bool) -> dict:
+def _grids(stages: dict, n_steps: int) -> list[int]:
+    """The grids a solve went through, coarsest first."""
+    coarse = stages.get("coarse")
+    return ([] if coarse is None else _grids(coarse["stages"], coarse["n_steps"])) + [n_steps]
+
+
+def run_case(name: str, scenario: Scenario, progress: bool, independent: bool) -> dict:
     from baselines.fuel_optimal import solve_fuel_optimal
 
     started = time.perf_counter()
     solution = solve_fuel_optimal(scenario, progress=progress)
     seconds = time.perf_counter() - started
-    stages = {key: value.get("iterations") for key, value in solution.stats["stages"].items()
-              if isinstance(value, dict)}
-    return {"case": name, "steps": solution.stats["n_steps"], "seconds": round(seconds, 2),
-            "delta_v_km_s": solution.delta_v, "burns": len(solution.burns), "iterations": stages,
-            "second_start": "first_start_failed" in solution.stats["stages"]}
+    row = {"case": name, "steps": solution.stats["n_steps"], "seconds": round(seconds, 2),
+           "delta_v_km_s": solution.delta_v, "burns": len(solution.burns),
+           "grids": _grids(solution.stats["stages"], solution.stats["n_steps"]),
+           "primer_violation": solution.stats["primer_violation"]}
+    if independent:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        import independent_min_fuel
+
+        started = time.perf_counter()
+        other = independent_min_fuel.solve_independent(scenario)
+        row["independent_delta_v_km_s"] = other.delta_v
+        row["independent_seconds"] = round(time.perf_counter() - started, 2)
+        row["relative_difference"] = (solution.delta_v - other.delta_v) / other.delta_v
+    return row
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,13 +83,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--case", action="append", choices=sorted(table), help="a case to run (repeatable; default all)")
     parser.add_argument("--json", metavar="PATH", help="write the results as JSON")
     parser.add_argument("--progress", action="store_true", help="print the solver's progress lines")
+    parser.add_argument("--independent", action="store_true",
+                        help="also solve each case by the independent N-burn shooting (tests/independent_min_fuel.py)")
     args = parser.parse_args(argv)
     results = []
     for name in args.case or list(table):
-        row = run_case(name, table[name], args.progress)
+        row = run_case(name, table[name], args.progress, args.independent)
         results.append(row)
-        print(f"{name:16s} {row['steps']:6d} steps  {row['seconds']:8.2f} s  delta-V {row['delta_v_km_s']:.6f} km/s  "
-              f"{row['burns']} burns  iterations {row['iterations']}", flush=True)
+        line = (f"{name:16s} {row['steps']:6d} steps  {row['seconds']:8.2f} s  delta-V {row['delta_v_km_s']:.9f} km/s  "
+                f"{row['burns']} burns  grids {' -> '.join(map(str, row['grids']))}")
+        if args.independent:
+            line += f"  independent {row['independent_delta_v_km_s']:.9f} km/s ({row['relative_difference']:+.2e})"
+        print(line, flush=True)
     if args.json:
         report = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                               "python": platform.python_version(), "load_average": os.getloadavg()},

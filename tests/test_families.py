@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from baselines import fuel_optimal
 from baselines.fuel_optimal import (
     NECESSARY_CONDITION_TOLERANCE,
     TEST_SPLIT_SIZE,
@@ -158,6 +159,34 @@ def test_floor_solves_the_old_random_leo_seed_20():
     solution = solve_fuel_optimal(_old_random_leo_seed_20())
     _check_floor(solution)
     assert len(solution.burns) == 2
+    # A direct grid: both starts ran, each to a checked optimum, and they agree.
+    starts = solution.stats["stages"]["starts"]
+    assert set(starts["burn_time_s"]) == {"throttle_angle", "smoothing"} and not starts["failed"]
+    assert starts["relative_difference"] <= FLOOR_RELATIVE
+
+
+def test_coarse_to_fine_lands_on_the_direct_floor(monkeypatch):
+    """A family member's 300-step grid forced coarse to fine (from steps of 100 s) reaches the
+    floor the direct solve cached for it."""
+    monkeypatch.setattr(fuel_optimal, "DIRECT_STEPS", 100)
+    scenario = FAMILIES["random-leo"].member("test", 0)
+    solution = solve_fuel_optimal(scenario)
+    assert solution.stats["stages"]["coarse"]["n_steps"] == math.ceil(solution.stats["n_steps"] / 10)
+    _check_floor(solution)
+    assert solution.delta_v == pytest.approx(load_family_solution(scenario).delta_v, rel=FLOOR_RELATIVE)
+
+
+def test_a_failed_refinement_falls_back_to_the_direct_solve(monkeypatch):
+    def fail(*_args):
+        raise fuel_optimal.FuelOptimalError("refinement forced to fail")
+
+    monkeypatch.setattr(fuel_optimal, "DIRECT_STEPS", 100)
+    monkeypatch.setattr(fuel_optimal, "_solve_refined", fail)
+    scenario = FAMILIES["random-leo"].member("test", 0)
+    solution = solve_fuel_optimal(scenario)
+    assert solution.stats["stages"]["refinement_failed"] == "refinement forced to fail"
+    assert "coarse" not in solution.stats["stages"]
+    _check_floor(solution)
 
 
 def test_floor_solves_a_family_member_that_needs_the_second_start():

@@ -20,6 +20,7 @@ import pytest
 
 import independent_min_fuel as imf
 from baselines.fuel_optimal import fuel_optimal_solution, solve_fuel_optimal
+from benchmarks.floor_speed import cases
 from orbit_env import MU_EARTH, SCENARIOS
 from orbit_env.kepler import circular_state
 from orbit_env.scenarios import circle_to_circle_time
@@ -45,6 +46,11 @@ DEGREE_CONVERGENCE = 1e-9
 MIRROR_TOLERANCE = 1e-9
 
 MODULE = Path(__file__).with_name("independent_min_fuel.py")
+#: Issue #10's target for a LEO-class transfer on a 1 s grid, on this project's 2-core machines
+#: (measured 6-9 s; the full 18,000-step LEO -> GEO case is in benchmarks/floor_speed.py).
+LEO_ONE_SECOND_GRID_TARGET_S = 30.0
+#: The transfers of the floor's speed targets (benchmarks/floor_speed.py).
+SPEED_CASES = cases()
 
 
 def predicted_zoh_gap(solution) -> float:
@@ -183,3 +189,25 @@ def test_inward_mirror_of_example_1(leo_independent):
     (s1, e1), (s2, e2) = independent.burns
     (l1, m1), (l2, m2) = leo_independent.burns
     assert e1 - s1 == pytest.approx(m2 - l2, rel=1e-6) and e2 - s2 == pytest.approx(m1 - l1, rel=1e-6)
+
+
+def test_one_second_grid_raise_solved_coarse_to_fine_matches_independent():
+    """The README's 6900 -> 7400 km raise on its 1 s grid (2,900 steps): solved from the 10 s grid,
+    within 1e-4 of the independent solution and on the ZOH gap model."""
+    scenario = SPEED_CASES["raise-6900-7400"]
+    floor = solve_fuel_optimal(scenario)
+    assert floor.stats["stages"]["coarse"]["n_steps"] == 290
+    assert floor.stats["solve_seconds"] <= LEO_ONE_SECOND_GRID_TARGET_S
+    independent = imf.solve_independent(scenario)
+    assert_matches_floor(floor, independent)
+    assert_flies(independent)
+
+
+def test_leo_to_geo_raise_solved_coarse_to_fine_matches_independent():
+    """6778 -> 42164 km in 5 h at 1 g, polar angle free, on a 10 s grid (1,800 steps, from 180)."""
+    scenario = SPEED_CASES["leo-geo-5h"].replace(control_step=10.0, max_integration_step=10.0)
+    floor = solve_fuel_optimal(scenario)
+    assert floor.stats["stages"]["coarse"]["n_steps"] == 180
+    independent = imf.solve_independent(scenario)
+    assert_matches_floor(floor, independent)
+    assert_flies(independent)
