@@ -29,6 +29,7 @@ from baselines.base import PROTOCOLS
 from baselines.harness import EpisodeResult, run_episode
 from baselines.paper import PRINTED_DELTA_V
 from orbit_env import SCENARIOS, Scenario, ScenarioFamily, get_scenario
+from orbit_env.perturbations import PRESETS, PerturbedOrbitTransferEnv
 from orbit_env.scenarios import SPLITS, ScenarioFileError, load_scenario_file
 
 #: Built-in methods, in report order: name -> "module:attribute".
@@ -99,8 +100,13 @@ class MethodResult:
         }
 
 
-def evaluate_method(name: str, scenario: Scenario, protocol: str) -> MethodResult:
-    """Build ``name`` for ``scenario`` under ``protocol``, fly one episode, collect the result."""
+def evaluate_method(name: str, scenario: Scenario, protocol: str, *, perturbations=None,
+                    draw_seed: int = 0) -> MethodResult:
+    """Build ``name`` for ``scenario`` under ``protocol``, fly one episode, collect the result.
+
+    With ``perturbations`` (a preset name or ``PerturbationConfig``) the episode is flown on a
+    ``PerturbedOrbitTransferEnv`` seeded with ``draw_seed``, planned from the nominal start.
+    """
     factory = load_method(name)
     # The printed totals are the paper's protocol: compare with them only there.
     # (and only for the registered scenario itself, not a variant that kept its name).
@@ -110,7 +116,11 @@ def evaluate_method(name: str, scenario: Scenario, protocol: str) -> MethodResul
     start = time.perf_counter()
     flown_scenario = factory.scenario_for_protocol(scenario, protocol) if hasattr(factory, "scenario_for_protocol") else scenario
     policy = factory(flown_scenario)
-    episode = run_episode(policy, flown_scenario, method=name)
+    if perturbations is None:
+        episode = run_episode(policy, flown_scenario, method=name)
+    else:
+        env = PerturbedOrbitTransferEnv(flown_scenario, perturbations=perturbations)
+        episode = run_episode(policy, flown_scenario, method=name, seed=draw_seed, env=env, plan_from_nominal=True)
     seconds = time.perf_counter() - start
     delta_v = episode.delta_v_km_s if protocol == "paper" else episode.delta_v_t_f_km_s
     note = ""
@@ -150,9 +160,9 @@ def evaluate(scenarios: list, protocols: list[str], methods: list[str]) -> dict:
     return results
 
 
-def _evaluate_or_explain(name: str, scenario: Scenario, protocol: str) -> MethodResult:
+def _evaluate_or_explain(name: str, scenario: Scenario, protocol: str, **perturbed) -> MethodResult:
     try:
-        return evaluate_method(name, scenario, protocol)
+        return evaluate_method(name, scenario, protocol, **perturbed)
     except (ValueError, ImportError, FloatingPointError) as exc:
         # A method that does not apply to a scenario says so instead of stopping the run.
         return MethodResult(name, protocol, None, None, None, None, 0.0, error=f"{type(exc).__name__}: {exc}")
@@ -168,6 +178,7 @@ class FamilyEvaluation:
     seed: int
     protocol: str
     methods: list[str]
+    perturbation: str | None = None
     members: list[Scenario] = field(default_factory=list)
     floors: list[float | None] = field(default_factory=list)
     floor_seconds: list[float] = field(default_factory=list)
@@ -205,6 +216,7 @@ class FamilyEvaluation:
         floor_times = np.array(self.floor_seconds) if self.floor_seconds else np.zeros(0)
         return {
             "split": self.split, "seed": self.seed, "episodes": len(self.members), "protocol": self.protocol,
+            **({"perturbation": _described_perturbation(self.perturbation)} if self.perturbation else {}),
             "floor_solve_seconds_median": float(np.median(floor_times)) if floor_times.size else None,
             "floor_solve_seconds_max": float(floor_times.max()) if floor_times.size else None,
             "summary": self.summary(),
@@ -218,24 +230,33 @@ class FamilyEvaluation:
 
 
 def evaluate_family(family_id: str, *, split: str = "test", episodes: int = 100, seed: int = 0,
-                    methods: list[str], protocol: str = "strict", progress: bool = True) -> FamilyEvaluation:
+                    methods: list[str], protocol: str = "strict", progress: bool = True,
+                    perturbations: str | None = None) -> FamilyEvaluation:
     """Fly every method on members ``seed`` .. ``seed + episodes - 1`` of ``family_id``'s ``split``.
 
     The floor of each member comes from the package's cache (the test split) or is solved now
-    (its solve time is reported); a member whose floor cannot be found has no ratios.
+    (its solve time is reported); a member whose floor cannot be found has no ratios. With
+    ``perturbations`` (a preset name) member k is flown under perturbation draw k of
+    :func:`baselines.monte_carlo.draw_seeds` (``seed``), planned from the nominal start.
     """
     family = SCENARIOS.get(family_id) if isinstance(family_id, str) else None
     if not isinstance(family, ScenarioFamily):
         raise ValueError(f"family_id must be one of {FAMILIES}, got {family_id!r}")
-    result = FamilyEvaluation(family_id, split, seed, protocol, list(methods))
+    result = FamilyEvaluation(family_id, split, seed, protocol, list(methods), perturbations)
     started = time.perf_counter()
+    seeds = None
+    if perturbations is not None:
+        from baselines.monte_carlo import draw_seeds
+
+        seeds = draw_seeds(seed, episodes)
     for k, member in enumerate(family.members(split, episodes, start=seed)):
+        perturbed = {} if seeds is None else {"perturbations": perturbations, "draw_seed": seeds[k]}
         t0 = time.perf_counter()
         floor = fuel_optimal_floor(member)
         floor_seconds = _floor_seconds(member, time.perf_counter() - t0)
         rows = []
         for name in methods:
-            row = _evaluate_or_explain(name, member, protocol)
+            row = _evaluate_or_explain(name, member, protocol, **perturbed)
             row.floor_km_s = floor
             row.episode = None  # histories of 100 episodes x every method are not kept
             rows.append(row)
@@ -267,8 +288,9 @@ def format_family_table(evaluation: FamilyEvaluation) -> str:
     head = (f"{'method':20s} {'success':>9s} {'÷ floor median':>15s} {'p90':>8s} {'max':>8s} "
             f"{'time s (total)':>15s}")
     floor_times = [t for t in evaluation.floor_seconds]
+    under = "" if evaluation.perturbation is None else f" under {evaluation.perturbation!r} (one draw per member)"
     lines = [f"== family {evaluation.family}, {evaluation.split} split, members {evaluation.seed}.."
-             f"{evaluation.seed + len(evaluation.members) - 1}, {evaluation.protocol} protocol "
+             f"{evaluation.seed + len(evaluation.members) - 1}, {evaluation.protocol} protocol{under} "
              f"(floor solves: median {_fmt(float(np.median(floor_times)) if floor_times else None, '.1f')} s, "
              f"max {_fmt(max(floor_times) if floor_times else None, '.1f')} s; "
              f"{sum(f is not None for f in evaluation.floors)}/{len(evaluation.floors)} floors found)",
@@ -394,10 +416,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--split", choices=SPLITS, default="test",
                         help="with --family: the held-out test split (default; floors cached) or the "
                              "train split (member i is reset(seed=i)'s draw)")
+    parser.add_argument("--perturb", choices=sorted(PRESETS), metavar="PRESET",
+                        help=f"fly every method under model error and disturbances (one of {sorted(PRESETS)}; "
+                             "see docs/perturbations.md): --episodes independent draws per scenario, or one "
+                             "draw per member with --family; success is strict (at t_f)")
     parser.add_argument("--episodes", type=_whole_number(1), default=100,
-                        help="with --family: how many members (default 100)")
+                        help="with --family: how many members; with --perturb: how many draws (default 100)")
     parser.add_argument("--seed", type=_whole_number(0), default=0,
-                        help="with --family: the first member's index (default 0)")
+                        help="with --family: the first member's index; with --perturb: the draws' root "
+                             "seed (default 0)")
     parser.add_argument("--protocol", choices=[*PROTOCOLS, "both"], default=None,
                         help="paper: the paper's reading, reproducing its numbers; strict: every method "
                              "must meet the success criterion at t_f; both (default for scenarios; "
@@ -413,8 +440,13 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--method: unknown method {name!r}; known: {list(available_methods())}")
     if args.family and (args.scenario or args.scenario_file):
         parser.error("--family evaluates a family's members: give it without --scenario / --scenario-file")
-    if not args.family and any(a in (argv or sys.argv[1:]) for a in ("--split", "--episodes", "--seed")):
-        parser.error("--split, --episodes and --seed go with --family")
+    given = argv if argv is not None else sys.argv[1:]
+    if not args.family and any(a == "--split" or a.startswith("--split=") for a in given):
+        parser.error("--split goes with --family")
+    if not (args.family or args.perturb) and any(a.split("=")[0] in ("--episodes", "--seed") for a in given):
+        parser.error("--episodes and --seed go with --family or --perturb")
+    if args.perturb and args.protocol == "both":
+        parser.error("--perturb flies one protocol: --protocol strict (default) or paper")
     _check_output_file(parser, "--json", args.json)
     _check_output_dir(parser, "--plots", args.plots)
     try:
@@ -436,6 +468,8 @@ def _run(parser: argparse.ArgumentParser, args, methods: list[str]) -> int:
             scenarios.extend(load_scenario_file(args.scenario_file))
         except ScenarioFileError as exc:
             parser.error(f"--scenario-file: {exc}")
+    if args.perturb:
+        return _main_perturbed(args, methods, scenarios or PAPER_SCENARIOS)
     protocol = args.protocol or "both"
     protocols = list(PROTOCOLS) if protocol == "both" else [protocol]
     results = evaluate(scenarios or PAPER_SCENARIOS, protocols, methods)
@@ -457,9 +491,40 @@ def _run(parser: argparse.ArgumentParser, args, methods: list[str]) -> int:
     return 0
 
 
+def _main_perturbed(args, methods: list[str], scenarios: list) -> int:
+    from baselines.monte_carlo import evaluate_perturbed, format_perturbed_table, perturbed_json
+
+    resolved = [get_scenario(s) for s in scenarios]
+    floors = {s.name: fuel_optimal_floor(s) for s in resolved}
+    by_scenario = evaluate_perturbed(resolved, methods, args.perturb, draws=args.episodes, seed=args.seed,
+                                     protocol=args.protocol or "strict")
+    for scenario_id, rows in by_scenario.items():
+        print(format_perturbed_table(scenario_id, args.perturb, rows, methods, draws=args.episodes,
+                                     seed=args.seed, floor=floors[scenario_id]))
+        print()
+    if args.json:
+        _write_json(args.json, perturbed_json(by_scenario, methods, args.perturb, draws=args.episodes,
+                                              seed=args.seed, floors=floors))
+    if args.plots:
+        from baselines.plots import write_perturbed_spread
+
+        try:
+            paths = write_perturbed_spread(by_scenario, methods, args.perturb, args.plots)
+        except OSError as exc:
+            raise OutputError(f"cannot write --plots into {args.plots!r}: {exc.strerror or exc}") from None
+        for path in paths:
+            print(f"wrote {path}")
+    return 0
+
+
+def _described_perturbation(preset: str) -> dict:
+    """A preset's name and every value, for the JSON documents."""
+    return {"preset": preset, **PRESETS[preset].as_dict()}
+
+
 def _main_family(args, methods: list[str]) -> int:
     evaluation = evaluate_family(args.family, split=args.split, episodes=args.episodes, seed=args.seed,
-                                 methods=methods, protocol=args.protocol or "strict")
+                                 methods=methods, protocol=args.protocol or "strict", perturbations=args.perturb)
     print(format_family_table(evaluation))
     if args.json:
         _write_json(args.json, {"family": {args.family: evaluation.as_json()}})

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orbit_env import OrbitTransferEnv, Scenario
+from orbit_env.env import clip_start_observations, encode_observation
 from orbit_env.errors import OrbitEnvInputError
 
 
@@ -47,12 +48,18 @@ class EpisodeResult:
 
 
 def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: int = 0,
-                env: OrbitTransferEnv | None = None) -> EpisodeResult:
+                env: OrbitTransferEnv | None = None, plan_from_nominal: bool = False) -> EpisodeResult:
     """Fly one episode of ``scenario`` with ``policy`` (anything with SB3's ``predict``).
 
     ``env`` flies it on another environment of the same scenario (e.g. a
     ``orbit_env.perturbations.PerturbedOrbitTransferEnv``); by default a plain
     ``OrbitTransferEnv(scenario)``. The harness closes it at the end either way.
+
+    With ``plan_from_nominal`` the policy first sees the start's true state, noise-free, with
+    ``episode_start=True`` (the maneuver planned on the ground from the nominal state, so that a
+    planning controller does not plan from a noisy fix), its action discarded; then it flies
+    closed loop on what the environment observes from its first action on. Without navigation
+    noise this changes nothing.
     """
     if not callable(getattr(policy, "predict", None)):
         raise OrbitEnvInputError(f"policy must have SB3's predict(observation, state, episode_start, "
@@ -65,6 +72,12 @@ def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: 
     times, states, thrusts = [info["t"]], [info["state"]], []
     delta_v_t_f = None
     episode_start = True
+    if plan_from_nominal:
+        clean = clip_start_observations(
+            encode_observation(info["state"], env.scenario.target_state, info["t"], env.scenario.t_f,
+                               env.observation_scale), env.observation_space)
+        policy.predict(clean, episode_start=np.array([True]), deterministic=True)
+        episode_start = False
     terminated = truncated = False
     while not (terminated or truncated):
         action, _ = policy.predict(obs, episode_start=np.array([episode_start]), deterministic=True)

@@ -1,29 +1,26 @@
 """Monte-Carlo robustness runs: fly a method N times under independent draws of a perturbation preset.
 
-``python -m baselines.monte_carlo --scenarios paper-leo paper-geo --methods sliding_mode_strict
-fbl_lq fuel_optimal --preset realistic --draws 20`` prints one line per (scenario, method) and
-optionally writes JSON. Units: km, km/s, s.
+``orbit-env evaluate --perturb realistic --episodes 100 --seed 0 [--scenario ID]`` flies every
+method through :func:`evaluate_perturbed` and prints :func:`format_perturbed_table`; ``--json``
+writes :func:`perturbed_json`. Units: km, km/s, s.
 
-The episode loop below mirrors :func:`baselines.harness.run_episode` (which takes the perturbed
-environment as ``env=``) but for one step the harness has no place for yet: the policy first
-sees the noise-free start (planning on the ground); giving the harness that option would let
-this loop go.
+Every draw is one :func:`baselines.harness.run_episode` on a fresh perturbed environment, the
+policy planned once per (method, scenario) from the nominal start. ``orbit-env evaluate --perturb
+PRESET`` runs the same function for every method and writes the table.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from baselines.evaluate import load_method
+from baselines.harness import run_episode
 from orbit_env import Scenario, errors, get_scenario
-from orbit_env.env import clip_start_observations, encode_observation
-from orbit_env.perturbations import PRESETS, PerturbationConfig, PerturbedOrbitTransferEnv, perturbation_config
+from orbit_env.perturbations import PerturbationConfig, PerturbedOrbitTransferEnv, perturbation_config
 
 #: The errors one draw may end with (a controller's own ValueError family included); others
 #: propagate.
@@ -43,6 +40,7 @@ class MonteCarloResult:
         position_error_p90_km, velocity_error_p90_km_s: 90th percentiles of the terminal errors.
         wall_time_s: wall-clock time of all draws (controller construction included), s.
         seeds: the env seed of each draw (each reproduces its draw).
+        final_states: the true polar state at each flown draw's end (km, rad, km/s, rad/s).
     """
 
     method: str
@@ -61,6 +59,7 @@ class MonteCarloResult:
     position_error_km: list[float] = field(default_factory=list)
     velocity_error_km_s: list[float] = field(default_factory=list)
     error_messages: list[str] = field(default_factory=list)
+    final_states: list[list[float]] = field(default_factory=list)
 
     def line(self) -> str:
         """One summary line for a terminal."""
@@ -71,32 +70,6 @@ class MonteCarloResult:
                 f"p90={fmt(self.delta_v_p90_km_s, '.6f')} km/s  pos p90={fmt(self.position_error_p90_km, '.4f')} km  "
                 f"vel p90={fmt(self.velocity_error_p90_km_s, '.4f', 1e3)} m/s  "
                 f"errors={self.errors}  {self.wall_time_s:.1f} s")
-
-
-def fly_perturbed(policy, env: PerturbedOrbitTransferEnv, seed: int, *, plan_from_nominal: bool = True) -> dict:
-    """One episode of ``policy`` (SB3 ``predict``) on ``env``; the final info.
-
-    With ``plan_from_nominal`` the policy first sees the noise-free start observation with
-    ``episode_start=True`` (the maneuver is planned on the ground from the nominal state, so a
-    planning controller does not re-plan from a noisy fix), then flies closed loop on the
-    navigation solution from its first action on.
-    """
-    obs, info = env.reset(seed=seed)
-    if plan_from_nominal:
-        scenario = env.scenario
-        clean = clip_start_observations(
-            encode_observation(info["state"], scenario.target_state, info["t"], scenario.t_f, env.observation_scale),
-            env.observation_space)
-        policy.predict(clean, episode_start=np.array([True]), deterministic=True)
-        episode_start = False
-    else:
-        episode_start = True
-    terminated = truncated = False
-    while not (terminated or truncated):
-        action, _ = policy.predict(obs, episode_start=np.array([episode_start]), deterministic=True)
-        episode_start = False
-        obs, _, terminated, truncated, info = env.step(action)
-    return info
 
 
 def monte_carlo(
@@ -117,7 +90,7 @@ def monte_carlo(
         perturbations: a preset name or a PerturbationConfig.
         draws: number of episodes (>= 1).
         seed: root seed; draw i uses env seed ``SeedSequence(seed).generate_state(draws)[i]``.
-        plan_from_nominal: see :func:`fly_perturbed`.
+        plan_from_nominal: see :func:`baselines.harness.run_episode`.
         protocol: the evaluation protocol the method's scenario is chosen under.
     """
     preset = perturbations if isinstance(perturbations, str) else "custom"
@@ -128,20 +101,21 @@ def monte_carlo(
     factory = load_method(method)
     flown = factory.scenario_for_protocol(scenario, protocol) if hasattr(factory, "scenario_for_protocol") else scenario
     policy = factory(flown)
-    env = PerturbedOrbitTransferEnv(flown, perturbations=config)
-    seeds = [int(s) for s in np.random.SeedSequence(seed).generate_state(draws, dtype=np.uint32)]
-    successes, delta_v, position, velocity, messages = 0, [], [], [], []
+    seeds = draw_seeds(seed, draws)
+    successes, delta_v, position, velocity, messages, finals = 0, [], [], [], [], []
     for draw_seed in seeds:
         try:
-            info = fly_perturbed(policy, env, draw_seed, plan_from_nominal=plan_from_nominal)
+            episode = run_episode(policy, flown, method=method, seed=draw_seed,
+                                  env=PerturbedOrbitTransferEnv(flown, perturbations=config),
+                                  plan_from_nominal=plan_from_nominal)
         except _DRAW_ERRORS as error:
             messages.append(f"seed {draw_seed}: {type(error).__name__}: {error}")
             continue
-        successes += bool(info["success"])
-        delta_v.append(float(info["delta_v"]))
-        position.append(float(info["terminal_error"]["position_km"]))
-        velocity.append(float(info["terminal_error"]["velocity_km_s"]))
-    env.close()
+        successes += episode.success
+        delta_v.append(float(episode.delta_v_km_s))
+        position.append(float(episode.terminal_error["position_km"]))
+        velocity.append(float(episode.terminal_error["velocity_km_s"]))
+        finals.append([float(v) for v in episode.states[-1]])
 
     def quantile(values, q):
         return float(np.quantile(values, q)) if values else None
@@ -153,33 +127,99 @@ def monte_carlo(
         position_error_p90_km=quantile(position, 0.9), velocity_error_p90_km_s=quantile(velocity, 0.9),
         wall_time_s=time.perf_counter() - started, seeds=seeds, delta_v_km_s=delta_v,
         position_error_km=position, velocity_error_km_s=velocity, error_messages=messages,
+        final_states=finals,
     )
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenarios", nargs="+", default=["paper-leo", "paper-geo"])
-    parser.add_argument("--methods", nargs="+", default=["sliding_mode_strict", "fbl_lq", "fuel_optimal"])
-    parser.add_argument("--preset", default="realistic", choices=sorted(PRESETS))
-    parser.add_argument("--draws", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--replan-from-first-fix", action="store_true",
-                        help="let planning controllers plan from the first (noisy) observation")
-    parser.add_argument("--json", help="write every result (per-draw values included) to this file")
-    args = parser.parse_args(argv)
-    results = []
-    for scenario_id in args.scenarios:
-        for method in args.methods:
-            result = monte_carlo(method, scenario_id, args.preset, draws=args.draws, seed=args.seed,
-                                 plan_from_nominal=not args.replan_from_first_fix)
-            print(result.line(), flush=True)
-            results.append(asdict(result))
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as handle:
-            command = "python -m baselines.monte_carlo " + " ".join(sys.argv[1:] if argv is None else argv)
-            json.dump({"command": command, "results": results}, handle, indent=1)
-    return 0
+def draw_seeds(seed: int, draws: int) -> list[int]:
+    """The env seed of each draw of a Monte-Carlo run rooted at ``seed`` (each reproduces its draw)."""
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(draws, dtype=np.uint32)]
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def evaluate_perturbed(scenarios: list, methods: list[str], perturbations: PerturbationConfig | str, *,
+                       draws: int, seed: int, protocol: str = "strict",
+                       progress: bool = True) -> dict[str, list["MonteCarloResult | str"]]:
+    """{scenario name: [MonteCarloResult, or the reason a method could not run, per method]}.
+
+    Every method flies the same ``draws`` perturbation draws (the seeds of :func:`draw_seeds`) on
+    every scenario: what ``orbit-env evaluate --perturb`` prints.
+    """
+    out: dict[str, list] = {}
+    for scenario in (get_scenario(s) for s in scenarios):
+        rows = out.setdefault(scenario.name, [])
+        for method in methods:
+            try:
+                result = monte_carlo(method, scenario, perturbations, draws=draws, seed=seed, protocol=protocol)
+            except (ValueError, ImportError) as exc:
+                result = f"{type(exc).__name__}: {exc}"
+            rows.append(result)
+            if progress:
+                line = result.line() if isinstance(result, MonteCarloResult) else f"{scenario.name} {method}: not run: {result}"
+                print(line, file=sys.stderr, flush=True)
+    return out
+
+
+def _floor_ratio(result: "MonteCarloResult", floor: float | None) -> float | None:
+    if floor is None or result.delta_v_median_km_s is None:
+        return None
+    return result.delta_v_median_km_s / floor
+
+
+def format_perturbed_table(scenario_id: str, preset: str, rows: list, methods: list[str], *, draws: int,
+                           seed: int, floor: float | None) -> str:
+    """The plain-text table of one scenario under one preset."""
+    head = (f"{'method':20s} {'success':>8s} {'ΔV med km/s':>12s} {'p90':>10s} {'÷ floor':>8s} "
+            f"{'pos p90 km':>11s} {'vel p90 m/s':>12s} {'errors':>6s} {'time s':>7s}")
+    floor_text = "-" if floor is None else f"{floor:.6f} km/s"
+    lines = [f"== {scenario_id} under {preset!r}: {draws} draws (seed {seed}), strict success at t_f "
+             f"(nominal floor {floor_text})", head, "-" * len(head)]
+
+    def fmt(value, spec, scale=1.0):
+        return "-" if value is None else format(scale * value, spec)
+
+    for method, row in zip(methods, rows):
+        if isinstance(row, str):
+            lines.append(f"{method:20s} not run: {row[:150]}")
+            continue
+        lines.append(
+            f"{method:20s} {100 * row.success_rate:7.0f}% {fmt(row.delta_v_median_km_s, '12.6f')} "
+            f"{fmt(row.delta_v_p90_km_s, '10.6f')} {fmt(_floor_ratio(row, floor), '8.4f')} "
+            f"{fmt(row.position_error_p90_km, '11.3f')} {fmt(row.velocity_error_p90_km_s, '12.3f', 1e3)} "
+            f"{row.errors:6d} {row.wall_time_s:7.1f}")
+    return "\n".join(lines)
+
+
+def perturbed_json(by_scenario: dict, methods: list[str], perturbations: PerturbationConfig | str, *,
+                   draws: int, seed: int, floors: dict) -> dict:
+    """The ``--json`` document of ``orbit-env evaluate --perturb``: ``{"scenario": {id: {"perturbation",
+    "methods": {name: {"success_rate", "delta_v_km_s_median", "delta_v_km_s_p90",
+    "position_error_km_p90", "velocity_error_km_s_p90", ...}}}}}``."""
+    config = perturbation_config(perturbations)
+    preset = perturbations if isinstance(perturbations, str) else "custom"
+    described = {"preset": preset, **config.as_dict()}
+    document: dict = {"scenario": {}}
+    for scenario_id, rows in by_scenario.items():
+        entry = {"perturbation": described, "draws": draws, "seed": seed, "protocol": "strict",
+                 "draw_seeds": draw_seeds(seed, draws), "fuel_optimal_floor_km_s": floors.get(scenario_id),
+                 "methods": {}}
+        for method, row in zip(methods, rows):
+            if isinstance(row, str):
+                entry["methods"][method] = {"error": row}
+                continue
+            entry["methods"][method] = {
+                "success_rate": row.success_rate,
+                "delta_v_km_s_median": row.delta_v_median_km_s,
+                "delta_v_km_s_p90": row.delta_v_p90_km_s,
+                "ratio_to_fuel_optimal_median": _floor_ratio(row, floors.get(scenario_id)),
+                "position_error_km_p90": row.position_error_p90_km,
+                "velocity_error_km_s_p90": row.velocity_error_p90_km_s,
+                "wall_time_s": row.wall_time_s,
+                "errors": row.errors,
+                "error_messages": row.error_messages,
+                "delta_v_km_s": row.delta_v_km_s,
+                "position_error_km": row.position_error_km,
+                "velocity_error_km_s": row.velocity_error_km_s,
+                "final_states": row.final_states,
+            }
+        document["scenario"][scenario_id] = entry
+    return document

@@ -143,3 +143,42 @@ def _save(plt, fig, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def write_perturbed_spread(by_scenario: dict, methods: list[str], preset: str, directory: str) -> list[Path]:
+    """Per scenario, the spread of the final states under ``preset``: each draw's terminal position
+    error against its velocity error, one colour per method, the success box (the scenario's
+    tolerances) dashed. Returns the PNGs' paths (``<scenario>-perturbed-<preset>.png``)."""
+    from orbit_env import get_scenario
+
+    plt = _pyplot()
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for scenario_id, rows in by_scenario.items():
+        scenario = get_scenario(scenario_id) if isinstance(scenario_id, str) else scenario_id
+        fig, ax = plt.subplots(figsize=(7, 5.5))
+        for method, row in zip(methods, rows):
+            if isinstance(row, str) or not row.position_error_km:
+                continue
+            position = np.maximum(np.array(row.position_error_km), 1e-6)
+            velocity = np.maximum(np.array(row.velocity_error_km_s) * 1e3, 1e-6)
+            ax.scatter(position, velocity, s=12, alpha=0.6,
+                       label=f"{method} ({100 * row.success_rate:.0f} % succeed)")
+        tolerance_km = getattr(scenario, "position_tolerance", None)
+        tolerance_m_s = getattr(scenario, "velocity_tolerance", None)
+        if tolerance_km is not None:
+            ax.axvline(tolerance_km, color="k", ls="--", lw=1)
+            ax.axhline(tolerance_m_s * 1e3, color="k", ls="--", lw=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("terminal position error, km")
+        ax.set_ylabel("terminal velocity error, m/s")
+        ax.set_title(f"{scenario_id} under '{preset}': the final state of every draw\n(success inside the dashed box)", fontsize=10)
+        ax.legend(fontsize=7, loc="upper left")
+        fig.tight_layout()
+        path = out / f"{scenario_id}-perturbed-{preset}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths

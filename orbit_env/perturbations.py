@@ -245,6 +245,10 @@ class PerturbationConfig:
         return (self.j2 or self.actuator_errors or self.navigation_errors or self.missed_thrust_probability > 0.0
                 or self.specific_impulse_s is not None or self.control_delay_steps > 0)
 
+    def as_dict(self) -> dict[str, Any]:
+        """Every field by name, JSON-ready (the duration pair as a list)."""
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in fields(self)}
+
     def replace(self, **changes) -> "PerturbationConfig":
         """A validated copy with some fields changed."""
         known = {f.name for f in fields(self)}

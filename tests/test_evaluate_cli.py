@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import statistics
 
 import pytest
 
@@ -114,11 +115,69 @@ def test_cli_family_summary_json_and_histogram(tmp_path, capsys):
     assert "family random-leo, test split" in capsys.readouterr().out
 
 
+def _perturbed(tmp_path, preset, name, methods=("fbl_lq", "fuel_optimal"), episodes=2, seed=3):
+    out = tmp_path / f"{name}.json"
+    argv = ["--perturb", preset, "--scenario", "paper-geo", "--episodes", str(episodes), "--seed", str(seed),
+            "--json", str(out)]
+    for method in methods:
+        argv += ["--method", method]
+    assert main(argv) == 0
+    return json.loads(out.read_text())["scenario"]["paper-geo"]
+
+
+def test_cli_perturbed_monte_carlo_table_json_and_plot(tmp_path, capsys):
+    plots = tmp_path / "figs"
+    assert main(["--perturb", "harsh", "--scenario", "paper-geo", "--episodes", "2", "--method", "fbl_lq",
+                 "--json", str(tmp_path / "p.json"), "--plots", str(plots)]) == 0
+    doc = json.loads((tmp_path / "p.json").read_text())["scenario"]["paper-geo"]
+    assert doc["perturbation"]["preset"] == "harsh" and doc["perturbation"]["j2"] is True
+    assert doc["draws"] == 2 and len(doc["draw_seeds"]) == 2
+    entry = doc["methods"]["fbl_lq"]
+    for key in ("success_rate", "delta_v_km_s_median", "delta_v_km_s_p90", "position_error_km_p90",
+                "velocity_error_km_s_p90", "wall_time_s"):
+        assert key in entry
+    assert entry["delta_v_km_s_median"] == pytest.approx(statistics.median(entry["delta_v_km_s"]))
+    assert (plots / "paper-geo-perturbed-harsh.png").is_file()
+    assert "paper-geo under 'harsh': 2 draws" in capsys.readouterr().out
+
+
+def test_cli_perturbed_runs_are_seeded_and_none_is_the_nominal_flight(tmp_path):
+    first = _perturbed(tmp_path, "realistic", "a")
+    again = _perturbed(tmp_path, "realistic", "b")
+    assert first["methods"] == {k: {**v, "wall_time_s": first["methods"][k]["wall_time_s"]}
+                                for k, v in again["methods"].items()}
+    other = _perturbed(tmp_path, "realistic", "c", seed=4)
+    assert other["methods"]["fbl_lq"]["delta_v_km_s"] != first["methods"]["fbl_lq"]["delta_v_km_s"]
+    # "none" changes nothing: every draw is the unperturbed episode, bit for bit.
+    nominal = _perturbed(tmp_path, "none", "d")
+    plain = tmp_path / "plain.json"
+    assert main(["--scenario", "paper-geo", "--protocol", "strict", "--method", "fbl_lq", "--method",
+                 "fuel_optimal", "--json", str(plain)]) == 0
+    plain_methods = json.loads(plain.read_text())["scenario"]["paper-geo"]["methods"]
+    for method in ("fbl_lq", "fuel_optimal"):
+        flown = nominal["methods"][method]
+        assert flown["success_rate"] == 1.0
+        assert flown["delta_v_km_s"] == [flown["delta_v_km_s"][0]] * 2
+        assert flown["position_error_km"][0] == plain_methods[method]["terminal_error"]["position_km"]
+
+
+def test_cli_family_under_perturbation_one_draw_per_member(tmp_path):
+    out = tmp_path / "family.json"
+    assert main(["--family", "random-leo", "--episodes", "2", "--perturb", "realistic", "--method",
+                 "sliding_mode_strict", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())["family"]["random-leo"]
+    assert doc["perturbation"]["preset"] == "realistic" and doc["episodes"] == 2
+    assert doc["summary"]["sliding_mode_strict"]["episodes"] == 2
+
+
 @pytest.mark.parametrize("argv,message", [
     (["--json", "/no/such/folder/x.json"], "does not exist"),
     (["--json", ""], "empty"),
     (["--family", "random-leo", "--scenario", "paper-leo"], "without --scenario"),
-    (["--episodes", "3"], "go with --family"),
+    (["--episodes", "3"], "go with --family or --perturb"),
+    (["--split", "train"], "--split goes with --family"),
+    (["--perturb", "realistic", "--protocol", "both"], "one protocol"),
+    (["--perturb", "gentle"], "invalid choice"),
     (["--family", "random-leo", "--episodes", "0"], "whole number >= 1"),
     (["--family", "paper-leo"], "invalid choice"),
     (["--method", "warp"], "unknown method"),
