@@ -116,6 +116,8 @@ FREED_THROTTLE = 0.1
 MAX_POLISH_ROUNDS = 8
 #: Grids of up to this many steps are solved directly, from both starts; longer ones coarse to fine.
 DIRECT_STEPS = 1000
+#: A solve left to decide (progress=None) prints its stage lines once it has run this long, s.
+PROGRESS_AFTER_S = 5.0
 #: How many fine steps one step of the coarse grid spans (coarse to fine).
 REFINEMENT_FACTOR = 10
 #: The largest grid the NLP is built for: 18,000 steps (a 5 h transfer on a 1 s grid) take about a
@@ -678,7 +680,7 @@ def _stage_stats(solver, seconds: float) -> dict:
 
 def solve_fuel_optimal(
     scenario: Scenario, *, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = False,
-    progress: bool = False,
+    progress: bool | None = None,
 ) -> FuelOptimalSolution:
     """Solve the thrust-bounded minimum-fuel problem of ``scenario`` from scratch.
 
@@ -697,7 +699,8 @@ def solve_fuel_optimal(
         tol: IPOPT's tolerance on the nondimensional NLP (each stage).
         max_iter: IPOPT's iteration limit (each stage).
         verbose: print IPOPT's iteration logs.
-        progress: print one line per stage to standard error.
+        progress: print one line per stage to standard error: always (True), never (False), or
+            (None, the default) once the solve has taken longer than PROGRESS_AFTER_S.
 
     Returns:
         The solution, with its states flown through the environment's integrator and the figures
@@ -723,7 +726,9 @@ def solve_fuel_optimal(
             "use a longer control step"
         )
     started = time.perf_counter()
-    log = _progress_printer(scenario, started) if progress else (lambda _msg: None)
+    if progress is not None and not isinstance(progress, bool):
+        raise FuelOptimalError(f"progress must be True, False or None, got {progress!r}")
+    log = _progress_printer(scenario, started, progress)
     solved = _solve(scenario, _ipopt_options(tol, max_iter, verbose), log)
     tx = solved.tx
     throttle = np.clip(solved.throttle, 0.0, 1.0)
@@ -896,10 +901,13 @@ def _one_scenario(scenario) -> Scenario:
     return resolved
 
 
-def _progress_printer(scenario: Scenario, started: float):
+def _progress_printer(scenario: Scenario, started: float, progress: bool | None):
+    """A log function: prints with progress=True, never with False, with None once the solve has
+    run for PROGRESS_AFTER_S (a short solve stays silent, a long one says where it is)."""
     def log(message: str) -> None:
-        print(f"[fuel_optimal {scenario.name}, {time.perf_counter() - started:6.1f} s] {message}",
-              file=sys.stderr, flush=True)
+        elapsed = time.perf_counter() - started
+        if progress or (progress is None and elapsed >= PROGRESS_AFTER_S):
+            print(f"[fuel_optimal {scenario.name}, {elapsed:6.1f} s] {message}", file=sys.stderr, flush=True)
     return log
 
 
@@ -1349,7 +1357,7 @@ def regenerate_family(family: ScenarioFamily, split: str = "test", count: int = 
     for index in range(len(solutions), count):
         scenario = members[index]
         try:
-            solutions.append(solve_fuel_optimal(scenario))
+            solutions.append(solve_fuel_optimal(scenario, progress=False))
         except FuelOptimalError as exc:
             failures.append(f"{scenario.name}: {type(exc).__name__}: {exc}")
             break
