@@ -22,6 +22,7 @@ from scipy.integrate import solve_ivp
 
 from baselines.base import ReferenceController, saturate
 from orbit_env import LambertError, Scenario
+from orbit_env.dynamics import feedback_linearizing_thrust
 from orbit_env.scenarios import paper_leo
 
 #: Q0 of Eq. (44) exactly as printed (Sec. VI), on the [r, theta, r_dot, theta_dot] errors:
@@ -493,10 +494,8 @@ class FeedbackLinearizationLQ(ReferenceController):
             return np.zeros(2)
         nu = solution.nu(state, t)
         r, _, r_dot, theta_dot = (float(v) for v in state)
-        f_r = r * theta_dot * theta_dot - scenario.mu / (r * r)
-        f_theta = -2.0 * r_dot * theta_dot / r
-        # Eq. (28) with B(X) = diag(1, 1/r): u = B(X)^-1 (nu - f(X)).
-        thrust = np.array([nu[0] - f_r, r * (nu[1] - f_theta)])
+        # Eq. (28): u = B(X)^-1 (nu - f(X)).
+        thrust = np.array(feedback_linearizing_thrust(r, r_dot, theta_dot, nu[0], nu[1], scenario.mu))
         self.total_steps += 1
         if math.hypot(thrust[0], thrust[1]) > scenario.thrust_limit:
             self.saturated_steps += 1

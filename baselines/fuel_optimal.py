@@ -412,28 +412,9 @@ class _Transcription:
         self._patterns: dict = {}
 
     def _rk4(self, x, a, h, m):
-        """m classical RK4 sub-steps of length h/m under constant thrust a (Eq. 1-2, mu = 1)."""
-        ca = self.ca
-        u_max = self.u_max
-
-        def f(y):
-            r, r_dot, theta_dot = y[0], y[2], y[3]
-            return ca.vertcat(
-                r_dot,
-                theta_dot,
-                r * theta_dot * theta_dot - 1.0 / (r * r) + u_max * a[0],
-                (u_max * a[1] - 2.0 * r_dot * theta_dot) / r,
-            )
-
-        sub = h / m
-        y = x
-        for _ in range(m):
-            k1 = f(y)
-            k2 = f(y + 0.5 * sub * k1)
-            k3 = f(y + 0.5 * sub * k2)
-            k4 = f(y + sub * k3)
-            y = y + sub / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
-        return y
+        """The environment's own step (``rk4_zoh``: m RK4 sub-steps of h/m, Eqs. 1-2) on CasADi
+        symbols, nondimensional (mu = 1), under constant thrust u_max a."""
+        return self.ca.vertcat(*rk4_zoh(x[0], x[1], x[2], x[3], self.u_max * a[0], self.u_max * a[1], h, m, 1.0))
 
     # -- the per-step functions and their assembly
     def _step_functions(self, m: int, polar: bool, cost, bounded: bool) -> dict:

@@ -41,6 +41,7 @@ from scipy.integrate import solve_bvp
 from baselines.base import ReferenceController, nearest_step_index
 from baselines.units import CanonicalUnits
 from orbit_env import Scenario
+from orbit_env.dynamics import equations_of_motion
 
 #: Gauss-Legendre points per control step for the per-step thrust averages. The dense BVP
 #: solution is a C1 cubic spline in each state and costate, smooth on the scale of one step, so a
@@ -65,15 +66,9 @@ def optimal_thrust(state, costate) -> np.ndarray:
 
 def hamiltonian(state, costate, thrust, mu: float) -> np.ndarray:
     """H = 1/2 |u|^2 + lambda^T X_dot(X, u) for arrays of shape (4, ...), (4, ...), (2, ...)."""
-    r, _, r_dot, theta_dot = state
     u_r, u_theta = thrust
-    return (
-        0.5 * (u_r * u_r + u_theta * u_theta)
-        + costate[0] * r_dot
-        + costate[1] * theta_dot
-        + costate[2] * (r * theta_dot * theta_dot - mu / (r * r) + u_r)
-        + costate[3] * (u_theta - 2.0 * r_dot * theta_dot) / r
-    )
+    rates = equations_of_motion(*state, u_r, u_theta, mu)
+    return 0.5 * (u_r * u_r + u_theta * u_theta) + sum(lam * rate for lam, rate in zip(costate, rates))
 
 
 def costate_derivative(state, costate, mu: float) -> np.ndarray:
@@ -99,16 +94,10 @@ def costate_derivative(state, costate, mu: float) -> np.ndarray:
 def state_costate_derivative(y, mu: float) -> np.ndarray:
     """d/dt [X, lambda] of the optimality system for y of shape (8, ...), under u* (Eqs. 1-2)."""
     state, costate = y[:4], y[4:]
-    r, _, r_dot, theta_dot = state
     u_r, u_theta = optimal_thrust(state, costate)
-    # Eqs. (1)-(2) again, vectorized over the mesh (orbit_env.dynamics works on one state).
-    state_rate = np.array([
-        r_dot,
-        theta_dot,
-        r * theta_dot * theta_dot - mu / (r * r) + u_r,
-        (u_theta - 2.0 * r_dot * theta_dot) / r,
-    ])
-    return np.concatenate([state_rate, costate_derivative(state, costate, mu)])
+    # Eqs. (1)-(2) from their one home, element-wise over the mesh (r_dot, theta_dot broadcast).
+    state_rate = np.broadcast_arrays(*equations_of_motion(*state, u_r, u_theta, mu))
+    return np.concatenate([np.array(state_rate), costate_derivative(state, costate, mu)])
 
 
 # -- the solution ------------------------------------------------------------------------------

@@ -22,7 +22,7 @@ import numpy as np
 
 from baselines.base import ReferenceController, saturate
 from orbit_env import Scenario, decode_observation, get_scenario, kepler_propagate
-from orbit_env.dynamics import rk4_zoh, substeps_for
+from orbit_env.dynamics import equations_of_motion, feedback_linearizing_thrust, rk4_zoh, substeps_for
 from orbit_env.scenarios import paper_geo, paper_leo
 
 # -- the parameters: Table 2, transported to any scenario, checked against the control step -----
@@ -452,10 +452,8 @@ class SlidingModeController(ReferenceController):
 
         memory.s1.append(s1)
         memory.s2.append(s2)
-        # u = B(X)^-1 (x_ddot_cmd - f(X)), B = diag(1, 1/r), f of Eq. (43).
-        u_r = rdd_cmd - (r * theta_dot * theta_dot - mu / (r * r))
-        u_theta = r * (thdd_cmd + 2.0 * r_dot * theta_dot / r)
-        return saturate(np.array([u_r, u_theta]), memory.scenario.thrust_limit)
+        u = feedback_linearizing_thrust(r, r_dot, theta_dot, rdd_cmd, thdd_cmd, mu)
+        return saturate(np.array(u), memory.scenario.thrust_limit)
 
 
 def _sat(x: float) -> float:
@@ -542,11 +540,7 @@ class FiniteBurnReference:
             x_d = self.states[k]
             if dt > self._snap:
                 x_d = np.array(rk4_zoh(*x_d, *u, dt, substeps_for(dt, self.max_step), self.mu))
-        r, _, r_dot, theta_dot = x_d
-        xdd_d = np.array([
-            r * theta_dot * theta_dot - self.mu / (r * r) + u[0],
-            (u[1] - 2.0 * r_dot * theta_dot) / r,
-        ])
+        xdd_d = np.array(equations_of_motion(*x_d, u[0], u[1], self.mu)[2:])
         return np.asarray(x_d, dtype=float), xdd_d
 
 

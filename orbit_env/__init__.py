@@ -15,7 +15,14 @@ Importing the package registers the Gymnasium ids (``gym.make("orbit_env/PaperLE
 from gymnasium.envs.registration import register, registry
 
 from orbit_env.constants import G0, MU_EARTH, OMEGA_EARTH, R_EARTH
-from orbit_env.dynamics import control_matrix, gravity_terms, propagate, state_derivative
+from orbit_env.dynamics import (
+    control_matrix,
+    equations_of_motion,
+    feedback_linearizing_thrust,
+    gravity_terms,
+    propagate,
+    state_derivative,
+)
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
 from orbit_env.env import (
     OBSERVATION_NAMES,
@@ -63,7 +70,7 @@ __all__ = [
     "OrbitEnvInputError", "OrbitalElements", "PerturbationConfig", "PerturbedOrbitTransferEnv", "ReferenceTrajectory", "ResetNeeded", "Scenario", "ScenarioFamily",
     "TerminalError",
     "cartesian_to_polar", "circular_state", "control_matrix", "decode_observation",
-    "elements_from_polar", "encode_observation", "get_scenario", "gravity_terms",
+    "elements_from_polar", "encode_observation", "equations_of_motion", "feedback_linearizing_thrust", "get_scenario", "gravity_terms",
     "kepler_propagate", "lambert", "lambert_batch", "polar_from_elements", "polar_to_cartesian", "propagate", "reference_for_scenario",
     "state_derivative",
 ]

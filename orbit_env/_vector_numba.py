@@ -1,7 +1,7 @@
 """Numba kernel of the batched environment's physics (optional: imported only when Numba is).
 
 The kernel runs the single environment's own code: :func:`orbit_env.dynamics.rk4_zoh`,
-``_derivative``, ``limit_thrust`` and ``substeps_for`` are compiled from their Python source (their
+``equations_of_motion``, ``limit_thrust`` and ``substeps_for`` are compiled from their Python source (their
 globals pointed at compiled helpers), so there is no second copy of the physics to drift apart.
 The one addition is :func:`hypot`, a scalar port of CPython's ``math.hypot``: Numba's own calls the
 C library's, which differs from CPython's in the last bit for ~0.5 % of inputs. Numba does not
@@ -90,8 +90,8 @@ def _compile(function, **globals_replaced):
 # ``limit_thrust`` calls math.hypot: give it a "math" whose hypot is the port above.
 _math_with_cpython_hypot = types.ModuleType("math_with_cpython_hypot")
 _math_with_cpython_hypot.hypot = hypot
-_derivative = _compile(dynamics._derivative)
-rk4_zoh = _compile(dynamics.rk4_zoh, _derivative=_derivative)
+equations_of_motion = _compile(dynamics.equations_of_motion)
+rk4_zoh = _compile(dynamics.rk4_zoh, equations_of_motion=equations_of_motion)
 limit_thrust = _compile(dynamics.limit_thrust, math=_math_with_cpython_hypot)
 substeps_for = _compile(dynamics.substeps_for)
 

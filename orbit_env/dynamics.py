@@ -13,8 +13,11 @@ frame over each control step (zero-order hold), split into equal sub-steps no lo
 bound. The scalar path works on plain Python floats: for a 4-state system NumPy's per-call
 overhead costs more than the arithmetic.
 
-``rk4_zoh``, ``_derivative``, ``limit_thrust`` and ``substeps_for`` are the environment's hot path
-(and compiled by Numba from this source): they take validated floats and check nothing. The
+:func:`equations_of_motion` is the one home of Eqs. (1)-(2): arithmetic only, so it serves plain
+floats, NumPy arrays and CasADi symbols alike (the environment, the controllers, the floor's NLP);
+:func:`feedback_linearizing_thrust` is its inverse in the thrust. ``rk4_zoh``,
+``equations_of_motion``, ``limit_thrust`` and ``substeps_for`` are the environment's hot path (and
+compiled by Numba from this source): they take validated floats and check nothing. The
 other public functions raise :class:`~orbit_env.errors.OrbitEnvInputError` for inputs that are
 not finite real numbers of the right shape, or a state at the focus (r = 0).
 """
@@ -54,7 +57,7 @@ def gravity_terms(state, mu: float = MU_EARTH) -> np.ndarray:
     """f(X) of Eq. (43): the uncontrolled [r_ddot, theta_ddot] (km/s^2, rad/s^2) at polar state X."""
     try:
         r, _, r_dot, theta_dot = (float(v) for v in state)
-        r_ddot, theta_ddot = r * theta_dot * theta_dot - mu / (r * r), -2.0 * r_dot * theta_dot / r
+        _, _, r_ddot, theta_ddot = equations_of_motion(r, 0.0, r_dot, theta_dot, 0.0, 0.0, mu)
         if not math.isfinite(r_ddot + theta_ddot):
             raise OverflowError
         return np.array([r_ddot, theta_ddot])
@@ -78,7 +81,7 @@ def state_derivative(state, thrust, mu: float = MU_EARTH) -> np.ndarray:
     try:
         r, theta, r_dot, theta_dot = (float(v) for v in state)
         u_r, u_theta = (float(v) for v in thrust)
-        derivative = _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
+        derivative = equations_of_motion(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
         # One check catches NaN and inf in any entry (non-finite input or overflow).
         if not math.isfinite(derivative[0] + derivative[1] + derivative[2] + derivative[3]):
             raise OverflowError
@@ -87,13 +90,26 @@ def state_derivative(state, thrust, mu: float = MU_EARTH) -> np.ndarray:
         raise _bad_arguments(state, mu, thrust) from None
 
 
-def _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu):
+def equations_of_motion(r, theta, r_dot, theta_dot, u_r, u_theta, mu):
+    """X_dot = [r_dot, theta_dot, r_ddot, theta_ddot] of Eqs. (1)-(2): f(X) + B(X) u (Eq. 43).
+
+    Arithmetic only, unchecked: floats, NumPy arrays (element-wise) and CasADi symbols all work,
+    so every layer states the dynamics through this one function. With u = 0 it is f(X) exactly
+    (adding 0.0 rounds nothing). Units: km, rad, km/s, rad/s; thrust and mu as in the module.
+    """
     return (
         r_dot,
         theta_dot,
         r * theta_dot * theta_dot - mu / (r * r) + u_r,
         (u_theta - 2.0 * r_dot * theta_dot) / r,
     )
+
+
+def feedback_linearizing_thrust(r, r_dot, theta_dot, r_ddot, theta_ddot, mu):
+    """u = B(X)^-1 ([r_ddot, theta_ddot] - f(X)) (Eq. 28 with B = diag(1, 1/r)): the polar thrust
+    (km/s^2) that gives the commanded accelerations (km/s^2, rad/s^2). Arithmetic only, unchecked."""
+    _, _, f_r, f_theta = equations_of_motion(r, 0.0, r_dot, theta_dot, 0.0, 0.0, mu)
+    return r_ddot - f_r, r * (theta_ddot - f_theta)
 
 
 def rk4_zoh(r, theta, r_dot, theta_dot, u_r, u_theta, duration, n_substeps, mu):
@@ -106,14 +122,14 @@ def rk4_zoh(r, theta, r_dot, theta_dot, u_r, u_theta, duration, n_substeps, mu):
     half = 0.5 * h
     sixth = h / 6.0
     for _ in range(n_substeps):
-        a1, b1, c1, d1 = _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
-        a2, b2, c2, d2 = _derivative(
+        a1, b1, c1, d1 = equations_of_motion(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
+        a2, b2, c2, d2 = equations_of_motion(
             r + half * a1, theta + half * b1, r_dot + half * c1, theta_dot + half * d1, u_r, u_theta, mu
         )
-        a3, b3, c3, d3 = _derivative(
+        a3, b3, c3, d3 = equations_of_motion(
             r + half * a2, theta + half * b2, r_dot + half * c2, theta_dot + half * d2, u_r, u_theta, mu
         )
-        a4, b4, c4, d4 = _derivative(
+        a4, b4, c4, d4 = equations_of_motion(
             r + h * a3, theta + h * b3, r_dot + h * c3, theta_dot + h * d3, u_r, u_theta, mu
         )
         r += sixth * (a1 + 2.0 * (a2 + a3) + a4)

@@ -64,7 +64,7 @@ import numpy as np
 
 from orbit_env import errors
 from orbit_env.constants import G0, R_EARTH
-from orbit_env.dynamics import _derivative, rk4_zoh, state_derivative, substeps_for
+from orbit_env.dynamics import equations_of_motion, rk4_zoh, state_derivative, substeps_for
 from orbit_env.env import (
     OrbitTransferEnv,
     clip_start_observations,
@@ -129,7 +129,7 @@ def perturbed_state_derivative(state, thrust, mu: float, j2: float = J2_EARTH) -
 
 def _derivative_j2(r, theta, r_dot, theta_dot, u_r, u_theta, mu, j2):
     # The paper's f(X) + B u from its one home, plus the J2 term in r_ddot.
-    a, b, c, d = _derivative(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
+    a, b, c, d = equations_of_motion(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
     return a, b, c + j2_radial_acceleration(r, mu, j2), d
 
 

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from orbit_env.dynamics import equations_of_motion
 from orbit_env.kepler import cartesian_to_polar, kepler_propagate, polar_to_cartesian
 from orbit_env.lambert import lambert
 
@@ -71,8 +72,8 @@ class ReferenceTrajectory:
 
 def coasting_acceleration(states: np.ndarray, mu: float) -> np.ndarray:
     """[r_ddot, theta_ddot] with zero thrust (Eq. 43's f(X)) for polar states of shape (..., 4)."""
-    r, r_dot, theta_dot = states[..., 0], states[..., 2], states[..., 3]
-    return np.stack([r * theta_dot**2 - mu / r**2, -2.0 * r_dot * theta_dot / r], axis=-1)
+    _, _, r_ddot, theta_ddot = equations_of_motion(states[..., 0], 0.0, states[..., 2], states[..., 3], 0.0, 0.0, mu)
+    return np.stack([r_ddot, theta_ddot], axis=-1)
 
 
 def reference_for_scenario(scenario: "Scenario") -> ReferenceTrajectory:
