@@ -387,10 +387,7 @@ class ReferenceArc:
 
     def target_state(self) -> np.ndarray:
         """z_df: the scenario's target state, with theta on the 2 pi branch nearest the arc's end."""
-        z_df = np.array(self.scenario.target_state, dtype=float)
-        theta_end = self(self.scenario.t_f)[0][1]
-        z_df[1] += 2.0 * math.pi * round((theta_end - z_df[1]) / (2.0 * math.pi))
-        return z_df
+        return self.scenario.unwrapped_target()
 
 
 class FeedbackLinearizationLQ(ReferenceController):

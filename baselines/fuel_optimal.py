@@ -251,18 +251,9 @@ class FuelOptimalSolution:
 # -- grid ----------------------------------------------------------------------------------------
 def _grid(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Step boundaries 0..t_f (s) and each step's RK4 sub-step count, as the environment has them."""
-    ends = [t for t in scenario.step_end_times() if t <= scenario.t_f]
-    times = np.array([0.0, *ends])
+    times = scenario.grid_to_final_time()
     substeps = np.array([substeps_for(d, scenario.max_integration_step) for d in np.diff(times)])
     return times, substeps
-
-
-def _final_target(scenario: Scenario) -> np.ndarray:
-    """The target state, its polar angle on the revolution where the reference arc ends."""
-    target = np.array(scenario.target_state, dtype=float)
-    theta_end = float(scenario.reference_trajectory.state(scenario.t_f)[1])
-    target[1] += 2.0 * math.pi * round((theta_end - target[1]) / (2.0 * math.pi))
-    return target
 
 
 def propagate_controls(scenario: Scenario, times: np.ndarray, controls: np.ndarray) -> np.ndarray:
@@ -391,7 +382,7 @@ class _Transcription:
         self.weights = self.dt / self.dt.max()
         self.u_max = scenario.thrust_limit / self.units.acceleration
         self.x0 = np.asarray(scenario.initial_state, dtype=float) / self.units.state
-        self.xf = _final_target(scenario) / self.units.state
+        self.xf = scenario.unwrapped_target() / self.units.state
         # Steps grouped by RK4 sub-step count (usually one group, or two when the shortened last
         # step needs fewer sub-steps); each group is evaluated by one mapped function.
         self.groups = [(int(m), np.flatnonzero(self.substeps == m)) for m in np.unique(self.substeps)]
@@ -699,7 +690,7 @@ def solve_fuel_optimal(
         raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {tol!r}")
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
         raise FuelOptimalError(f"max_iter must be a whole number >= 1, got {max_iter!r}")
-    n_steps = sum(1 for t in scenario.step_end_times() if t <= scenario.t_f)
+    n_steps = scenario.grid_to_final_time().size - 1
     if n_steps > MAX_STEPS:
         raise FuelOptimalError(
             f"the floor of {scenario.name!r} would have {n_steps} control steps up to t_f; this solver "

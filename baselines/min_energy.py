@@ -31,7 +31,6 @@ Units in the interface: km, s, rad, km/s, rad/s, km/s^2.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -173,14 +172,6 @@ class MinimumEnergySolution:
         return self._bvp.sol(tau.reshape(-1)).reshape((8,) + t.shape)
 
 
-def _final_conditions(scenario: Scenario) -> np.ndarray:
-    """The target state with theta unwrapped to the reference's end angle (same revolution)."""
-    target = np.array(scenario.target_state)
-    theta_reference = float(scenario.reference_trajectory.state(scenario.t_f)[1])
-    target[1] += 2.0 * math.pi * round((theta_reference - target[1]) / (2.0 * math.pi))
-    return target
-
-
 def solve_minimum_energy(
     scenario: Scenario, *, tol: float = 1e-8, max_nodes: int = 20000, initial_nodes: int = 101
 ) -> MinimumEnergySolution:
@@ -198,7 +189,7 @@ def solve_minimum_energy(
     """
     units = CanonicalUnits.for_scenario(scenario)
     x0 = np.asarray(scenario.initial_state) / units.state
-    xf = _final_conditions(scenario) / units.state
+    xf = scenario.unwrapped_target() / units.state
     enforced = np.asarray(scenario.enforced)
 
     def boundary_residual(y_start, y_end):
@@ -307,8 +298,8 @@ class MinimumEnergyController(ReferenceController):
     def _playback_for(self, scenario: Scenario) -> _Playback:
         if scenario not in self._playbacks:
             solution = solve_minimum_energy(scenario, tol=self.tol, max_nodes=self.max_nodes)
-            ends = np.array([t for t in scenario.step_end_times() if t <= scenario.t_f])
-            starts = np.concatenate([[0.0], ends[:-1]])
+            grid = scenario.grid_to_final_time()
+            starts, ends = grid[:-1], grid[1:]
             self._playbacks[scenario] = _Playback(solution, starts, solution.mean_thrust(starts, ends))
         return self._playbacks[scenario]
 

@@ -582,7 +582,7 @@ class _BurnPlanner:
         self.hold = hold
         self.window = scenario.t_f - hold
         # The environment's grid up to t_f (a step ends exactly there); the plan coasts after it.
-        self.times = np.array([0.0] + [t for t in scenario.step_end_times() if t <= scenario.t_f])
+        self.times = scenario.grid_to_final_time()
         self.steps = np.diff(self.times)
         self.substeps = [substeps_for(h, scenario.max_integration_step) for h in self.steps]
         self.enforced = np.asarray(scenario.enforced)

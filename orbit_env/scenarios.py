@@ -248,6 +248,19 @@ class Scenario:
                 times.append(stop)
         return times
 
+    def grid_to_final_time(self) -> np.ndarray:
+        """The control steps' boundaries from 0 to t_f, s, shape (n + 1,): [0, ..., t_f] (the
+        environment's grid, a step ending exactly at t_f); time-indexed plans are made on it."""
+        return np.array([0.0, *(t for t in self.step_end_times() if t <= self.t_f)])
+
+    def unwrapped_target(self) -> np.ndarray:
+        """The target state with theta moved by whole turns onto the revolution on which the
+        reference arc ends at t_f (rad): the transfer a final-angle condition asks for."""
+        target = np.array(self.target_state, dtype=float)
+        theta_end = float(self.reference_trajectory.state(self.t_f)[1])
+        target[1] += 2.0 * math.pi * round((theta_end - target[1]) / (2.0 * math.pi))
+        return target
+
     def with_initial_state(self, initial_state) -> "Scenario":
         """A copy that starts from another polar state (validated, with its own reference)."""
         return _replace(self, initial_state=tuple(initial_state))

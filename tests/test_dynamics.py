@@ -152,3 +152,33 @@ def test_thrust_limit_bounds_the_magnitude(request_):
     if math.hypot(*request_) > 0:
         # Direction is kept.
         assert math.atan2(u[1], u[0]) == pytest.approx(math.atan2(request_[1], request_[0]))
+
+
+def test_equations_of_motion_serve_floats_arrays_and_casadi_symbols_alike():
+    """The one home of Eqs. (1)-(2): the same numbers from floats, from arrays element-wise, and
+    from a CasADi expression evaluated at the same point (the floor's NLP builds on it)."""
+    import casadi as ca
+
+    from orbit_env import equations_of_motion
+
+    states = np.array([[6778.0, 0.3, 0.2, 1.1e-3], [42164.0, 3.0, -0.1, 7.3e-5]])
+    thrusts = np.array([[1e-4, -5e-4], [0.0, 9.8e-3]])
+    scalar = np.array([equations_of_motion(*x, *u, MU_EARTH) for x, u in zip(states, thrusts)])
+    arrays = np.array(equations_of_motion(*states.T, *thrusts.T, MU_EARTH)).T
+    assert np.array_equal(scalar, arrays)
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    symbolic = ca.Function("f", [x, u], [ca.vertcat(*equations_of_motion(x[0], x[1], x[2], x[3], u[0], u[1], MU_EARTH))])
+    for state, thrust, expected in zip(states, thrusts, scalar):
+        assert np.allclose(np.array(symbolic(state, thrust)).ravel(), expected, rtol=1e-15, atol=0.0)
+    # With zero thrust it is f(X) of Eq. (43), gravity_terms' figure.
+    assert np.array_equal(equations_of_motion(*states[0], 0.0, 0.0, MU_EARTH)[2:], gravity_terms(states[0]))
+
+
+def test_feedback_linearizing_thrust_inverts_the_equations_of_motion():
+    from orbit_env import equations_of_motion, feedback_linearizing_thrust
+
+    r, r_dot, theta_dot = 7000.0, 0.05, 1.07e-3
+    wanted = (2e-4, -3e-8)
+    u_r, u_theta = feedback_linearizing_thrust(r, r_dot, theta_dot, *wanted, MU_EARTH)
+    _, _, r_ddot, theta_ddot = equations_of_motion(r, 0.0, r_dot, theta_dot, u_r, u_theta, MU_EARTH)
+    assert r_ddot == pytest.approx(wanted[0], rel=1e-9) and theta_ddot == pytest.approx(wanted[1], rel=1e-9)

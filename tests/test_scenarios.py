@@ -105,3 +105,20 @@ def test_terminal_error_is_zero_at_the_target_and_respects_free_components():
     on_circle = np.array(geo.target_state) + [0.0, 1.0, 0.0, 0.0]
     assert geo.terminal_error(on_circle).success
     assert not leo.terminal_error(np.array(leo.target_state) + [0.0, 1e-3, 0.0, 0.0]).success
+
+
+def test_grid_to_final_time_ends_exactly_at_t_f():
+    scenario = SCENARIOS["paper-leo"].replace(control_step=7.0, max_integration_step=7.0)
+    grid = scenario.grid_to_final_time()
+    assert grid[0] == 0.0 and grid[-1] == scenario.t_f and np.all(np.diff(grid) > 0.0)
+    assert np.allclose(np.diff(grid)[:-1], 7.0) and np.diff(grid)[-1] <= 7.0
+    assert list(grid[1:]) == [t for t in scenario.step_end_times() if t <= scenario.t_f]
+
+
+def test_unwrapped_target_lands_on_the_reference_revolution():
+    leo = SCENARIOS["paper-leo"]
+    shifted = leo.replace(target_state=(leo.target_state[0], leo.target_state[1] - 4.0 * math.pi, *leo.target_state[2:]))
+    target = shifted.unwrapped_target()
+    assert target[1] == pytest.approx(leo.target_state[1], abs=1e-12)
+    assert target[1] == pytest.approx(float(shifted.reference_trajectory.state(shifted.t_f)[1]), abs=1e-6)
+    assert np.array_equal(target[[0, 2, 3]], np.array(leo.target_state)[[0, 2, 3]])
