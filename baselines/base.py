@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from orbit_env import ObservationScale, Scenario, decode_observation, get_scenario
+from orbit_env.dynamics import limit_thrust
 
 
 #: Evaluation protocols: "paper" reproduces the printed numbers with the paper's own reading;
@@ -137,9 +138,9 @@ class ReferenceController:
 
 
 def saturate(thrust: np.ndarray, limit: float) -> np.ndarray:
-    """Scale a thrust vector (km/s^2) down to magnitude ``limit`` if it is longer."""
-    norm = float(np.hypot(thrust[0], thrust[1]))
-    return thrust * (limit / norm) if norm > limit else thrust
+    """Scale a thrust vector (km/s^2) down to magnitude ``limit`` if it is longer: the
+    environment's own bound (:func:`orbit_env.dynamics.limit_thrust`), as an array."""
+    return np.array(limit_thrust(float(thrust[0]), float(thrust[1]), limit))
 
 
 def nearest_step_index(step_starts: np.ndarray, t: float) -> int:

@@ -43,7 +43,7 @@ from scipy.integrate import solve_ivp
 import orbit_env
 from orbit_env import ENV_IDS, SCENARIOS, ObservationScale, OrbitTransferEnv, Scenario, encode_observation, get_scenario
 from orbit_env.constants import R_EARTH
-from orbit_env.dynamics import state_derivative
+from orbit_env.dynamics import limit_thrust, state_derivative
 
 #: Batch sizes of the batched-environment section.
 BATCH_SIZES = (1, 64, 1024, 4096)
@@ -87,10 +87,7 @@ class SolveIvpOrbitEnv(gym.Env):
         return self._observation(), {}
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
-        norm = float(np.hypot(a[0], a[1]))
-        if norm > 1.0:
-            a = a / norm
+        a = np.array(limit_thrust(float(action[0]), float(action[1]), 1.0))
         thrust = a * self.scenario.thrust_limit
         mu = self.scenario.mu
         t_next = self._times[self._k]
