@@ -49,6 +49,8 @@ MODULE = Path(__file__).with_name("independent_min_fuel.py")
 #: Issue #10's target for a LEO-class transfer on a 1 s grid, on this project's 2-core machines
 #: (measured 6-9 s; the full 18,000-step LEO -> GEO case is in benchmarks/floor_speed.py).
 LEO_ONE_SECOND_GRID_TARGET_S = 30.0
+#: Its target for a raise to GEO over several hours (measured 52 s for the 18,000-step case).
+GEO_RAISE_TARGET_S = 300.0
 #: The transfers of the floor's speed targets (benchmarks/floor_speed.py).
 SPEED_CASES = cases()
 
@@ -204,10 +206,14 @@ def test_one_second_grid_raise_solved_coarse_to_fine_matches_independent():
 
 
 def test_leo_to_geo_raise_solved_coarse_to_fine_matches_independent():
-    """6778 -> 42164 km in 5 h at 1 g, polar angle free, on a 10 s grid (1,800 steps, from 180)."""
-    scenario = SPEED_CASES["leo-geo-5h"].replace(control_step=10.0, max_integration_step=10.0)
+    """6778 -> 42164 km in 5 h at 1 g, polar angle free, on a 1 s grid (18,000 steps, solved
+    180 -> 1,800 -> 18,000): it raised on this grid before (it solved on a 10 s grid only)."""
+    scenario = SPEED_CASES["leo-geo-5h"]
     floor = solve_fuel_optimal(scenario)
-    assert floor.stats["stages"]["coarse"]["n_steps"] == 180
+    assert floor.stats["n_steps"] == 18_000
+    assert floor.stats["stages"]["coarse"]["n_steps"] == 1_800
+    assert floor.stats["stages"]["coarse"]["stages"]["coarse"]["n_steps"] == 180
+    assert floor.stats["solve_seconds"] <= GEO_RAISE_TARGET_S
     independent = imf.solve_independent(scenario)
     assert_matches_floor(floor, independent)
     assert_flies(independent)
