@@ -214,11 +214,6 @@ class FuelOptimalSolution:
     from_cache: bool = False
 
     @property
-    def switching_times(self) -> tuple[float, ...]:
-        """Switch-on and switch-off times of all burns, in order, s."""
-        return tuple(t for burn in self.burns for t in (burn.start, burn.end))
-
-    @property
     def step_starts(self) -> np.ndarray:
         """Start time of each control step, s; shape (n,)."""
         return self.times[:-1]

@@ -1,8 +1,8 @@
 """The one evaluation harness: drive any SB3-style predictor through the environment.
 
-Controllers and agents never have loops of their own: :func:`run_episode` steps the same
-:class:`~orbit_env.OrbitTransferEnv` for every method and records what the reports and figures
-need.
+Every evaluation flies through :func:`run_episode`: it steps the same
+:class:`~orbit_env.OrbitTransferEnv` (or a perturbed subclass) for every method and records what
+the reports and figures need. (Training has its own loop: SB3's rollouts in ``agents.train``.)
 """
 
 from __future__ import annotations

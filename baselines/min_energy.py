@@ -134,11 +134,6 @@ class MinimumEnergySolution:
     _bvp: object = field(repr=False)
     _units: CanonicalUnits = field(repr=False)
 
-    @property
-    def mesh_times(self) -> np.ndarray:
-        """The BVP's mesh, s."""
-        return self._bvp.x * self._units.time
-
     def state(self, t) -> np.ndarray:
         """X(t) [r, theta, r_dot, theta_dot] of the solution at time(s) t (s); shape (..., 4)."""
         y = self._dense(t)

@@ -14,7 +14,7 @@ Importing the package registers the Gymnasium ids (``gym.make("orbit_env/PaperLE
 
 from gymnasium.envs.registration import register, registry
 
-from orbit_env.constants import G0, MU_EARTH, OMEGA_EARTH, R_EARTH
+from orbit_env.constants import G0, MU_EARTH, R_EARTH
 from orbit_env.dynamics import (
     control_matrix,
     equations_of_motion,
@@ -65,7 +65,7 @@ if "orbit_env/OrbitTransfer-v0" not in registry:
         register(id=_env_id, entry_point=_ENTRY_POINT, kwargs={"scenario": _scenario_id})
 
 __all__ = [
-    "ENV_IDS", "G0", "MU_EARTH", "OMEGA_EARTH", "R_EARTH", "SCENARIOS", "OBSERVATION_NAMES",
+    "ENV_IDS", "G0", "MU_EARTH", "R_EARTH", "SCENARIOS", "OBSERVATION_NAMES",
     "BatchedOrbitTransferEnv", "DecodedObservation", "LambertBatchSolution", "LambertError", "LambertSolution", "ObservationScale", "OrbitTransferEnv",
     "OrbitEnvInputError", "OrbitalElements", "PerturbationConfig", "PerturbedOrbitTransferEnv", "ReferenceTrajectory", "ResetNeeded", "Scenario", "ScenarioFamily",
     "TerminalError",

@@ -17,7 +17,3 @@ G0: float = 9.80665e-3
 #: Earth's equatorial radius, km. Source: WGS 84 semi-major axis a = 6378137 m (NIMA TR8350.2).
 #: Used as the crash radius: a trajectory that reaches it has hit the Earth.
 R_EARTH: float = 6378.137
-
-#: Mean sidereal rotation rate of the Earth, rad/s (IERS Conventions 2010, 7.292115e-5 rad/s).
-#: The paper's geostationary angular rate 7.29212e-5 rad/s is this value rounded.
-OMEGA_EARTH: float = 7.292115e-5

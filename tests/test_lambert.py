@@ -12,6 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from orbit_env.constants import MU_EARTH
+from baselines.paper import PRINTED_DELTA_V, TABLE1_LAMBERT
 from orbit_env.lambert import LambertError, LambertSolution, lambert
 
 # --------------------------------------------------------------------------------------------
@@ -21,7 +22,7 @@ from orbit_env.lambert import LambertError, LambertSolution, lambert
 TABLE1_R1 = 6778.0  # km, polar angle 0
 TABLE1_R2 = 7378.0  # km
 TABLE1_THETA_F_PRINTED = 2.9496  # rad, as printed
-TABLE1_TOF_PRINTED = 2782.0  # s, as printed
+TABLE1_TOF_PRINTED = TABLE1_LAMBERT["t_f_s"]  # s, as printed
 # The printed 2.9496 rad is 169 deg rounded (169 deg = 2.949606 rad), and the paper defines t_f as
 # the coasting time to that polar angle on the intermediate circular orbit of radius
 # (6778 + 7378)/2 = 7078 km. With these exact inputs every Table 1 number is reproduced (and the
@@ -31,11 +32,12 @@ TABLE1_THETA_F_EXACT = math.radians(169.0)
 TABLE1_INTERMEDIATE_RADIUS = 0.5 * (TABLE1_R1 + TABLE1_R2)
 TABLE1_TOF_EXACT = TABLE1_THETA_F_EXACT / math.sqrt(MU_EARTH / TABLE1_INTERMEDIATE_RADIUS**3)
 
-PAPER_SEMIMAJOR_AXIS = 7078.0  # km
-PAPER_ECCENTRICITY = 0.042581
-PAPER_NU1_DEG = 5.6684
-PAPER_NU2_DEG = 174.64
-PAPER_LAMBERT_DELTA_V = 0.321066  # km/s, Table 3, "Lambert's problem (impulsive), LO"
+# The printed values, from their one home (baselines/paper.py).
+PAPER_SEMIMAJOR_AXIS = TABLE1_LAMBERT["a_km"]
+PAPER_ECCENTRICITY = TABLE1_LAMBERT["e"]
+PAPER_NU1_DEG = TABLE1_LAMBERT["nu1_deg"]
+PAPER_NU2_DEG = TABLE1_LAMBERT["nu2_deg"]
+PAPER_LAMBERT_DELTA_V = PRINTED_DELTA_V["paper-leo"]["impulsive"]  # km/s, Table 3, LO
 
 # Tolerances: half a unit in the last printed digit of each paper value.
 SEMIMAJOR_AXIS_TOL = 0.05  # km; printed to 0.1 km
