@@ -3,9 +3,7 @@
 The kernel runs the single environment's own code: :func:`orbit_env.dynamics.rk4_zoh`,
 ``equations_of_motion``, ``limit_thrust`` and ``substeps_for`` are compiled from their Python source (their
 globals pointed at compiled helpers), so the dynamics are not written again (the NumPy backend in
-``orbit_env.vector`` runs the same ``rk4_zoh`` on arrays). The thrust bound is the exception: both
-batched backends carry a port of CPython's ``math.hypot`` (here for scalars, in ``orbit_env.vector``
-for arrays) so that they bound the thrust bit for bit as the single environment does.
+``orbit_env.vector`` runs the same ``rk4_zoh`` on arrays).
 The one addition is :func:`hypot`, a scalar port of CPython's ``math.hypot``: Numba's own calls the
 C library's, which differs from CPython's in the last bit for ~0.5 % of inputs. Numba does not
 contract a*b + c into fused multiply-adds without ``fastmath``, so results equal CPython's and
