@@ -116,6 +116,10 @@ FREED_THROTTLE = 0.1
 MAX_POLISH_ROUNDS = 8
 #: Grids of up to this many steps are solved directly, from both starts; longer ones coarse to fine.
 DIRECT_STEPS = 1000
+#: Two starts whose delta-V differ by more than this (relative) found different local optima: the
+#: cheaper is kept and the disagreement printed and recorded (``stats["stages"]["starts"]``).
+#: Two solves of one optimum agree to ~1e-8 (IPOPT's tolerance on the burn time).
+STARTS_AGREE = 1e-6
 #: A solve left to decide (progress=None) prints its stage lines once it has run this long, s.
 PROGRESS_AFTER_S = 5.0
 #: How many fine steps one step of the coarse grid spans (coarse to fine).
@@ -799,6 +803,13 @@ def _solve_direct(tx: "_Transcription", options: dict, log) -> _Solved:
     if len(found) == 2:
         times = list(starts["burn_time_s"].values())
         starts["relative_difference"] = abs(times[0] - times[1]) / min(times)
+        starts["disagree"] = starts["relative_difference"] > STARTS_AGREE
+        if starts["disagree"]:
+            # Two local optima of the nonconvex problem: the cheaper is kept, and it is said.
+            print(f"[fuel_optimal {tx.scenario.name}] the two starts found different optima: delta-V / u_max "
+                  + ", ".join(f"{k} {v:.6f} s" for k, v in starts["burn_time_s"].items())
+                  + f" (relative difference {starts['relative_difference']:.2e}); keeping {best_name}",
+                  file=sys.stderr, flush=True)
     best.stages = dict(best.stages, starts=starts)
     if "throttle_angle" in failures:
         best.stages["first_start_failed"] = failures["throttle_angle"]

@@ -162,7 +162,19 @@ def test_floor_solves_the_old_random_leo_seed_20():
     # A direct grid: both starts ran, each to a checked optimum, and they agree.
     starts = solution.stats["stages"]["starts"]
     assert set(starts["burn_time_s"]) == {"throttle_angle", "smoothing"} and not starts["failed"]
-    assert starts["relative_difference"] <= FLOOR_RELATIVE
+    assert starts["relative_difference"] <= FLOOR_RELATIVE and not starts["disagree"]
+
+
+def test_disagreeing_starts_are_reported_and_the_cheaper_kept(monkeypatch, capsys):
+    """With the agreement threshold at 0 any difference counts: the report path is exercised."""
+    monkeypatch.setattr(fuel_optimal, "STARTS_AGREE", 0.0)
+    solution = solve_fuel_optimal(FAMILIES["random-leo"].member("test", 10), progress=False)
+    starts = solution.stats["stages"]["starts"]
+    times = starts["burn_time_s"]
+    assert starts["disagree"] and starts["relative_difference"] > 0.0
+    assert times[starts["kept"]] == min(times.values())
+    assert solution.delta_v == pytest.approx(min(times.values()) * solution.scenario.thrust_limit, rel=1e-12)
+    assert "the two starts found different optima" in capsys.readouterr().err
 
 
 def test_coarse_to_fine_lands_on_the_direct_floor(monkeypatch):
