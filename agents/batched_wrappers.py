@@ -25,7 +25,7 @@ from agents.features import feature_space, signed_log, tolerance_errors
 from agents.vec_env import OrbitVecEnv
 from agents.wrappers import ACTION_MODES, throttle_steering_to_thrust
 from orbit_env import decode_observation
-from orbit_env.scenarios import Scenario
+from orbit_env.scenarios import Scenario, terminal_penalty
 
 #: The shaping targets computed here (``"reference"`` needs each copy's reference trajectory).
 BATCHED_SHAPING_TARGETS = ("target", "coast")
@@ -190,8 +190,8 @@ class BatchedLearningAids(VecEnvWrapper):
             free_angle = parameters.enforced.copy()
             free_angle[..., 1] = False
             position, velocity = state_distance_batch(state, parameters.target, free_angle)
-        return -self.shaping_weight * self.batched.terminal_weight * (
-            position / parameters.position_tolerance + velocity / parameters.velocity_tolerance)
+        return -self.shaping_weight * self.batched.terminal_weight * terminal_penalty(
+            position, velocity, parameters.position_tolerance, parameters.velocity_tolerance)
 
     def _aids(self, observations: np.ndarray, parameters: _CopyParameters, terminal: np.ndarray | None,
               done: np.ndarray | None):

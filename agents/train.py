@@ -215,6 +215,8 @@ def evaluate_model(model, env, vec_normalize) -> dict[str, Any]:
     """One deterministic episode: delta-V (km/s), terminal errors (km, km/s), success, penalty."""
     import numpy as np
 
+    from orbit_env.scenarios import terminal_penalty
+
     obs, _ = env.reset(seed=0)
     while True:
         if vec_normalize is not None:
@@ -231,8 +233,8 @@ def evaluate_model(model, env, vec_normalize) -> dict[str, Any]:
         "position_km": float(error["position_km"]),
         "velocity_km_s": float(error["velocity_km_s"]),
         "success": bool(info["success"]),
-        "terminal_penalty": error["position_km"] / scenario.position_tolerance
-        + error["velocity_km_s"] / scenario.velocity_tolerance,
+        "terminal_penalty": terminal_penalty(error["position_km"], error["velocity_km_s"],
+                                             scenario.position_tolerance, scenario.velocity_tolerance),
     }
 
 

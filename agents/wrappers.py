@@ -9,7 +9,7 @@ import numpy as np
 
 from orbit_env.dynamics import rk4_zoh, substeps_for
 from orbit_env.kepler import kepler_propagate
-from orbit_env.scenarios import state_distance
+from orbit_env.scenarios import state_distance, terminal_penalty
 
 #: What the shaping potential measures: the distance to the target orbit now (polar angle free),
 #: to the scenario's reference trajectory at the current time (phase included), or the terminal
@@ -59,9 +59,8 @@ class TargetDistanceShaping(gym.Wrapper):
         else:
             free_angle = (scenario.enforced[0], False, *scenario.enforced[2:])
             position, velocity = state_distance(state, scenario.target_state, free_angle)
-        return -self.weight * base.terminal_weight * (
-            position / scenario.position_tolerance + velocity / scenario.velocity_tolerance
-        )
+        return -self.weight * base.terminal_weight * terminal_penalty(
+            position, velocity, scenario.position_tolerance, scenario.velocity_tolerance)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)

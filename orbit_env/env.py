@@ -14,7 +14,15 @@ from orbit_env import errors
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import limit_thrust, rk4_zoh, substeps_for
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
-from orbit_env.scenarios import SCENARIOS, Scenario, ScenarioFamily, ScenarioLike, _polar_state, get_scenario
+from orbit_env.scenarios import (
+    SCENARIOS,
+    Scenario,
+    ScenarioFamily,
+    ScenarioLike,
+    _polar_state,
+    get_scenario,
+    terminal_penalty,
+)
 
 #: Names of the observation entries, in order (see OrbitTransferEnv's docstring for the units).
 OBSERVATION_NAMES = (
@@ -438,9 +446,8 @@ def fuel_reference(scenario: Scenario) -> float:
 
 def terminal_reward(scenario: Scenario, error, terminal_weight: float) -> float:
     """The last step's reward term for ``error``, a :class:`~orbit_env.scenarios.TerminalError`."""
-    return -terminal_weight * (
-        error.position_km / scenario.position_tolerance + error.velocity_km_s / scenario.velocity_tolerance
-    )
+    return -terminal_weight * terminal_penalty(error.position_km, error.velocity_km_s,
+                                               scenario.position_tolerance, scenario.velocity_tolerance)
 
 
 def _base_scenario(scenario: object) -> ScenarioLike:

@@ -270,6 +270,14 @@ class Scenario:
         return _replace(self, **changes)
 
 
+def terminal_penalty(position_km, velocity_km_s, position_tolerance, velocity_tolerance):
+    """The terminal miss in tolerance units: position / position tolerance + velocity / velocity
+    tolerance (dimensionless; 2 at the edge of success). Arithmetic only, so arrays of misses and of
+    per-copy tolerances work; the one home of the environment's terminal term and of the shaping
+    potential built on it."""
+    return position_km / position_tolerance + velocity_km_s / velocity_tolerance
+
+
 def state_distance(state, goal, enforced=(True, True, True, True)) -> tuple[float, float]:
     """Position (km) and velocity (km/s) distance from polar ``state`` to polar ``goal``.
 
