@@ -26,7 +26,7 @@ Hessians) and IPOPT, a maintained interior-point NLP solver, in named stages:
    from a primer longer than 1; the polish restarts them. The second: a smoothing continuation
    on sum w (sqrt(|a|^2 + delta^2) - delta), delta from 1 to 1e-3, in Cartesian thrust (no false
    stationary points; its coasting thrust points along the primer). On grids of up to
-   DIRECT_STEPS steps both run and the cheaper result is kept, their relative difference in
+   BOTH_STARTS_STEPS steps both run and the cheaper result is kept, their relative difference in
    ``stats["stages"]["starts"]``; on longer grids the second runs only when the first fails.
 3. polish: throttles within 1e-3 of a bound are fixed on it (and the angles of coasting steps
    fixed), the rest re-solved; steps that violate the discrete primer conditions are freed along
@@ -116,6 +116,10 @@ FREED_THROTTLE = 0.1
 MAX_POLISH_ROUNDS = 8
 #: Grids of up to this many steps are solved directly, from both starts; longer ones coarse to fine.
 DIRECT_STEPS = 1000
+#: Grids of up to this many steps are solved from both starts even when the first succeeds (the
+#: second, a continuation over four smoothing levels, takes 3-10 x the first's time: cheap here,
+#: 18 s against 1.6 s on a 637-step LEO -> MEO grid). Deterministic: a rule on the grid, not on time.
+BOTH_STARTS_STEPS = 400
 #: Two starts whose delta-V differ by more than this (relative) found different local optima: the
 #: cheaper is kept and the disagreement printed and recorded (``stats["stages"]["starts"]``).
 #: Two solves of one optimum agree to ~1e-8 (IPOPT's tolerance on the burn time).
@@ -656,9 +660,10 @@ def solve_fuel_optimal(
     """Solve the thrust-bounded minimum-fuel problem of ``scenario`` from scratch.
 
     Grids of up to DIRECT_STEPS steps are solved directly (:func:`_solve_direct`): the
-    minimum-energy stage (the feasibility test), then both starts (throttle-angle, and the
-    smoothing continuation) each polished to an exact bang-off-bang history and checked; the
-    cheaper is returned and the two are compared in ``stats["starts"]``. Longer grids are solved
+    minimum-energy stage (the feasibility test), then the throttle-angle start and (on grids of
+    up to BOTH_STARTS_STEPS steps, or when the first fails) the smoothing continuation, each
+    polished to an exact bang-off-bang history and checked; the cheaper is returned and the two
+    are compared in ``stats["stages"]["starts"]``. Longer grids are solved
     coarse to fine (:func:`_solve_refined`): the grid REFINEMENT_FACTOR times coarser first
     (recursively), its solution carried onto the fine grid and polished there; if that fails the
     direct solve runs on the fine grid. Every result passes :func:`_check_necessary_conditions`
@@ -764,11 +769,11 @@ def _solve(scenario: Scenario, options: dict, log) -> _Solved:
 
 
 def _solve_direct(tx: "_Transcription", options: dict, log) -> _Solved:
-    """Minimum energy, then both starts each polished and checked; the cheaper is kept.
+    """Minimum energy, then the starts, each polished and checked; the cheaper is kept.
 
     The second start (smoothing continuation) runs when the first fails, and on grids of up to
-    DIRECT_STEPS steps also when it succeeds, so that two independent local searches are compared:
-    their relative difference in delta-V is ``stages["starts"]["relative_difference"]``.
+    BOTH_STARTS_STEPS steps also when it succeeds, so that two independent local searches are
+    compared: their relative difference in delta-V is ``stages["starts"]["relative_difference"]``.
     """
     stages: dict = {}
     energy = _energy_stage(tx, options, stages)
@@ -776,7 +781,7 @@ def _solve_direct(tx: "_Transcription", options: dict, log) -> _Solved:
     found: dict[str, _Solved] = {}
     failures: dict[str, str] = {}
     for start in ("throttle_angle", "smoothing"):
-        if start == "smoothing" and found and tx.n > DIRECT_STEPS:
+        if start == "smoothing" and found and tx.n > BOTH_STARTS_STEPS:
             break
         start_stages = dict(energy=stages["energy"])
         try:
