@@ -24,9 +24,7 @@ def list_scenarios(argv: list[str]) -> int:
     argparse.ArgumentParser(prog="orbit-env scenarios", description=COMMANDS["scenarios"][1]).parse_args(argv)
     import math
 
-    import numpy as np
-
-    from orbit_env import ENV_IDS, SCENARIOS, Scenario, lambert, polar_to_cartesian
+    from orbit_env import ENV_IDS, SCENARIOS, Scenario
 
     for name, scenario in SCENARIOS.items():
         print(f"{name:12s} {ENV_IDS[name]:26s} {scenario.description}")
@@ -34,10 +32,8 @@ def list_scenarios(argv: list[str]) -> int:
             continue
         print(f"{'':12s} t_f = {scenario.t_f:.4f} s, |u| <= {scenario.thrust_limit * 1e3:.5f} m/s^2, "
               f"control step {scenario.control_step} s, reference: {scenario.reference}")
-        if scenario.reference == "lambert":
-            r1, _ = polar_to_cartesian(np.array(scenario.initial_state))
-            r2, _ = polar_to_cartesian(np.array(scenario.target_state))
-            sol = lambert(r1, r2, scenario.t_f, scenario.mu, prograde=scenario.initial_state[3] > 0)
+        sol = scenario.reference_trajectory.lambert_solution
+        if sol is not None:
             print(f"{'':12s} Lambert orbit: a = {sol.a:.4f} km, e = {sol.e:.6f}, "
                   f"nu1 = {math.degrees(sol.nu1):.4f} deg, nu2 = {math.degrees(sol.nu2):.4f} deg "
                   f"({sol.branch} branch, {sol.iterations} Newton iterations)")

@@ -19,7 +19,7 @@ import numpy as np
 
 from orbit_env.dynamics import equations_of_motion
 from orbit_env.kepler import cartesian_to_polar, kepler_propagate, polar_to_cartesian
-from orbit_env.lambert import lambert
+from orbit_env.lambert import LambertSolution, lambert
 
 if TYPE_CHECKING:
     from orbit_env.scenarios import Scenario
@@ -35,6 +35,8 @@ class ReferenceTrajectory:
         burn_times: times of the impulsive burns that join the arcs to the end states, s.
         burn_delta_v: the velocity change of each burn, Cartesian, km/s (shape (n, 2)).
         mu: gravitational parameter, km^3/s^2.
+        lambert_solution: the Lambert solution the arc came from (a "lambert" reference), kept so
+            that nothing solves it again; None for a "final_orbit" reference.
     """
 
     arc_starts: tuple[float, ...]
@@ -42,6 +44,7 @@ class ReferenceTrajectory:
     burn_times: tuple[float, ...]
     burn_delta_v: np.ndarray
     mu: float
+    lambert_solution: "LambertSolution | None" = None
 
     @property
     def impulsive_delta_v(self) -> float:
@@ -102,6 +105,7 @@ def reference_for_scenario(scenario: "Scenario") -> ReferenceTrajectory:
             burn_times=(0.0, scenario.t_f),
             burn_delta_v=np.array([solution.v1 - v0, vf - solution.v2]),
             mu=mu,
+            lambert_solution=solution,
         )
     # "final_orbit": the target orbit through the initial point (the apogee kick): one burn at t=0.
     if not math.isclose(x0[0], xf[0], rel_tol=1e-9):
