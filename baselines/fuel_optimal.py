@@ -1269,6 +1269,9 @@ def save_family_solutions(family: ScenarioFamily, split: str, solutions: list[Fu
 
 def _compact_stats(stats: dict) -> dict:
     """What a family cache keeps of a solve's statistics (the two starts' agreement among them)."""
+    if "stages" not in stats:
+        # Already compact: a member loaded from the cache and saved again by a resumed run.
+        return dict(stats)
     keep = ("solve_seconds", "primer_violation", "primer_direction_error_rad", "n_steps")
     out = {k: stats[k] for k in keep if k in stats}
     stages = stats.get("stages", {})

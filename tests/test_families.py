@@ -221,3 +221,11 @@ def test_inward_mirror_of_example_1_has_example_1s_floor():
     solution = solve_fuel_optimal(inward)
     _check_floor(solution)
     assert solution.delta_v == pytest.approx(fuel_optimal_solution(leo).delta_v, rel=FLOOR_RELATIVE)
+
+
+def test_a_resumed_regeneration_keeps_the_cached_statistics():
+    """Members kept by a resumed run are saved again with the statistics they were cached with."""
+    member = FAMILIES["random-leo"].member("test", 3)
+    cached = load_family_solution(member)
+    assert fuel_optimal._compact_stats(cached.stats) == cached.stats
+    assert "starts_relative_difference" in cached.stats and "first_start_failed" in cached.stats
