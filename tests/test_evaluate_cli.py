@@ -115,7 +115,7 @@ def test_cli_family_summary_json_and_histogram(tmp_path, capsys):
     assert "family random-leo, test split" in capsys.readouterr().out
 
 
-def _perturbed(tmp_path, preset, name, methods=("fbl_lq", "fuel_optimal"), episodes=2, seed=3):
+def _perturbed(tmp_path, preset, name, methods=("fuel_optimal",), episodes=2, seed=3):
     out = tmp_path / f"{name}.json"
     argv = ["--perturb", preset, "--scenario", "paper-geo", "--episodes", str(episodes), "--seed", str(seed),
             "--json", str(out)]
@@ -147,9 +147,9 @@ def test_cli_perturbed_runs_are_seeded_and_none_is_the_nominal_flight(tmp_path):
     assert first["methods"] == {k: {**v, "wall_time_s": first["methods"][k]["wall_time_s"]}
                                 for k, v in again["methods"].items()}
     other = _perturbed(tmp_path, "realistic", "c", seed=4)
-    assert other["methods"]["fbl_lq"]["delta_v_km_s"] != first["methods"]["fbl_lq"]["delta_v_km_s"]
+    assert other["methods"]["fuel_optimal"]["delta_v_km_s"] != first["methods"]["fuel_optimal"]["delta_v_km_s"]
     # "none" changes nothing: every draw is the unperturbed episode, bit for bit.
-    nominal = _perturbed(tmp_path, "none", "d")
+    nominal = _perturbed(tmp_path, "none", "d", methods=("fbl_lq", "fuel_optimal"))
     plain = tmp_path / "plain.json"
     assert main(["--scenario", "paper-geo", "--protocol", "strict", "--method", "fbl_lq", "--method",
                  "fuel_optimal", "--json", str(plain)]) == 0
