@@ -1039,16 +1039,7 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
             fixed_on |= window & (throttle > 1.0 - SNAP)
             window = None
             continue
-        primer = tx.primer(states, _polar_thrust(throttle, angle), lam)
-        magnitude = np.hypot(primer[:, 0], primer[:, 1])
-        along = primer[:, 0] * np.cos(angle) + primer[:, 1] * np.sin(angle)
-        # Coasting needs |p| <= 1; a full-throttle step p . d >= 1 (its angle is optimized, so
-        # p . d = |p| there); a free step |p| = 1 where its throttle is interior.
-        bad_off = fixed_off & (magnitude > 1.0 + PRIMER_TOLERANCE)
-        bad_on = fixed_on & (along < 1.0 - PRIMER_TOLERANCE)
-        # A free step can stall near s = 0 the same way (its angle barely enters the problem
-        # there): it is restarted along its primer like a freed one.
-        bad_off |= ~(fixed_off | fixed_on) & (throttle < SNAP) & (magnitude > 1.0 + PRIMER_TOLERANCE)
+        primer, magnitude, bad_off, bad_on = _violators(tx, states, throttle, angle, lam, fixed_off, fixed_on)
         if not (bad_off.any() or bad_on.any()):
             break
         # Freed steps restart along their primer, away from the bound they were held on, and stay
@@ -1078,6 +1069,23 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
                         "rounds": len(rounds)}
     max_defect = float(np.max(np.abs(np.array(result["g"]).ravel())))
     return states, throttle, controls[:, 1].copy(), lam, max_defect
+
+
+def _violators(tx: "_Transcription", states, throttle, angle, lam, fixed_off, fixed_on):
+    """The polish's check of one round: the primer, its magnitude, and the steps that violate the
+    discrete necessary conditions (fixed coasting steps with |p| > 1, fixed full-throttle steps
+    with p . d < 1, free steps stalled near s = 0 with |p| > 1), as boolean masks."""
+    primer = tx.primer(states, _polar_thrust(throttle, angle), lam)
+    magnitude = np.hypot(primer[:, 0], primer[:, 1])
+    along = primer[:, 0] * np.cos(angle) + primer[:, 1] * np.sin(angle)
+    # Coasting needs |p| <= 1; a full-throttle step p . d >= 1 (its angle is optimized, so
+    # p . d = |p| there); a free step |p| = 1 where its throttle is interior.
+    bad_off = fixed_off & (magnitude > 1.0 + PRIMER_TOLERANCE)
+    bad_on = fixed_on & (along < 1.0 - PRIMER_TOLERANCE)
+    # A free step can stall near s = 0 the same way (its angle barely enters the problem
+    # there): it is restarted along its primer like a freed one.
+    bad_off |= ~(fixed_off | fixed_on) & (throttle < SNAP) & (magnitude > 1.0 + PRIMER_TOLERANCE)
+    return primer, magnitude, bad_off, bad_on
 
 
 def _check_necessary_conditions(tx: "_Transcription", states: np.ndarray, throttle: np.ndarray,
