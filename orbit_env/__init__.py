@@ -59,10 +59,13 @@ ENV_IDS: dict[str, str] = {
 }
 
 _ENTRY_POINT = "orbit_env.env:OrbitTransferEnv"
+#: ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` builds the batched env.
+_VECTOR_ENTRY_POINT = "orbit_env.vector:BatchedOrbitTransferEnv"
 if "orbit_env/OrbitTransfer-v0" not in registry:
-    register(id="orbit_env/OrbitTransfer-v0", entry_point=_ENTRY_POINT)
+    register(id="orbit_env/OrbitTransfer-v0", entry_point=_ENTRY_POINT, vector_entry_point=_VECTOR_ENTRY_POINT)
     for _scenario_id, _env_id in ENV_IDS.items():
-        register(id=_env_id, entry_point=_ENTRY_POINT, kwargs={"scenario": _scenario_id})
+        register(id=_env_id, entry_point=_ENTRY_POINT, vector_entry_point=_VECTOR_ENTRY_POINT,
+                 kwargs={"scenario": _scenario_id})
 
 __all__ = [
     "ENV_IDS", "G0", "MU_EARTH", "R_EARTH", "SCENARIOS", "OBSERVATION_NAMES",

@@ -11,7 +11,7 @@ import pytest
 
 import orbit_env  # noqa: F401  (registers the ids)
 from orbit_env import MU_EARTH as MU
-from orbit_env import SCENARIOS, OrbitTransferEnv
+from orbit_env import ENV_IDS, SCENARIOS, OrbitTransferEnv
 from orbit_env.vector import (
     END_REASONS,
     BatchedOrbitTransferEnv,
@@ -412,3 +412,21 @@ def test_sb3_adapter_keeps_the_float64_rewards_of_each_step():
     assert env.last_rewards.dtype == np.float64
     np.testing.assert_array_equal(env.last_rewards.astype(np.float32), rewards)
     assert np.all(env.last_rewards < 0.0)  # full thrust spends fuel
+
+
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS.values()))
+def test_make_vec_builds_the_batched_env_that_steps_as_the_sync_one(env_id):
+    """Every registered id has a vector entry point (Gymnasium's ``make_vec``): the batched env,
+    seeded and stepped like SyncVectorEnv of the single env (copy i seeded with seed + i)."""
+    batched = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
+    sync = gym.make_vec(env_id, num_envs=3, vectorization_mode="sync")
+    assert isinstance(batched, BatchedOrbitTransferEnv)
+    assert batched.single_observation_space == sync.single_observation_space
+    obs_b, _ = batched.reset(seed=5)
+    obs_s, _ = sync.reset(seed=5)
+    assert np.array_equal(obs_b, obs_s)
+    actions = np.array([[0.3, 0.9], [-1.0, 0.2], [0.0, 0.0]], dtype=np.float32)
+    step_b, step_s = batched.step(actions), sync.step(actions)
+    assert np.array_equal(step_b[0], step_s[0]) and np.allclose(step_b[1], step_s[1], rtol=0, atol=1e-12)
+    batched.close()
+    sync.close()
