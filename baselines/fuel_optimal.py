@@ -628,6 +628,9 @@ class _Transcription:
 def _ipopt_options(tol: float, max_iter: int, verbose: bool) -> dict:
     return {
         "print_time": False,
+        # IPOPT backtracks from a trial point where the dynamics evaluate to NaN (r <= 0 on a
+        # coarse grid's first iterations); CasADi's warning about each such evaluation is noise.
+        "show_eval_warnings": bool(verbose),
         "ipopt.print_level": 5 if verbose else 0,
         "ipopt.sb": "yes",
         "ipopt.tol": tol,
