@@ -498,6 +498,20 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--torch-threads", type=_int_at_least(1), default=1,
                         help="torch CPU threads (default 1: small MLPs train faster with one on 2 cores)")
     parser.add_argument("--no-progress-bar", action="store_true", help="do not show the progress bar")
+    sweep = parser.add_argument_group(
+        "sweeps on Ray Tune (the scale extra)",
+        "--seeds and/or --sweep train one run folder per (grid point, seed) under --log-dir as Ray Tune "
+        "trials, then write the seed tables to --log-dir/report.md; --resume continues a killed sweep")
+    sweep.add_argument("--seeds", metavar="LIST",
+                       help="seeds to train, e.g. 0-4 or 0,2,7: one trial each, in DIR/seed<k>/")
+    sweep.add_argument("--sweep", nargs="+", default=None, metavar="KEY=V1,V2",
+                       help="a grid over hyperparameters, e.g. learning_rate=1e-4,3e-4 n_envs=256,512: every "
+                            "combination x every seed, in DIR/<key>-<value>_.../seed<k>/")
+    sweep.add_argument("--cpus-per-trial", type=_int_at_least(1), default=1,
+                       help="CPUs Ray reserves for each trial (default 1; with --torch-threads 1, one trial per core)")
+    sweep.add_argument("--ray-address", metavar="ADDRESS",
+                       help="run the trials on the Ray cluster at ADDRESS (default: RAY_ADDRESS if set, else a "
+                            "local instance on this machine's cores)")
     return parser
 
 
@@ -529,6 +543,7 @@ class RunPlan:
     changes: list[str] = field(default_factory=list)
     torch_threads: int = 1
     progress_bar: bool = True
+    command: str | None = None  # what command.txt records (default: this process's command line)
 
     @property
     def resume(self) -> bool:
@@ -650,7 +665,7 @@ def run_training(plan: RunPlan) -> Path:
     _atomic_write_text(run_dir / "config.yml", yaml.safe_dump(
         {"env_id": plan.env_id, "seed": plan.seed, **config, "trained_on": plan.trained_on.as_dict()}, sort_keys=False))
     with open(run_dir / "command.txt", "a") as fh:
-        fh.write(shlex.join([sys.executable, *sys.argv]) + "\n")
+        fh.write((plan.command or shlex.join([sys.executable, *sys.argv])) + "\n")
 
     clock = WallClock()
     if plan.resume:
@@ -694,6 +709,10 @@ def run_training(plan: RunPlan) -> Path:
         )
     eval_env = _evaluation_env(plan.env_id, config)
     vec_normalize = venv if isinstance(venv, VecNormalize) else None
+    if plan.resume:
+        # A run killed between saving a checkpoint and evaluating it: the evaluation it missed
+        # (the same numbers, the checkpoint holds the same weights and statistics).
+        record_evaluation(run_dir, model, eval_env, vec_normalize, wall_time_s=clock.base)
     remaining = total - int(model.num_timesteps)
     stop = _StopRequest()
     with stop.installed():
@@ -724,9 +743,38 @@ def train(args: argparse.Namespace) -> Path:
     return run_training(plan_run(args))
 
 
+def _is_sweep(args: argparse.Namespace) -> bool:
+    """A sweep: --seeds or --sweep given, or --resume of a folder holding a sweep."""
+    from agents.sweep import SWEEP_FILE
+
+    return bool(args.seeds or args.sweep) or (args.resume and (Path(args.log_dir) / SWEEP_FILE).is_file())
+
+
+def _main_sweep(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from agents.sweep import plan_sweep, run_sweep
+    from baselines.parallel import ParallelError, import_ray
+
+    if args.seed is not None:
+        parser.error("--seed trains one run; a sweep takes --seeds (e.g. --seeds 0-4)")
+    try:
+        plan = plan_sweep(args)
+        import_ray()
+        return run_sweep(plan)
+    except (ConfigError, ModelLoadError, ParallelError) as exc:
+        parser.exit(2, f"train.py: error: {exc}\n")
+    except KeyboardInterrupt:
+        print(f"train.py: sweep interrupted; finished trials are kept, the others continue from their last "
+              f"checkpoint with python train.py --log-dir {args.log_dir} --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if _is_sweep(args):
+        return _main_sweep(parser, args)
+    if args.cpus_per_trial != 1 or args.ray_address:
+        parser.error("--cpus-per-trial and --ray-address go with a sweep (--seeds / --sweep)")
     try:
         # Everything that can be wrong with the command line shows here, before torch loads.
         plan = plan_run(args)

@@ -27,6 +27,7 @@ import numpy as np
 from baselines.base import PROTOCOLS
 from baselines.harness import EpisodeResult, run_episode
 from baselines.paper import PRINTED_DELTA_V
+from baselines.parallel import SERIAL, ParallelError, Workers
 from orbit_env import SCENARIOS, Scenario, ScenarioFamily, get_scenario
 from orbit_env.perturbations import PRESETS, PerturbedOrbitTransferEnv
 from orbit_env.scenarios import SPLITS, ScenarioFileError, load_scenario_file
@@ -141,22 +142,27 @@ def fuel_optimal_floor(scenario: Scenario) -> float | None:
         return None
 
 
-def evaluate(scenarios: list, protocols: list[str], methods: list[str]) -> dict:
+def evaluate(scenarios: list, protocols: list[str], methods: list[str], *, workers: Workers = SERIAL) -> dict:
     """{protocol: {scenario name: [MethodResult, ...]}} for every combination.
 
-    ``scenarios`` holds registered ids or Scenario objects (e.g. from a scenario file).
+    ``scenarios`` holds registered ids or Scenario objects (e.g. from a scenario file). With
+    parallel ``workers`` every floor and every (protocol, scenario, method) episode is one task;
+    the results are the serial ones, in the same order.
     """
     resolved = [get_scenario(s) for s in scenarios]
+    floors = dict(zip((s.name for s in resolved), workers.map(fuel_optimal_floor, resolved)))
+    cases = [(name, scenario, protocol) for protocol in protocols for scenario in resolved for name in methods]
+    rows = workers.map(_evaluate_case, cases)
     results: dict = {}
-    floors = {s.name: fuel_optimal_floor(s) for s in resolved}
-    for protocol in protocols:
-        for scenario in resolved:
-            rows = results.setdefault(protocol, {}).setdefault(scenario.name, [])
-            for name in methods:
-                row = _evaluate_or_explain(name, scenario, protocol)
-                row.floor_km_s = floors[scenario.name]
-                rows.append(row)
+    for (name, scenario, protocol), row in zip(cases, rows):
+        row.floor_km_s = floors[scenario.name]
+        results.setdefault(protocol, {}).setdefault(scenario.name, []).append(row)
     return results
+
+
+def _evaluate_case(case: tuple) -> MethodResult:
+    """One ``(method, scenario, protocol)`` of :func:`evaluate` (a module-level function: a Ray task)."""
+    return _evaluate_or_explain(*case)
 
 
 def _evaluate_or_explain(name: str, scenario: Scenario, protocol: str, **perturbed) -> MethodResult:
@@ -230,45 +236,61 @@ class FamilyEvaluation:
 
 def evaluate_family(family_id: str, *, split: str = "test", episodes: int = 100, seed: int = 0,
                     methods: list[str], protocol: str = "strict", progress: bool = True,
-                    perturbations: str | None = None) -> FamilyEvaluation:
+                    perturbations: str | None = None, workers: Workers = SERIAL) -> FamilyEvaluation:
     """Fly every method on members ``seed`` .. ``seed + episodes - 1`` of ``family_id``'s ``split``.
 
     The floor of each member comes from the package's cache (the test split) or is solved now
     (its solve time is reported); a member whose floor cannot be found has no ratios. With
     ``perturbations`` (a preset name) member k is flown under perturbation draw k of
-    :func:`baselines.monte_carlo.draw_seeds` (``seed``), planned from the nominal start.
+    :func:`baselines.monte_carlo.draw_seeds` (``seed``), planned from the nominal start. With
+    parallel ``workers`` each member (its floor and every method) is one task; progress lines
+    count members as they finish.
     """
     family = SCENARIOS.get(family_id) if isinstance(family_id, str) else None
     if not isinstance(family, ScenarioFamily):
         raise ValueError(f"family_id must be one of {FAMILIES}, got {family_id!r}")
     result = FamilyEvaluation(family_id, split, seed, protocol, list(methods), perturbations)
     started = time.perf_counter()
-    seeds = None
+    seeds = [None] * episodes
     if perturbations is not None:
         from baselines.monte_carlo import draw_seeds
 
         seeds = draw_seeds(seed, episodes)
-    for k, member in enumerate(family.members(split, episodes, start=seed)):
-        perturbed = {} if seeds is None else {"perturbations": perturbations, "draw_seed": seeds[k]}
-        t0 = time.perf_counter()
-        floor = fuel_optimal_floor(member)
-        floor_seconds = _floor_seconds(member, time.perf_counter() - t0)
-        rows = []
-        for name in methods:
-            row = _evaluate_or_explain(name, member, protocol, **perturbed)
-            row.floor_km_s = floor
-            row.episode = None  # histories of 100 episodes x every method are not kept
-            rows.append(row)
+    members = list(family.members(split, episodes, start=seed))
+    finished = []
+
+    def report(index: int, outcome: tuple) -> None:
+        finished.append(index)
+        if progress:
+            floor, _, rows = outcome
+            done = sum(1 for r in rows if r.success)
+            print(f"[{len(finished)}/{episodes}] {members[index].name}: floor {_fmt(floor, '.6f')} km/s, "
+                  f"{done}/{len(rows)} methods succeed (elapsed {time.perf_counter() - started:.0f} s)",
+                  file=sys.stderr, flush=True)
+
+    cases = [(member, tuple(methods), protocol, perturbations, draw_seed) for member, draw_seed in zip(members, seeds)]
+    for member, (floor, floor_seconds, rows) in zip(members, workers.map(_evaluate_member, cases, report)):
         result.members.append(member)
         result.floors.append(floor)
         result.floor_seconds.append(floor_seconds)
         result.rows.append(rows)
-        if progress:
-            done = sum(1 for r in rows if r.success)
-            print(f"[{k + 1}/{episodes}] {member.name}: floor {_fmt(floor, '.6f')} km/s, "
-                  f"{done}/{len(rows)} methods succeed (elapsed {time.perf_counter() - started:.0f} s)",
-                  file=sys.stderr, flush=True)
     return result
+
+
+def _evaluate_member(case: tuple) -> tuple[float | None, float, list[MethodResult]]:
+    """One family member of :func:`evaluate_family`: its floor, the floor's solve time, each method's row."""
+    member, methods, protocol, perturbations, draw_seed = case
+    perturbed = {} if perturbations is None else {"perturbations": perturbations, "draw_seed": draw_seed}
+    t0 = time.perf_counter()
+    floor = fuel_optimal_floor(member)
+    floor_seconds = _floor_seconds(member, time.perf_counter() - t0)
+    rows = []
+    for name in methods:
+        row = _evaluate_or_explain(name, member, protocol, **perturbed)
+        row.floor_km_s = floor
+        row.episode = None  # histories of 100 episodes x every method are not kept
+        rows.append(row)
+    return floor, floor_seconds, rows
 
 
 def _floor_seconds(member: Scenario, measured: float) -> float:
@@ -432,6 +454,13 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"method, repeatable (default: all of {list(available_methods())})")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
     parser.add_argument("--plots", metavar="DIR", help="also write figures as PNGs into DIR")
+    parser.add_argument("--workers", type=_whole_number(1), default=1, metavar="N",
+                        help="fly the episodes (family members with their floors, Monte-Carlo draws, methods) "
+                             "as Ray tasks on N local CPUs (default 1: serially, no Ray); the results equal "
+                             "the serial run's, in the same order. Needs the scale extra")
+    parser.add_argument("--ray-address", metavar="ADDRESS",
+                        help="run the tasks on the Ray cluster at ADDRESS (e.g. 'auto' on a cluster node, or "
+                             "HEAD_IP:6379; default: RAY_ADDRESS if set, else a local instance)")
     args = parser.parse_args(argv)
     methods = args.method or list(available_methods())
     for name in methods:
@@ -449,18 +478,25 @@ def main(argv: list[str] | None = None) -> int:
     _check_output_file(parser, "--json", args.json)
     _check_output_dir(parser, "--plots", args.plots)
     try:
-        return _run(parser, args, methods)
+        workers = Workers(args.workers, args.ray_address)
+    except ParallelError as exc:
+        parser.error(f"--workers / --ray-address: {exc}")
+    try:
+        with workers:
+            return _run(parser, args, methods, workers)
+    except ParallelError as exc:
+        parser.exit(2, f"orbit-env evaluate: error: {exc}\n")
     except OutputError as exc:
         print(f"orbit-env evaluate: error: {exc} (the tables above were computed; nothing was written)",
               file=sys.stderr)
         return 1
 
 
-def _run(parser: argparse.ArgumentParser, args, methods: list[str]) -> int:
+def _run(parser: argparse.ArgumentParser, args, methods: list[str], workers: Workers = SERIAL) -> int:
     if args.family:
         if args.protocol == "both":
             parser.error("--protocol both is for single scenarios; a family is evaluated under one protocol")
-        return _main_family(args, methods)
+        return _main_family(args, methods, workers)
     scenarios: list = list(args.scenario or [])
     if args.scenario_file:
         try:
@@ -468,10 +504,10 @@ def _run(parser: argparse.ArgumentParser, args, methods: list[str]) -> int:
         except ScenarioFileError as exc:
             parser.error(f"--scenario-file: {exc}")
     if args.perturb:
-        return _main_perturbed(args, methods, scenarios or PAPER_SCENARIOS)
+        return _main_perturbed(args, methods, scenarios or PAPER_SCENARIOS, workers)
     protocol = args.protocol or "both"
     protocols = list(PROTOCOLS) if protocol == "both" else [protocol]
-    results = evaluate(scenarios or PAPER_SCENARIOS, protocols, methods)
+    results = evaluate(scenarios or PAPER_SCENARIOS, protocols, methods, workers=workers)
     for protocol, by_scenario in results.items():
         for scenario_id, rows in by_scenario.items():
             print(format_table(scenario_id, protocol, rows))
@@ -490,13 +526,13 @@ def _run(parser: argparse.ArgumentParser, args, methods: list[str]) -> int:
     return 0
 
 
-def _main_perturbed(args, methods: list[str], scenarios: list) -> int:
+def _main_perturbed(args, methods: list[str], scenarios: list, workers: Workers = SERIAL) -> int:
     from baselines.monte_carlo import evaluate_perturbed, format_perturbed_table, perturbed_json
 
     resolved = [get_scenario(s) for s in scenarios]
-    floors = {s.name: fuel_optimal_floor(s) for s in resolved}
+    floors = dict(zip((s.name for s in resolved), workers.map(fuel_optimal_floor, resolved)))
     by_scenario = evaluate_perturbed(resolved, methods, args.perturb, draws=args.episodes, seed=args.seed,
-                                     protocol=args.protocol or "strict")
+                                     protocol=args.protocol or "strict", workers=workers)
     for scenario_id, rows in by_scenario.items():
         print(format_perturbed_table(scenario_id, args.perturb, rows, methods, draws=args.episodes,
                                      seed=args.seed, floor=floors[scenario_id]))
@@ -521,9 +557,10 @@ def _described_perturbation(preset: str) -> dict:
     return {"preset": preset, **PRESETS[preset].as_dict()}
 
 
-def _main_family(args, methods: list[str]) -> int:
+def _main_family(args, methods: list[str], workers: Workers = SERIAL) -> int:
     evaluation = evaluate_family(args.family, split=args.split, episodes=args.episodes, seed=args.seed,
-                                 methods=methods, protocol=args.protocol or "strict", perturbations=args.perturb)
+                                 methods=methods, protocol=args.protocol or "strict", perturbations=args.perturb,
+                                 workers=workers)
     print(format_family_table(evaluation))
     if args.json:
         _write_json(args.json, {"family": {args.family: evaluation.as_json()}})

@@ -19,6 +19,7 @@ import numpy as np
 
 from baselines.evaluate import load_method
 from baselines.harness import run_episode
+from baselines.parallel import SERIAL, Workers
 from orbit_env import Scenario, errors, get_scenario
 from orbit_env.perturbations import PerturbationConfig, PerturbedOrbitTransferEnv, perturbation_config
 
@@ -97,37 +98,67 @@ def monte_carlo(
     config = perturbation_config(perturbations)
     scenario = get_scenario(scenario)
     draws = errors.integer(draws, "draws", low=1)
+    seeds = draw_seeds(seed, draws)
+    flight = fly_draws((method, scenario, config, tuple(seeds), plan_from_nominal, protocol))
+    return summarize_draws(method, scenario.name, preset, seeds, [flight])
+
+
+@dataclass
+class DrawFlights:
+    """What :func:`fly_draws` returns: per draw, its outcome, or the message of the error it ended with."""
+
+    outcomes: list  # per seed: (success, delta-V km/s, position error km, velocity error km/s, final state) or str
+    seconds: float  # wall time of the whole call, the policy's construction included
+
+
+def fly_draws(case: tuple) -> DrawFlights:
+    """Fly one method on one scenario under the perturbation draws of ``seeds``, one policy for all.
+
+    ``case`` is ``(method, scenario, PerturbationConfig, seeds, plan_from_nominal, protocol)`` (one
+    tuple, so it can be a Ray task). Each draw is a pure function of its seed: flying a list of
+    seeds in one call or split over several gives the same outcomes.
+    """
+    method, scenario, config, seeds, plan_from_nominal, protocol = case
     started = time.perf_counter()
     factory = load_method(method)
     flown = factory.scenario_for_protocol(scenario, protocol) if hasattr(factory, "scenario_for_protocol") else scenario
     policy = factory(flown)
-    seeds = draw_seeds(seed, draws)
-    successes, delta_v, position, velocity, messages, finals = 0, [], [], [], [], []
+    outcomes: list = []
     for draw_seed in seeds:
         try:
             episode = run_episode(policy, flown, method=method, seed=draw_seed,
                                   env=PerturbedOrbitTransferEnv(flown, perturbations=config),
                                   plan_from_nominal=plan_from_nominal)
         except _DRAW_ERRORS as error:
-            messages.append(f"seed {draw_seed}: {type(error).__name__}: {error}")
+            outcomes.append(f"seed {draw_seed}: {type(error).__name__}: {error}")
             continue
-        successes += episode.success
-        delta_v.append(float(episode.delta_v_km_s))
-        position.append(float(episode.terminal_error["position_km"]))
-        velocity.append(float(episode.terminal_error["velocity_km_s"]))
-        finals.append([float(v) for v in episode.states[-1]])
+        outcomes.append((bool(episode.success), float(episode.delta_v_km_s),
+                         float(episode.terminal_error["position_km"]),
+                         float(episode.terminal_error["velocity_km_s"]),
+                         [float(v) for v in episode.states[-1]]))
+    return DrawFlights(outcomes, time.perf_counter() - started)
+
+
+def summarize_draws(method: str, scenario_name: str, preset: str, seeds: list[int],
+                    flights: list[DrawFlights]) -> MonteCarloResult:
+    """The statistics of the draws of ``seeds``, flown in ``flights`` (consecutive chunks, in order)."""
+    outcomes = [outcome for flight in flights for outcome in flight.outcomes]
+    flown = [o for o in outcomes if not isinstance(o, str)]
+    delta_v = [o[1] for o in flown]
+    position = [o[2] for o in flown]
+    velocity = [o[3] for o in flown]
 
     def quantile(values, q):
         return float(np.quantile(values, q)) if values else None
 
     return MonteCarloResult(
-        method=method, scenario=scenario.name, preset=preset, draws=draws, errors=len(messages),
-        success_rate=successes / draws,
+        method=method, scenario=scenario_name, preset=preset, draws=len(seeds),
+        errors=len(outcomes) - len(flown), success_rate=sum(o[0] for o in flown) / len(seeds),
         delta_v_median_km_s=quantile(delta_v, 0.5), delta_v_p90_km_s=quantile(delta_v, 0.9),
         position_error_p90_km=quantile(position, 0.9), velocity_error_p90_km_s=quantile(velocity, 0.9),
-        wall_time_s=time.perf_counter() - started, seeds=seeds, delta_v_km_s=delta_v,
-        position_error_km=position, velocity_error_km_s=velocity, error_messages=messages,
-        final_states=finals,
+        wall_time_s=sum(flight.seconds for flight in flights), seeds=list(seeds), delta_v_km_s=delta_v,
+        position_error_km=position, velocity_error_km_s=velocity,
+        error_messages=[o for o in outcomes if isinstance(o, str)], final_states=[o[4] for o in flown],
     )
 
 
@@ -137,26 +168,44 @@ def draw_seeds(seed: int, draws: int) -> list[int]:
 
 
 def evaluate_perturbed(scenarios: list, methods: list[str], perturbations: PerturbationConfig | str, *,
-                       draws: int, seed: int, protocol: str = "strict",
-                       progress: bool = True) -> dict[str, list["MonteCarloResult | str"]]:
+                       draws: int, seed: int, protocol: str = "strict", progress: bool = True,
+                       workers: Workers = SERIAL) -> dict[str, list["MonteCarloResult | str"]]:
     """{scenario name: [MonteCarloResult, or the reason a method could not run, per method]}.
 
     Every method flies the same ``draws`` perturbation draws (the seeds of :func:`draw_seeds`) on
-    every scenario: what ``orbit-env evaluate --perturb`` prints.
+    every scenario: what ``orbit-env evaluate --perturb`` prints. With parallel ``workers`` each
+    (scenario, method) is split into ``workers.count`` chunks of consecutive draws, one task each;
+    the statistics are the serial ones (``wall_time_s`` then sums the chunks' times).
     """
+    preset = perturbations if isinstance(perturbations, str) else "custom"
+    config = perturbation_config(perturbations)
+    draws = errors.integer(draws, "draws", low=1)
+    seeds = draw_seeds(seed, draws)
+    chunks = min(draws, workers.count) if workers.parallel else 1
+    bounds = np.linspace(0, draws, chunks + 1).round().astype(int)
+    resolved = [get_scenario(s) for s in scenarios]
+    pairs = [(scenario, method) for scenario in resolved for method in methods]
+    cases = [(method, scenario, config, tuple(seeds[lo:hi]), True, protocol)
+             for scenario, method in pairs for lo, hi in zip(bounds[:-1], bounds[1:])]
+    flights = workers.map(_fly_or_explain, cases)
     out: dict[str, list] = {}
-    for scenario in (get_scenario(s) for s in scenarios):
-        rows = out.setdefault(scenario.name, [])
-        for method in methods:
-            try:
-                result = monte_carlo(method, scenario, perturbations, draws=draws, seed=seed, protocol=protocol)
-            except (ValueError, ImportError) as exc:
-                result = f"{type(exc).__name__}: {exc}"
-            rows.append(result)
-            if progress:
-                line = result.line() if isinstance(result, MonteCarloResult) else f"{scenario.name} {method}: not run: {result}"
-                print(line, file=sys.stderr, flush=True)
+    for k, (scenario, method) in enumerate(pairs):
+        parts = flights[k * chunks:(k + 1) * chunks]
+        failure = next((part for part in parts if isinstance(part, str)), None)
+        result = failure if failure is not None else summarize_draws(method, scenario.name, preset, seeds, parts)
+        out.setdefault(scenario.name, []).append(result)
+        if progress:
+            line = result.line() if isinstance(result, MonteCarloResult) else f"{scenario.name} {method}: not run: {result}"
+            print(line, file=sys.stderr, flush=True)
     return out
+
+
+def _fly_or_explain(case: tuple) -> "DrawFlights | str":
+    """:func:`fly_draws`, or the reason the method does not apply to the scenario."""
+    try:
+        return fly_draws(case)
+    except (ValueError, ImportError) as exc:
+        return f"{type(exc).__name__}: {exc}"
 
 
 def _floor_ratio(result: "MonteCarloResult", floor: float | None) -> float | None:

@@ -1,0 +1,346 @@
+"""Seed and hyperparameter sweeps of ``train.py`` as Ray Tune trials, each an ordinary run folder.
+
+``python train.py --env ID --seeds 0-4 [--sweep KEY=V1,V2 ...] --log-dir DIR`` trains one trial
+per (seed, grid point): the run folder ``DIR/seed<k>/`` (``DIR/<key>-<value>_.../seed<k>/`` with a
+grid), trained by :func:`agents.train.run_training` exactly as ``train.py --seed k --log-dir
+DIR/seed<k>`` would (checkpoints, evaluations, ``best/``, resume). Tune only schedules the trials;
+their state lives in the run folders. Beside them:
+
+* ``sweep.yml``: the sweep (env, seeds, grid, the other options), what ``--resume`` continues;
+* ``logs/<trial>.log``: each trial's own output;
+* ``report.md``: at the end, the seed table of every grid point (:mod:`agents.report`), final and
+  ``best/`` models, and the sweep's wall time beside the sum of its runs' training times.
+
+``--resume`` keeps finished trials, resumes the others from their last checkpoint and starts again
+those that had none. Each trial holds ``--cpus-per-trial`` CPUs and ``--torch-threads`` torch
+threads, so trials do not oversubscribe the cores; Ray runs as many at once as the CPUs allow.
+Locally Ray starts in-process on this machine's cores; ``--ray-address`` (or ``RAY_ADDRESS``)
+attaches to a running cluster (every node needs this package installed and the run folder on a
+shared file system).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import re
+import shlex
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from agents.config import ConfigError, apply_overrides, load_config
+
+SWEEP_FILE = "sweep.yml"
+REPORT_FILE = "report.md"
+LOG_FOLDER = "logs"
+#: The options a sweep records and ``--resume`` keeps (the trials' own resume rules apply inside).
+RECORDED = ("env", "seeds", "sweep", "hyperparams", "config", "timesteps", "n_envs", "checkpoint_freq",
+            "torch_threads", "cpus_per_trial")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,2,7"`` -> [0, 2, 7]; ranges and lists mix (``"0-2,5"``)."""
+    seeds: list[int] = []
+    for part in str(text).split(","):
+        match = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", part)
+        if not match:
+            raise ConfigError(f"--seeds: {text!r} is not a list of seeds such as 0-4 or 0,2,7 (whole numbers >= 0)")
+        low = int(match.group(1))
+        high = int(match.group(2)) if match.group(2) is not None else low
+        if high < low:
+            raise ConfigError(f"--seeds: the range {part.strip()!r} runs backwards; write {high}-{low}")
+        seeds.extend(range(low, high + 1))
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds: {text!r} names a seed twice")
+    return seeds
+
+
+def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
+    """``["learning_rate=1e-4,3e-4", "n_envs=256,512"]`` -> [(key, [value texts]), ...]."""
+    grid: list[tuple[str, list[str]]] = []
+    for item in items:
+        key, sep, values = item.partition("=")
+        key = key.strip()
+        texts = [v.strip() for v in values.split(",")]
+        if not sep or not key or not all(texts):
+            raise ConfigError(f"--sweep: {item!r} is not of the form key=value1,value2,...")
+        if key in (k for k, _ in grid):
+            raise ConfigError(f"--sweep: {key} is given twice")
+        if key in ("seed", "n_timesteps"):
+            raise ConfigError(f"--sweep: {key} is not swept: use --seeds / --timesteps")
+        if len(set(texts)) != len(texts):
+            raise ConfigError(f"--sweep: {item!r} names a value twice")
+        grid.append((key, texts))
+    return grid
+
+
+def grid_points(grid: list[tuple[str, list[str]]]) -> list[tuple[tuple[str, str], ...]]:
+    """Every combination of the grid's values, the first key varying slowest (one empty point if none)."""
+    points: list[tuple[tuple[str, str], ...]] = [()]
+    for key, values in grid:
+        points = [point + ((key, value),) for point in points for value in values]
+    return points
+
+
+def point_folder(point: tuple[tuple[str, str], ...]) -> str:
+    """The folder name of a grid point: ``learning_rate-1e-4_n_envs-256`` ("" for no grid)."""
+    return "_".join(f"{key}-{re.sub(r'[^A-Za-z0-9.+-]', '', value)}" for key, value in point)
+
+
+@dataclass
+class Trial:
+    """One (grid point, seed) of a sweep and its run folder."""
+
+    seed: int
+    point: tuple[tuple[str, str], ...]
+    run_dir: Path
+
+    @property
+    def name(self) -> str:
+        return "/".join(p for p in (point_folder(self.point), f"seed{self.seed}") if p)
+
+    def overrides(self, base: list[str]) -> list[str]:
+        return [*base, *(f"{key}={value}" for key, value in self.point)]
+
+
+def trial_status(trial: Trial, n_timesteps: int) -> str:
+    """``done`` (a final model at the planned steps), ``partial`` (a checkpoint to resume) or ``new``."""
+    from agents.train import latest_checkpoint
+
+    manifest = latest_checkpoint(trial.run_dir) if trial.run_dir.is_dir() else None
+    if manifest is None:
+        return "new"
+    if (trial.run_dir / "model.zip").is_file() and int(manifest["num_timesteps"]) >= n_timesteps:
+        return "done"
+    return "partial"
+
+
+@dataclass
+class SweepPlan:
+    """A checked sweep: its folder, the recorded options, the trials and what each needs."""
+
+    log_dir: Path
+    options: dict[str, Any]
+    trials: list[Trial]
+    n_timesteps: int
+    status: dict[str, str]
+    command: str
+    ray_address: str | None = None
+
+
+def _options(args: argparse.Namespace) -> dict[str, Any]:
+    return {key: getattr(args, key) for key in RECORDED}
+
+
+def plan_sweep(args: argparse.Namespace) -> SweepPlan:
+    """Check a sweep's command line (or the recorded sweep on ``--resume``) and every trial's plan.
+
+    No Ray, torch or SB3 import: every mistake shows before anything starts.
+    """
+    import yaml
+
+    from agents.train import check_env_id
+
+    log_dir = Path(args.log_dir)
+    record = log_dir / SWEEP_FILE
+    if args.resume:
+        if not record.is_file():
+            raise ConfigError(f"--resume: no {SWEEP_FILE} in {log_dir}: it is not a sweep folder (train.py "
+                              "--log-dir DIR --resume without --seeds resumes a single run)")
+        recorded = yaml.safe_load(record.read_text())
+        for key in ("env", "seeds", "sweep"):
+            given = getattr(args, key)
+            if given not in (None, []) and given != recorded.get(key):
+                raise ConfigError(f"--resume: the sweep in {log_dir} was started with --{key.replace('_', '-')} "
+                                  f"{recorded.get(key)!r}, not {given!r}; a resumed sweep keeps its trials")
+        options = {**recorded}
+        # What a resumed run may change (agents.train.RESUME_CHANGEABLE) passes through to each trial.
+        for key in ("timesteps", "checkpoint_freq"):
+            if getattr(args, key) is not None:
+                options[key] = getattr(args, key)
+        options["hyperparams"] = [*recorded.get("hyperparams", []), *args.hyperparams]
+    else:
+        if args.env is None:
+            raise ConfigError("--env is required for a new sweep (--resume takes the sweep's own)")
+        if log_dir.exists() and (not log_dir.is_dir() or any(log_dir.iterdir())):
+            raise ConfigError(f"the sweep folder {log_dir} is not empty; --resume continues the sweep in it, or "
+                              "pick another --log-dir")
+        options = _options(args)
+    check_env_id(options["env"])
+    seeds = parse_seeds(options["seeds"] if options["seeds"] is not None else "0")
+    grid = parse_grid(list(options["sweep"] or []))
+    for key, _ in grid:
+        if key == "n_envs" and options["n_envs"] is not None:
+            raise ConfigError("--sweep n_envs=... and --n-envs both set the number of copies; give one")
+    base = load_config(options["env"], options["config"])
+    trials = []
+    for point in grid_points(grid):
+        # Each grid point's hyperparameters checked now, not when its trial starts.
+        apply_overrides(base, [*options["hyperparams"], *(f"{k}={v}" for k, v in point)])
+        for seed in seeds:
+            folder = log_dir.joinpath(*(p for p in (point_folder(point),) if p), f"seed{seed}")
+            trials.append(Trial(seed, point, folder))
+    n_timesteps = int(options["timesteps"] or apply_overrides(base, options["hyperparams"])["n_timesteps"])
+    status = {trial.name: trial_status(trial, n_timesteps) for trial in trials}
+    command = shlex.join([sys.executable, *sys.argv])
+    return SweepPlan(log_dir, options, trials, n_timesteps, status, command, getattr(args, "ray_address", None))
+
+
+def trial_arguments(plan: SweepPlan, trial: Trial) -> argparse.Namespace:
+    """The ``train.py`` arguments of one trial (a resume when it has a checkpoint)."""
+    options = plan.options
+    resume = plan.status[trial.name] != "new"
+    return argparse.Namespace(
+        env=options["env"], seed=trial.seed, log_dir=str(trial.run_dir.resolve()), resume=resume,
+        timesteps=options["timesteps"], n_envs=options["n_envs"], config=options["config"],
+        hyperparams=trial.overrides(list(options["hyperparams"])) if not resume else list(options["hyperparams"]),
+        checkpoint_freq=options["checkpoint_freq"], torch_threads=options["torch_threads"], no_progress_bar=True,
+    )
+
+
+def train_trial(tune_config: dict[str, Any]) -> None:
+    """The Tune trainable: train (or resume) one trial's run folder, its output into its log."""
+    from ray import tune
+
+    from agents.train import plan_run, read_training_time, run_training
+
+    spec = tune_config["trial"]
+    args = argparse.Namespace(**spec["args"])
+    log = Path(spec["log"])
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a") as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
+        print(f"== {time.strftime('%Y-%m-%d %H:%M:%S')} {'resume' if args.resume else 'start'} {args.log_dir}",
+              flush=True)
+        plan = plan_run(args)
+        plan.command = spec["command"]
+        run_training(plan)
+    run_dir = Path(args.log_dir)
+    steps, seconds = read_training_time(run_dir)
+    tune.report({"num_timesteps": steps, "training_seconds": seconds, **last_evaluation(run_dir)})
+
+
+def last_evaluation(run_dir: Path) -> dict[str, Any]:
+    """The last row of a run's ``evaluations.csv`` (ΔV, errors, success), or {} without one."""
+    import csv
+
+    path = run_dir / "evaluations.csv"
+    if not path.is_file():
+        return {}
+    rows = list(csv.DictReader(path.open()))
+    if not rows:
+        return {}
+    row = rows[-1]
+    return {"delta_v_km_s": float(row["delta_v_km_s"]), "position_km": float(row["position_km"]),
+            "velocity_km_s": float(row["velocity_km_s"]), "success": row["success"] in ("True", "true", "1")}
+
+
+def _clear_unstarted(trial: Trial) -> None:
+    """Remove what a trial killed before its first checkpoint left (config, command, logs): nothing learned."""
+    if trial.run_dir.is_dir():
+        shutil.rmtree(trial.run_dir)
+
+
+def run_sweep(plan: SweepPlan) -> int:
+    """Run the plan's unfinished trials on Ray Tune, then write and print the report; exit status."""
+    import os
+
+    import yaml
+
+    # Tune's own console output (a configuration box, result tables) off: one line per trial instead.
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    from ray import tune
+
+    from agents.train import _atomic_write_text
+    from baselines.parallel import RaySession
+
+    plan.log_dir.mkdir(parents=True, exist_ok=True)
+    _atomic_write_text(plan.log_dir / SWEEP_FILE, yaml.safe_dump(plan.options, sort_keys=False))
+    todo = [t for t in plan.trials if plan.status[t.name] != "done"]
+    for trial in plan.trials:
+        if plan.status[trial.name] == "done":
+            print(f"{trial.name}: finished before, kept ({trial.run_dir})", flush=True)
+        elif plan.status[trial.name] == "new":
+            _clear_unstarted(trial)
+    started = time.perf_counter()
+    failed: list[str] = []
+    if todo:
+        specs = [{"args": vars(trial_arguments(plan, t)), "name": t.name, "command": f"{plan.command}  # trial {t.name}",
+                  "log": str((plan.log_dir / LOG_FOLDER / f"{t.name.replace('/', '__')}.log").resolve())}
+                 for t in todo]
+        by_name = {spec["name"]: spec for spec in specs}
+
+        ended: list[str] = []
+
+        class OneLinePerTrial(tune.Callback):
+            def on_trial_complete(self, iteration, trials, trial, **info):
+                ended.append(trial.config["trial"]["name"])
+                result = trial.last_result or {}
+                name = trial.config["trial"]["name"]
+                dv = result.get("delta_v_km_s")
+                outcome = (f"ΔV {dv:.6f} km/s, {result.get('position_km', float('nan')):.3f} km / "
+                           f"{1e3 * result.get('velocity_km_s', float('nan')):.3f} m/s, "
+                           f"success {'yes' if result.get('success') else 'no'}") if dv is not None else "no evaluation"
+                print(f"[{len(ended)}/{len(todo)}] {name}: {result.get('num_timesteps', 0):,} steps in "
+                      f"{result.get('training_seconds', 0.0):.0f} s, {outcome}", flush=True)
+
+            def on_trial_error(self, iteration, trials, trial, **info):
+                name = trial.config["trial"]["name"]
+                failed.append(name)
+                ended.append(name)
+                print(f"[{len(ended)}/{len(todo)}] {name}: FAILED; see {by_name[name]['log']}", flush=True)
+
+        cpus = int(plan.options["cpus_per_trial"])
+        print(f"sweep of {len(plan.trials)} trials ({len(todo)} to run) on Ray, {cpus} CPU(s) and "
+              f"{plan.options['torch_threads']} torch thread(s) each; folder {plan.log_dir}", flush=True)
+        with RaySession(address=plan.ray_address):
+            tuner = tune.Tuner(
+                tune.with_resources(train_trial, {"cpu": cpus}),
+                param_space={"trial": tune.grid_search(specs)},
+                run_config=tune.RunConfig(
+                    name=time.strftime("run-%Y%m%d-%H%M%S"),
+                    storage_path=str((plan.log_dir / ".tune").resolve()), verbose=0,
+                    callbacks=[OneLinePerTrial()], failure_config=tune.FailureConfig(max_failures=0)),
+            )
+            tuner.fit()
+    wall = time.perf_counter() - started
+    report = sweep_report(plan, wall)
+    _atomic_write_text(plan.log_dir / REPORT_FILE, report)
+    print(report)
+    print(f"wrote {plan.log_dir / REPORT_FILE}")
+    if failed:
+        print(f"train.py: {len(failed)} trial(s) failed: {', '.join(failed)}; python train.py --log-dir "
+              f"{plan.log_dir} --resume runs them again", file=sys.stderr)
+        return 1
+    return 0
+
+
+def sweep_report(plan: SweepPlan, wall_seconds: float) -> str:
+    """The Markdown report: per grid point, the seed tables of the final and ``best/`` models."""
+    from agents.report import markdown, summarize
+
+    lines = [f"# Sweep {plan.log_dir.name}: {plan.options['env']}, seeds {plan.options['seeds']}", "",
+             f"Command: `{plan.command}`", ""]
+    finished = [t for t in plan.trials if trial_status(t, plan.n_timesteps) == "done"]
+    training = 0.0
+    for point in grid_points(parse_grid(list(plan.options["sweep"] or []))):
+        trials = [t for t in finished if t.point == point]
+        title = ", ".join(f"{k} = {v}" for k, v in point) or "the recipe as configured"
+        lines += [f"## {title}", ""]
+        if not trials:
+            lines += ["No trial of this point has finished.", ""]
+            continue
+        folders = [t.run_dir for t in trials]
+        rows = summarize(folders)
+        training += sum(row["seconds"] for row in rows)
+        lines += ["Final models:", "", markdown(rows), ""]
+        if all((folder / "best" / "evaluation.json").is_file() for folder in folders):
+            lines += ["`best/` models:", "", markdown(summarize(folders, best=True)), ""]
+    missing = len(plan.trials) - len(finished)
+    lines.append(f"{len(finished)} of {len(plan.trials)} trials finished{f' ({missing} not)' if missing else ''}. "
+                 f"This invocation's wall time: {wall_seconds:.0f} s; the finished runs' training times "
+                 f"sum to {training:.0f} s (what running them one after another would take).")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,139 @@
+"""Ray: a seed sweep as Tune trials (killed and resumed), and parallel evaluation equal to the serial one.
+
+Everything runs on a local Ray instance of 2 CPUs, as ``train.py`` and ``orbit-env evaluate`` start
+one without ``--ray-address``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from baselines.evaluate import evaluate_family, main as evaluate_main
+from baselines.monte_carlo import evaluate_perturbed
+from baselines.parallel import SERIAL, ParallelError, Workers
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--env", "orbit_env/PaperGEO-v0", "--timesteps", "2048", "--n-envs", "2", "--hyperparams",
+        "n_steps=256", "batch_size=256", "n_epochs=1", "checkpoint_freq=512"]
+
+
+def _without_timings(document):
+    """``document`` with every wall-time entry removed (the one thing a parallel run may change)."""
+    if isinstance(document, dict):
+        return {k: _without_timings(v) for k, v in document.items()
+                if "wall_time" not in k and "seconds" not in k}
+    if isinstance(document, list):
+        return [_without_timings(v) for v in document]
+    return document
+
+
+def _train(args: list[str], **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300, **kwargs)
+
+
+def test_a_killed_sweep_resumes_to_two_complete_runs_and_the_table(tmp_path):
+    sweep = tmp_path / "sweep"
+    # 2 CPUs a trial: on this 2-core machine the trials run one after the other, so the kill
+    # lands with seed 0 finished and seed 1 part-trained.
+    command = [sys.executable, str(ROOT / "train.py"), *TINY, "--seeds", "0-1", "--cpus-per-trial", "2",
+               "--log-dir", str(sweep)]
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True)
+    manifest = sweep / "seed1" / "checkpoints" / "latest.json"
+    deadline = time.monotonic() + 240
+    while not manifest.exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    assert manifest.exists(), "the sweep never wrote seed 1's first checkpoint"
+    assert (sweep / "seed0" / "model.zip").exists() and not (sweep / "seed1" / "model.zip").exists()
+    seed0_model = (sweep / "seed0" / "model.zip").read_bytes()
+
+    resumed = _train(["--log-dir", str(sweep), "--resume"])
+    assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    assert "seed0: finished before, kept" in resumed.stdout
+    assert (sweep / "seed0" / "model.zip").read_bytes() == seed0_model
+    for seed in (0, 1):
+        run = sweep / f"seed{seed}"
+        for name in ("model.zip", "vecnormalize.pkl", "config.yml", "training_time.txt", "best/evaluation.json"):
+            assert (run / name).is_file(), f"{run / name} missing"
+        steps = [int(line.split(",")[0]) for line in (run / "evaluations.csv").read_text().splitlines()[1:]]
+        assert steps == [512, 1024, 1536, 2048], (seed, steps)
+    assert "resume" in (sweep / "logs" / "seed1.log").read_text()
+    report = (sweep / "report.md").read_text()
+    final_table = report.split("Final models:")[1].split("ΔV over")[0]
+    assert [line.split("|")[1].strip() for line in final_table.splitlines() if line.startswith("| ") and
+            line.split("|")[1].strip().isdigit()] == ["0", "1"]
+    assert "2 of 2 trials finished" in report
+
+    # A trial is the plain run of its seed: seed 0 (never interrupted) equals train.py --seed 0.
+    single = tmp_path / "single0"
+    plain = _train([*TINY, "--seed", "0", "--log-dir", str(single), "--no-progress-bar"])
+    assert plain.returncode == 0, plain.stderr
+    assert (single / "evaluations.csv").read_text() == (sweep / "seed0" / "evaluations.csv").read_text()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--seeds", "4-0"], "runs backwards"),
+    (["--seeds", "0,x"], "not a list of seeds"),
+    (["--seeds", "0-1", "--seed", "3"], "--seed trains one run"),
+    (["--seeds", "0", "--sweep", "learning_rate"], "key=value1,value2"),
+    (["--seeds", "0", "--sweep", "learning_rate=-1,1e-4"], "learning_rate"),
+    (["--cpus-per-trial", "2"], "go with a sweep"),
+])
+def test_sweep_command_line_errors_exit_2_naming_the_problem(tmp_path, argv, message):
+    result = _train([*TINY, "--log-dir", str(tmp_path / "x"), *argv])
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert message in result.stderr
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.fixture(scope="module")
+def two_workers():
+    with Workers(2) as workers:
+        yield workers
+
+
+def test_parallel_family_evaluation_equals_the_serial_one(two_workers):
+    kwargs = {"split": "test", "episodes": 4, "seed": 3, "methods": ["sliding_mode_strict", "impulsive"],
+              "progress": False}
+    serial = evaluate_family("random-leo", **kwargs, workers=SERIAL).as_json()
+    parallel = evaluate_family("random-leo", **kwargs, workers=two_workers).as_json()
+    assert _without_timings(parallel) == _without_timings(serial)
+    assert [r["scenario"] for r in parallel["episode_records"]] == [r["scenario"] for r in serial["episode_records"]]
+
+
+def test_parallel_monte_carlo_equals_the_serial_one(two_workers):
+    kwargs = {"draws": 3, "seed": 11, "progress": False}
+    serial = evaluate_perturbed(["paper-geo"], ["sliding_mode_strict"], "realistic", **kwargs, workers=SERIAL)
+    parallel = evaluate_perturbed(["paper-geo"], ["sliding_mode_strict"], "realistic", **kwargs, workers=two_workers)
+    (s,), (p,) = serial["paper-geo"], parallel["paper-geo"]
+    assert {k: v for k, v in vars(p).items() if k != "wall_time_s"} == \
+        {k: v for k, v in vars(s).items() if k != "wall_time_s"}
+    assert len(p.seeds) == 3
+
+
+def test_parallel_evaluate_command_writes_the_serial_json(tmp_path, two_workers):
+    # Ray is already up (the fixture): the command attaches to it instead of starting another.
+    args = ["--family", "random-leo", "--episodes", "2", "--method", "impulsive", "--method", "fuel_optimal"]
+    assert evaluate_main([*args, "--json", str(tmp_path / "serial.json")]) == 0
+    assert evaluate_main([*args, "--workers", "2", "--json", str(tmp_path / "parallel.json")]) == 0
+    serial, parallel = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("serial", "parallel"))
+    assert _without_timings(parallel) == _without_timings(serial)
+
+
+def test_worker_counts_are_checked():
+    with pytest.raises(ParallelError, match="workers must be a whole number >= 1, got 0"):
+        Workers(0)
+    with pytest.raises(SystemExit) as exit_info:
+        evaluate_main(["--workers", "0"])
+    assert exit_info.value.code == 2
