@@ -6,7 +6,7 @@ each single environment, in a DummyVecEnv. :class:`BatchedLearningAids` computes
 observations and actions on :class:`agents.vec_env.OrbitVecEnv` with array operations: every
 step's Kepler coasts (the shaping potential's zero-effort miss, the predicted-miss features of
 the observations and of finished copies' terminal observations) are one call of
-:func:`agents.batched_kepler.coast_batch`. The numbers agree with the per-copy wrappers to
+:func:`orbit_env.kepler.coast_batch`. The numbers agree with the per-copy wrappers to
 round-off (tests/test_batched_training.py).
 
 Units: km, s, rad, km/s, rad/s, as in the environment.
@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn, VecEnvWrapper
 
-from agents.batched_kepler import coast_batch
+from orbit_env.kepler import coast_batch
 from agents.features import feature_space, signed_log, tolerance_errors
 from agents.vec_env import OrbitVecEnv
 from agents.wrappers import ACTION_MODES, throttle_steering_to_thrust
@@ -254,7 +254,7 @@ class BatchedLearningAids(VecEnvWrapper):
     def _decode(self, observations: np.ndarray, parameters: _CopyParameters) -> tuple[np.ndarray, np.ndarray]:
         """The state the features see (exact target plus the observed errors) and the time to go, s."""
         decoded = decode_observation(observations, self.batched.observation_scale)
-        return parameters.target + decoded.error, decoded.t_f - decoded.t
+        return decoded.state_from_target(parameters.target), decoded.t_f - decoded.t
 
 
 def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, render_mode: str | None = None,

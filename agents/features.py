@@ -84,18 +84,16 @@ def error_features(observation: np.ndarray, scale: ObservationScale, scenario: S
     (then the last four are the errors of the coasted state at t_f), float32. Along-track error
     is ``r_f * (theta - theta_f)`` (0 where the polar angle is free).
     """
-    from agents.wrappers import coast_to
+    from orbit_env.kepler import coast
 
     decoded = decode_observation(observation, scale)
-    # The scenario's exact target plus the error entries: those keep more absolute precision in
-    # float32 than the state entries do (~2.5 m at GEO radius).
     target = np.broadcast_to(np.asarray(scenario.target_state, dtype=float), decoded.error.shape)
-    state = target + decoded.error
+    state = decoded.state_from_target(target)
     raw = _tolerance_errors(state, target, scenario)
     if predicted:
         flat_state = state.reshape(-1, 4)
         to_go = (decoded.t_f - decoded.t).reshape(-1)
-        coasted = np.array([coast_to(x, dt, scenario) for x, dt in zip(flat_state, to_go)]).reshape(state.shape)
+        coasted = np.array([coast(x, dt, scenario) for x, dt in zip(flat_state, to_go)]).reshape(state.shape)
         raw = np.concatenate([raw, _tolerance_errors(coasted, target, scenario)], axis=-1)
     return signed_log(raw)
 
@@ -125,7 +123,7 @@ def reencode_observation(observation: np.ndarray, from_scale: ObservationScale, 
     """
     decoded = decode_observation(observation, from_scale)
     target = np.broadcast_to(np.asarray(scenario.target_state, dtype=float), decoded.error.shape)
-    state = target + decoded.error
+    state = decoded.state_from_target(target)
     lead = decoded.error.shape[:-1]
     flat = encode_observations(state.reshape(-1, 4).T, target.reshape(-1, 4).T, decoded.t.reshape(-1),
                                decoded.t_f.reshape(-1), to_scale)

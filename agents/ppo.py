@@ -25,7 +25,8 @@ from orbit_env import ENV_IDS, OBSERVATION_NAMES, ObservationScale, Scenario, Sc
 from agents.errors import ModelLoadError, ScenarioMismatchError
 from agents.provenance import TrainedOn, trained_on_from_run_config
 
-__all__ = ["MODELS_DIR", "ModelLoadError", "PPOPolicy", "ScenarioMismatchError", "shipped_model_dir", "shipped_policy"]
+__all__ = ["MODELS_DIR", "ModelLoadError", "PPOPolicy", "ScenarioMismatchError", "ShippedPolicies", "policy_options",
+           "shipped_model_dir", "shipped_policy"]
 
 MODELS_DIR = Path(__file__).with_name("models")
 #: The fingerprint of the scenario each shipped model was trained on, as registered when it was
@@ -146,28 +147,50 @@ class PPOPolicy:
         scenario: Scenario | None = None,
         observation_scale: ObservationScale | None = None,
     ):
+        model_path = Path(model_path)
+        # The schedules are only needed to train on: acting must not depend on unpickling them.
+        model = load_sb3_model(model_path, device="cpu", custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
+        normalization = None
+        if vecnormalize_path is not None:
+            normalization = load_normalization(vecnormalize_path)
+            normalization.training = False
+        self._configure(model, normalization, f"the PPO model {model_path}",
+                        f"the normalization statistics {vecnormalize_path}", control_step=control_step,
+                        feature_scenario=feature_scenario, predicted_miss=predicted_miss, action_mode=action_mode,
+                        trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
+
+    @classmethod
+    def from_model(cls, model, normalization=None, **options) -> "PPOPolicy":
+        """A policy around an SB3 model in memory (e.g. the one being trained) and its VecNormalize.
+
+        ``options`` are the constructor's keywords (:func:`policy_options` gives them for a run's
+        config); the statistics are read, not updated.
+        """
+        policy = cls.__new__(cls)
+        policy._configure(model, normalization, "the PPO model", "its normalization statistics", **options)
+        return policy
+
+    def _configure(self, model, normalization, model_label: str, normalization_label: str, *,
+                   control_step: float | None = None, feature_scenario: Scenario | None = None,
+                   predicted_miss: bool = False, action_mode: str = "cartesian", trained_on: TrainedOn | None = None,
+                   scenario: Scenario | None = None, observation_scale: ObservationScale | None = None) -> None:
         from agents.features import n_features
         from agents.wrappers import ACTION_MODES
 
         if action_mode not in ACTION_MODES:
             raise ModelLoadError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
-        model_path = Path(model_path)
-        # The schedules are only needed to train on: acting must not depend on unpickling them.
-        self.model = load_sb3_model(model_path, device="cpu",
-                                    custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
+        self.model = model
         expected = len(OBSERVATION_NAMES) + (n_features(predicted_miss) if feature_scenario is not None else 0)
         shape = getattr(self.model.observation_space, "shape", None)
         if shape != (expected,):
-            raise ModelLoadError(f"the PPO model {model_path} takes observations of shape {shape}, but its "
+            raise ModelLoadError(f"{model_label} takes observations of shape {shape}, but its "
                                  f"wrappers (error features: {feature_scenario is not None}, predicted miss: "
                                  f"{bool(predicted_miss)}) give ({expected},): the config does not belong to the model")
-        self.normalization = None
-        if vecnormalize_path is not None:
-            self.normalization = load_normalization(vecnormalize_path)
-            self.normalization.training = False
-            mean = getattr(getattr(self.normalization, "obs_rms", None), "mean", None)
-            if self.normalization.norm_obs and np.shape(mean) != (expected,):
-                raise ModelLoadError(f"the normalization statistics {vecnormalize_path} are for observations of "
+        self.normalization = normalization
+        if normalization is not None:
+            mean = getattr(getattr(normalization, "obs_rms", None), "mean", None)
+            if normalization.norm_obs and np.shape(mean) != (expected,):
+                raise ModelLoadError(f"{normalization_label} are for observations of "
                                      f"shape {np.shape(mean)}, the model takes ({expected},)")
         self.control_step = control_step
         # A model trained with agents.features.ErrorFeatures needs them at evaluation too.
@@ -204,14 +227,8 @@ class PPOPolicy:
         label = label or f"the PPO model in {models}"
         flown = _scenario_to_fly(scenario, trained_on, label)
         trained_on.check(flown, what=label)
-        training_scale = (ObservationScale.for_scenario(trained_on.registered_family())
-                          if trained_on.kind == "family" else None)
         norm = models / "vecnormalize.pkl"
-        return cls(models / "model.zip", norm if norm.is_file() else None, control_step=trained_on.control_step,
-                   feature_scenario=flown if config.get("error_features") else None,
-                   predicted_miss=bool(config.get("predicted_miss_features", False)),
-                   action_mode=str(config.get("action_mode", "cartesian")),
-                   trained_on=trained_on, scenario=flown, observation_scale=training_scale)
+        return cls(models / "model.zip", norm if norm.is_file() else None, **policy_options(config, trained_on, flown))
 
     def check_scenario(self, scenario: Scenario | ScenarioFamily) -> None:
         """Raise :class:`ScenarioMismatchError` unless the model was trained on ``scenario``
@@ -239,6 +256,18 @@ class PPOPolicy:
 
             action = throttle_steering_to_thrust(action)
         return action, state
+
+
+def policy_options(config: dict, trained_on: TrainedOn, flown: Scenario) -> dict[str, Any]:
+    """The :class:`PPOPolicy` keywords that fly ``flown`` as a run with ``config`` trained: its
+    control step, error features, action mapping and (for a family) the family's observation scale."""
+    training_scale = (ObservationScale.for_scenario(trained_on.registered_family())
+                      if trained_on.kind == "family" else None)
+    return {"control_step": trained_on.control_step,
+            "feature_scenario": flown if config.get("error_features") else None,
+            "predicted_miss": bool(config.get("predicted_miss_features", False)),
+            "action_mode": str(config.get("action_mode", "cartesian")),
+            "trained_on": trained_on, "scenario": flown, "observation_scale": training_scale}
 
 
 def _scenario_to_fly(scenario: Scenario | ScenarioFamily | str, trained_on: TrainedOn, label: str) -> Scenario:
@@ -286,34 +315,38 @@ def _shipped_trained_on(name: str) -> TrainedOn:
     return read_trained_on(folder, config)
 
 
-class shipped_policy:  # noqa: N801  (a factory that the harness calls like a class)
-    """The ``ppo`` method: ``shipped_policy(scenario)`` loads the shipped model for it.
+class ShippedPolicies:
+    """The ``ppo`` method (the instance :data:`shipped_policy`): ``shipped_policy(scenario)`` is the
+    :class:`PPOPolicy` of the model shipped for it.
 
     ``scenario`` is a registry id (flown at the model's control step) or a Scenario, which must
     be the one the model was trained on, at its control step (``scenario_for_protocol`` gives it);
     a variant (``SCENARIOS["paper-leo"].replace(thrust_limit=...)``) raises
-    :class:`ScenarioMismatchError`.
+    :class:`ScenarioMismatchError`. The harness calls it as it calls a controller class.
     """
 
     name = "ppo"
 
-    @classmethod
-    def trained_on(cls, scenario_id: str) -> TrainedOn:
+    def trained_on(self, scenario_id: str) -> TrainedOn:
         """What the shipped model for ``scenario_id`` was trained on."""
         return _shipped_trained_on(scenario_id)
 
-    @classmethod
-    def scenario_for_protocol(cls, scenario: Scenario, protocol: str) -> Scenario:
-        # The agent acts on the grid it was trained on; ΔV and the success criterion are the same.
+    def scenario_for_protocol(self, scenario: Scenario, protocol: str) -> Scenario:
+        """``scenario`` on the model's control grid (the agent acts on the grid it was trained on;
+        delta-V and the success criterion are the same under either protocol)."""
         step = _shipped_trained_on(_registry_name(scenario)).control_step
         if isinstance(scenario, Scenario) and scenario.control_step != step:
             return scenario.replace(control_step=step)
         return scenario
 
-    def __new__(cls, scenario: Scenario | str) -> PPOPolicy:
+    def __call__(self, scenario: Scenario | str) -> PPOPolicy:
         name = _registry_name(scenario)
         folder = _shipped_folder(name)
         return PPOPolicy.from_run_folder(folder, scenario, label=f"the shipped PPO model for {name!r}")
+
+
+#: The ``orbit_env.methods`` entry point ``ppo``.
+shipped_policy = ShippedPolicies()
 
 
 def _registry_name(scenario: Scenario | ScenarioFamily | str) -> str:

@@ -104,11 +104,7 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int, *,
     in :class:`agents.batched_wrappers.BatchedLearningAids` (the same numbers, computed on arrays;
     ``render_mode`` "human" falls back to the DummyVecEnv).
     """
-    import gymnasium as gym
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    import orbit_env  # noqa: F401  (registers the ids)
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     if config.get("vec_env", "dummy") == "batched" and render_mode in (None, "rgb_array"):
         from agents.batched_wrappers import batched_training_env
@@ -118,29 +114,9 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int, *,
         venv.seed(seed)
         return _normalized(venv, config)
 
-    from agents.features import ErrorFeatures
-    from agents.wrappers import TargetDistanceShaping, ThrottleSteeringActions
-
-    env_kwargs = dict(config.get("env_kwargs", {}))
-    if render_mode is not None:
-        env_kwargs["render_mode"] = render_mode
-    shaping = float(config.get("shaping_weight", 0.0))
-    gamma = float(config.get("gamma", 0.99))
-    features = bool(config.get("error_features", False))
-    predicted = bool(config.get("predicted_miss_features", False))
-    action_mode = str(config.get("action_mode", "cartesian"))
-
     def factory(rank: int):
         def build():
-            # Monitor inside the shaping, so episode returns logged are the environment's own.
-            env = Monitor(gym.make(env_id, **env_kwargs), info_keywords=("success", "delta_v"))
-            if shaping:
-                env = TargetDistanceShaping(env, weight=shaping, gamma=gamma,
-                                            towards=str(config.get("shaping_towards", "target")))
-            if features:
-                env = ErrorFeatures(env, predicted=predicted)
-            if action_mode == "throttle_steering":
-                env = ThrottleSteeringActions(env)
+            env = make_env(env_id, config, shaping=True, monitor=True, render_mode=render_mode)
             env.reset(seed=seed + rank)
             return env
 
@@ -149,6 +125,42 @@ def make_vec_env(env_id: str, config: dict[str, Any], n_envs: int, seed: int, *,
     venv = DummyVecEnv([factory(rank) for rank in range(n_envs)])
     venv.seed(seed)
     return _normalized(venv, config)
+
+
+def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monitor: bool = False,
+             render_mode: str | None = None):
+    """One environment as ``config`` trains on it: ``gym.make(env_id, **env_kwargs)`` in the config's
+    wrappers, in this order: a Monitor (``monitor``; inside the shaping, so the episode returns it
+    logs are the environment's own), the potential-based shaping (with ``shaping`` and a nonzero
+    ``shaping_weight``), the error features, the throttle-steering action mapping.
+
+    The one wrapper stack of the per-copy training envs (:func:`make_vec_env`) and of
+    :func:`agents.load`; :class:`agents.ppo.PPOPolicy` applies the same features and action mapping
+    to a plain environment's observations.
+    """
+    import gymnasium as gym
+
+    import orbit_env  # noqa: F401  (registers the ids)
+    from agents.features import ErrorFeatures
+    from agents.wrappers import TargetDistanceShaping, ThrottleSteeringActions
+
+    env_kwargs = dict(config.get("env_kwargs", {}))
+    if render_mode is not None:
+        env_kwargs["render_mode"] = render_mode
+    env = gym.make(env_id, **env_kwargs)
+    if monitor:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(env, info_keywords=("success", "delta_v"))
+    weight = float(config.get("shaping_weight", 0.0))
+    if shaping and weight:
+        env = TargetDistanceShaping(env, weight=weight, gamma=float(config.get("gamma", 0.99)),
+                                    towards=str(config.get("shaping_towards", "target")))
+    if config.get("error_features", False):
+        env = ErrorFeatures(env, predicted=bool(config.get("predicted_miss_features", False)))
+    if str(config.get("action_mode", "cartesian")) == "throttle_steering":
+        env = ThrottleSteeringActions(env)
+    return env
 
 
 def _normalized(venv, config: dict[str, Any]):
@@ -196,43 +208,49 @@ def _schedules(config: dict[str, Any]) -> dict[str, Any]:
     return {"learning_rate": rate, "lr_schedule": ConstantSchedule(rate)}
 
 
-def _evaluation_env(env_id: str, config: dict[str, Any]):
-    """One environment as the policy sees it in training, without shaping (the true reward)."""
-    import gymnasium as gym
+@dataclass
+class EvaluationTask:
+    """What the checkpoint evaluations fly: one deterministic episode of ``scenario`` (for a family,
+    its member of ``reset(seed=0)``), the true task without shaping, through the harness."""
 
-    from agents.features import ErrorFeatures
-    from agents.wrappers import ThrottleSteeringActions
+    scenario: Any  # orbit_env.Scenario
+    config: dict[str, Any]
+    trained_on: Any  # agents.provenance.TrainedOn
 
-    env = gym.make(env_id, **dict(config.get("env_kwargs", {})))
-    if config.get("error_features", False):
-        env = ErrorFeatures(env, predicted=bool(config.get("predicted_miss_features", False)))
-    if config.get("action_mode", "cartesian") == "throttle_steering":
-        env = ThrottleSteeringActions(env)
-    return env
+    @classmethod
+    def for_run(cls, env_id: str, config: dict[str, Any], trained_on) -> "EvaluationTask":
+        import gymnasium as gym
+
+        import orbit_env  # noqa: F401  (registers the ids)
+
+        env = gym.make(env_id, **dict(config.get("env_kwargs", {})))
+        try:
+            env.reset(seed=0)
+            scenario = env.unwrapped.scenario
+        finally:
+            env.close()
+        return cls(scenario, config, trained_on)
 
 
-def evaluate_model(model, env, vec_normalize) -> dict[str, Any]:
-    """One deterministic episode: delta-V (km/s), terminal errors (km, km/s), success, penalty."""
-    import numpy as np
+def evaluate_model(model, task: EvaluationTask, vec_normalize) -> dict[str, Any]:
+    """One deterministic episode: delta-V (km/s), terminal errors (km, km/s), success, penalty.
 
+    Flown by :func:`baselines.harness.run_episode` with the model as a
+    :class:`agents.ppo.PPOPolicy`, exactly as ``orbit-env evaluate`` scores a trained model.
+    """
+    from agents.ppo import PPOPolicy, policy_options
+    from baselines.harness import run_episode
     from orbit_env.scenarios import terminal_penalty
 
-    obs, _ = env.reset(seed=0)
-    while True:
-        if vec_normalize is not None:
-            obs = vec_normalize.normalize_obs(obs)
-        action, _ = model.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(np.asarray(action))
-        if terminated or truncated:
-            break
-    scenario = env.unwrapped.scenario
-    error = info["terminal_error"]
+    policy = PPOPolicy.from_model(model, vec_normalize, **policy_options(task.config, task.trained_on, task.scenario))
+    episode = run_episode(policy, task.scenario)
+    error, scenario = episode.terminal_error, task.scenario
     return {
         "num_timesteps": int(model.num_timesteps),
-        "delta_v_km_s": float(info["delta_v"]),
+        "delta_v_km_s": float(episode.delta_v_km_s),
         "position_km": float(error["position_km"]),
         "velocity_km_s": float(error["velocity_km_s"]),
-        "success": bool(info["success"]),
+        "success": bool(episode.success),
         "terminal_penalty": terminal_penalty(error["position_km"], error["velocity_km_s"],
                                              scenario.position_tolerance, scenario.velocity_tolerance),
     }
@@ -258,14 +276,15 @@ def evaluated_steps(run_dir: Path) -> set[int]:
     return steps
 
 
-def record_evaluation(run_dir: Path, model, env, vec_normalize, wall_time_s: float | None = None) -> dict[str, Any] | None:
+def record_evaluation(run_dir: Path, model, task: EvaluationTask, vec_normalize,
+                      wall_time_s: float | None = None) -> dict[str, Any] | None:
     """Evaluate, append to ``evaluations.csv`` and keep ``best/`` up to date (atomically).
 
     One row per step count: a step already evaluated is not evaluated again (returns None).
     """
     if int(model.num_timesteps) in evaluated_steps(run_dir):
         return None
-    result = evaluate_model(model, env, vec_normalize)
+    result = evaluate_model(model, task, vec_normalize)
     if wall_time_s is not None:
         result["wall_time_s"] = round(float(wall_time_s), 1)
     table = run_dir / "evaluations.csv"
@@ -300,7 +319,8 @@ class WallClock:
         return self.base + (time.perf_counter() - self._start if self._start is not None else 0.0)
 
 
-def _checkpoint_callback(run_dir: Path, every: int, eval_env=None, clock: WallClock | None = None):
+def _checkpoint_callback(run_dir: Path, every: int, task: EvaluationTask | None = None,
+                         clock: WallClock | None = None):
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -322,8 +342,8 @@ def _checkpoint_callback(run_dir: Path, every: int, eval_env=None, clock: WallCl
                 vec_normalize = self.training_env if isinstance(self.training_env, VecNormalize) else None
                 seconds = clock.total() if clock is not None else None
                 save_checkpoint(self.model, run_dir, vec_normalize, wall_time_s=seconds)
-                if eval_env is not None:
-                    record_evaluation(run_dir, self.model, eval_env, vec_normalize, wall_time_s=seconds)
+                if task is not None:
+                    record_evaluation(run_dir, self.model, task, vec_normalize, wall_time_s=seconds)
                 self._next = (self.num_timesteps // every + 1) * every
             return True
 
@@ -707,12 +727,12 @@ def run_training(plan: RunPlan) -> Path:
             **{k: config[k] for k in ppo_keys if k in config},
             learning_rate=_schedules(config)["learning_rate"],
         )
-    eval_env = _evaluation_env(plan.env_id, config)
+    task = EvaluationTask.for_run(plan.env_id, config, plan.trained_on)
     vec_normalize = venv if isinstance(venv, VecNormalize) else None
     if plan.resume:
         # A run killed between saving a checkpoint and evaluating it: the evaluation it missed
         # (the same numbers, the checkpoint holds the same weights and statistics).
-        record_evaluation(run_dir, model, eval_env, vec_normalize, wall_time_s=clock.base)
+        record_evaluation(run_dir, model, task, vec_normalize, wall_time_s=clock.base)
     remaining = total - int(model.num_timesteps)
     stop = _StopRequest()
     with stop.installed():
@@ -720,7 +740,7 @@ def run_training(plan: RunPlan) -> Path:
         clock.start()
         if remaining > 0:
             callbacks = [_checkpoint_callback(run_dir, int(config.get("checkpoint_freq", DEFAULTS["checkpoint_freq"])),
-                                              eval_env, clock), stop.callback()]
+                                              task, clock), stop.callback()]
             if plan.progress_bar:
                 callbacks.append(_progress_bar_callback(total))
             model.learn(total_timesteps=remaining, reset_num_timesteps=not plan.resume,
@@ -730,7 +750,7 @@ def run_training(plan: RunPlan) -> Path:
             path = save_checkpoint(model, run_dir, vec_normalize, wall_time_s=seconds)
             raise TrainingInterrupted(int(model.num_timesteps), path)
         save_checkpoint(model, run_dir, vec_normalize, wall_time_s=seconds)
-        record_evaluation(run_dir, model, eval_env, vec_normalize, wall_time_s=seconds)
+        record_evaluation(run_dir, model, task, vec_normalize, wall_time_s=seconds)
         _atomic_save_model(model, run_dir / "model.zip")
         if vec_normalize is not None:
             _atomic_save_normalization(vec_normalize, run_dir / "vecnormalize.pkl")

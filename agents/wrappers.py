@@ -7,8 +7,7 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from orbit_env.dynamics import rk4_zoh, substeps_for
-from orbit_env.kepler import kepler_propagate
+from orbit_env.kepler import coast
 from orbit_env.scenarios import state_distance, terminal_penalty
 
 #: What the shaping potential measures: the distance to the target orbit now (polar angle free),
@@ -51,7 +50,7 @@ class TargetDistanceShaping(gym.Wrapper):
         base = self.env.unwrapped
         scenario = base.scenario
         if self.towards == "coast":
-            error = scenario.terminal_error(coast_to(state, scenario.t_f - t, scenario))
+            error = scenario.terminal_error(coast(state, scenario.t_f - t, scenario))
             position, velocity = error.position_km, error.velocity_km_s
         elif self.towards == "reference":
             # Distance to where the reference trajectory x_d(t) is now (phase included).
@@ -74,17 +73,6 @@ class TargetDistanceShaping(gym.Wrapper):
         self._potential = potential
         info["reward_shaping"] = shaping
         return obs, reward + shaping, terminated, truncated, info
-
-
-def coast_to(state, duration: float, scenario) -> tuple[float, float, float, float]:
-    """The polar state after coasting ``duration`` s from ``state`` (Kepler; RK4 where Kepler cannot)."""
-    if duration == 0.0:
-        return tuple(float(v) for v in state)
-    try:
-        return tuple(float(v) for v in kepler_propagate(state, duration, scenario.mu))
-    except (ValueError, RuntimeError):
-        # Near-parabolic orbits (rare, far from any target): integrate the coast instead.
-        return rk4_zoh(*state, 0.0, 0.0, duration, substeps_for(abs(duration), scenario.max_integration_step), scenario.mu)
 
 
 #: How the policy's two outputs map to the environment's thrust command.

@@ -93,7 +93,7 @@ class ReferenceController:
         target = np.asarray(self.scenario.target_state)
         same_target = np.all(np.isclose(decoded.target, target, rtol=1e-5, atol=1e-7), axis=-1, keepdims=True)
         error_is_finer = np.abs(batch[:, 4:8]) < np.abs(batch[:, 0:4])
-        states = np.where(same_target & error_is_finer, target + decoded.error, decoded.state)
+        states = np.where(same_target & error_is_finer, decoded.state_from_target(target), decoded.state)
         actions = np.empty((n, 2), dtype=np.float32)
         for i in range(n):
             x, t = states[i], float(decoded.t[i])

@@ -88,7 +88,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import ReferenceController, nearest_step_index
-from baselines.units import CanonicalUnits
+from orbit_env.units import CanonicalUnits
 from orbit_env import SCENARIOS, Scenario, ScenarioFamily
 from orbit_env.scenarios import SPLITS
 from orbit_env.dynamics import rk4_zoh, substeps_for

@@ -38,7 +38,7 @@ import numpy as np
 from scipy.integrate import solve_bvp
 
 from baselines.base import ReferenceController, nearest_step_index
-from baselines.units import CanonicalUnits
+from orbit_env.units import CanonicalUnits
 from orbit_env import Scenario
 from orbit_env.dynamics import equations_of_motion
 

@@ -578,6 +578,7 @@ class _BurnPlanner:
 
     def __init__(self, scenario: Scenario, thrust_fraction: float, hold: float) -> None:
         self.scenario = scenario
+        self.thrust_fraction = thrust_fraction
         self.thrust = thrust_fraction * scenario.thrust_limit
         self.hold = hold
         self.window = scenario.t_f - hold
@@ -782,6 +783,15 @@ def plan_finite_burns(
         direct_note = (f"the impulses' burn times at {thrust_fraction:g} x the bound already fill "
                        f"{float(np.sum(guess[planner.durations])):.1f} s of the {planner.window:.1f} s window")
 
+    return plan(_continue_in_thrust(planner, scenario, guess, direct_note).z)
+
+
+def _continue_in_thrust(planner: "_BurnPlanner", scenario: Scenario, guess: np.ndarray, direct_note: str):
+    """The plan by continuation in the thrust (see :func:`plan_finite_burns`): solved first at a
+    multiple m of the planned thrust where the burns are nearly impulsive, then at thrusts stepped
+    down to the planned one (m = 1), each from the previous solution by a secant predictor in
+    log m, the step shrunk where a solve fails. Returns the converged Newton run at m = 1."""
+    thrust = planner.thrust
     # Continuation in the thrust: multiplier m on the planned thrust, from nearly impulsive down to 1.
     m = max(2.0, _CONTINUATION_FILL * float(np.sum(guess[planner.durations])) / planner.window)
     run = planner.newton(planner.impulse_guess(m * thrust), m * thrust)
@@ -820,19 +830,19 @@ def plan_finite_burns(
         if ratio >= _CONTINUATION_MIN_RATIO and not full:
             continue
         where = (f"the thrust continuation stopped at {m:.4g} x the planned thrust "
-                 f"({m * thrust_fraction:.4g} x the bound), solved there with the burns taking "
+                 f"({m * planner.thrust_fraction:.4g} x the bound), solved there with the burns taking "
                  f"{planner.window - run.coast:.1f} s of the window; the next thrust down, "
                  f"{m_next:.4g} x: {planner.describe(attempt, m_next * thrust)}")
         if full or attempt.coast < _FULL_WINDOW_FRACTION * planner.window:
             raise BurnsDoNotFitError(
                 f"plan_finite_burns for {scenario.name!r}: the burns do not fit in [0, t_f - hold] = "
                 f"[0, {planner.window:.1f}] s without overlapping: {where}. A higher thrust_fraction "
-                f"(now {thrust_fraction:g}), a shorter hold (now {hold:.3g} s) or a longer t_f may make "
+                f"(now {planner.thrust_fraction:g}), a shorter hold (now {planner.hold:.3g} s) or a longer t_f may make "
                 "room; the minimum-fuel solver (baselines.fuel_optimal) tells whether the transfer is "
                 "feasible at all"
             )
         raise BurnPlanDivergedError(f"plan_finite_burns for {scenario.name!r}: {where}; {direct_note}")
-    return plan(run.z)
+    return run
 
 
 class StrictSlidingModeController(SlidingModeController):

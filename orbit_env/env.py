@@ -14,6 +14,7 @@ from orbit_env import errors
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import limit_thrust, rk4_zoh, substeps_for
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
+from orbit_env.units import CanonicalUnits
 from orbit_env.scenarios import (
     SCENARIOS,
     Scenario,
@@ -35,31 +36,28 @@ OBS_SIZE = len(OBSERVATION_NAMES)
 
 
 @dataclass(frozen=True)
-class ObservationScale:
+class ObservationScale(CanonicalUnits):
     """Units of the normalized observation.
+
+    The canonical units (:class:`orbit_env.units.CanonicalUnits`) of the larger of the
+    scenario's radii, plus the time horizon.
 
     Attributes:
         length: km; radii are divided by it.
         time: s; sqrt(length^3 / mu), the inverse mean motion at ``length``.
         horizon: s; times are divided by it (the longest episode of the scenario or family).
+        speed: km/s (a property); radial velocities are divided by it (the circular speed at ``length``).
     """
 
-    length: float
-    time: float
     horizon: float
-
-    @property
-    def speed(self) -> float:
-        """km/s; radial velocities are divided by it (the circular speed at ``length``)."""
-        return self.length / self.time
 
     @classmethod
     def for_scenario(cls, scenario: ScenarioLike | str) -> "ObservationScale":
         """The scale an environment built on ``scenario`` (or a family, or an id) uses."""
         scenario = _base_scenario(scenario)
-        length = scenario.length_scale
+        units = CanonicalUnits.for_length(scenario.length_scale, scenario.mu)
         horizon = scenario.t_end if isinstance(scenario, Scenario) else scenario.max_t_end
-        return cls(length=length, time=math.sqrt(length**3 / scenario.mu), horizon=horizon)
+        return cls(length=units.length, time=units.time, horizon=horizon)
 
 
 @dataclass(frozen=True)
@@ -72,7 +70,7 @@ class DecodedObservation:
         error: state minus target, from the observation's error entries, which are small
             numbers and so keep more absolute precision in float32 than ``state`` (at GEO radius
             float32 r/L resolves only ~2.5 m; the error entries resolve millimetres near the
-            target). A controller that knows the target exactly should use ``target + error``.
+            target). A reader that knows the target exactly should use :meth:`state_from_target`.
         t: time since the start of the episode, s.
         t_f: the scenario's transfer time, s.
     """
@@ -82,6 +80,12 @@ class DecodedObservation:
     error: np.ndarray
     t: np.ndarray
     t_f: np.ndarray
+
+    def state_from_target(self, exact_target) -> np.ndarray:
+        """The state as ``exact_target + error``, shape (..., 4): the observed state to the error
+        entries' precision (millimetres near the target) instead of the state entries' (~2.5 m
+        at GEO radius), given the exact target the observation was encoded against."""
+        return np.asarray(exact_target, dtype=float) + self.error
 
 
 def _observation_entries(state, target, t, t_f, scale: ObservationScale, cos=math.cos, sin=math.sin) -> tuple:

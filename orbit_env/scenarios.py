@@ -80,8 +80,17 @@ def _polar_state(name: str, values) -> tuple[float, float, float, float]:
     return state
 
 
+class _EscapeRadius:
+    """``escape_radius`` from a class's ``length_scale``: one rule for scenarios and families."""
+
+    @property
+    def escape_radius(self) -> float:
+        """Radius beyond which an episode ends with "escape", km (a multiple of ``length_scale``)."""
+        return ESCAPE_RADIUS_FACTOR * self.length_scale
+
+
 @dataclass(frozen=True)
-class Scenario:
+class Scenario(_EscapeRadius):
     """One planar thrust-bounded transfer (units km, s, rad, km/s, rad/s, km/s^2).
 
     Attributes:
@@ -202,11 +211,6 @@ class Scenario:
     def length_scale(self) -> float:
         """The larger of the initial and target radii, km: the unit of the normalized observation."""
         return max(self.initial_state[0], self.target_state[0])
-
-    @property
-    def escape_radius(self) -> float:
-        """Radius beyond which the episode ends with "escape", km."""
-        return ESCAPE_RADIUS_FACTOR * self.length_scale
 
     @cached_property
     def reference_trajectory(self) -> "ReferenceTrajectory":
@@ -409,7 +413,7 @@ MAX_REDRAWS = 1000
 
 
 @dataclass(frozen=True)
-class ScenarioFamily:
+class ScenarioFamily(_EscapeRadius):
     """A seeded random family of coplanar circle-to-circle transfers, feasible by construction.
 
     Each draw takes the initial radius uniformly from ``radius_range`` and the final radius from
@@ -572,11 +576,6 @@ class ScenarioFamily:
     def length_scale(self) -> float:
         """Largest radius of the family, km."""
         return max(self.radius_range[1], self.final_radius_range[1])
-
-    @property
-    def escape_radius(self) -> float:
-        """Radius beyond which an episode ends with "escape", km."""
-        return ESCAPE_RADIUS_FACTOR * self.length_scale
 
     @property
     def max_t_end(self) -> float:

@@ -133,7 +133,15 @@ def _shipped_ids():
     return [sid for sid in SCENARIOS if (shipped_model_dir(sid) / "model.zip").is_file()]
 
 
-@pytest.mark.parametrize("scenario_id", _shipped_ids() or [pytest.param("none", marks=pytest.mark.skip(reason="no PPO model is shipped yet"))])
+#: The scenarios the README says have a shipped model.
+SHIPPED = ("paper-leo", "paper-geo")
+
+
+def test_the_shipped_models_are_the_ones_the_readme_lists():
+    assert tuple(sorted(_shipped_ids())) == tuple(sorted(SHIPPED))
+
+
+@pytest.mark.parametrize("scenario_id", SHIPPED)
 def test_each_shipped_model_meets_the_success_criterion(scenario_id):
     from baselines.harness import run_episode
 
@@ -142,12 +150,12 @@ def test_each_shipped_model_meets_the_success_criterion(scenario_id):
     assert result.success, result.terminal_error
 
 
-def test_no_shipped_model_is_a_clear_error_for_the_harness():
-    missing = [sid for sid in SCENARIOS if sid not in _shipped_ids()]
-    if not missing:
-        pytest.skip("every scenario has a shipped model")
+def test_no_shipped_model_is_a_clear_error_for_the_harness(tmp_path, monkeypatch):
+    import agents.ppo
+
+    monkeypatch.setattr(agents.ppo, "MODELS_DIR", tmp_path)  # a package that ships no model
     with pytest.raises(ModelLoadError, match="no shipped PPO model"):
-        shipped_policy(SCENARIOS[missing[0]])
+        shipped_policy(SCENARIOS["paper-geo"])
 
 
 @pytest.mark.parametrize("towards", ["target", "reference", "coast"])
@@ -212,13 +220,13 @@ def test_coast_potential_is_the_terminal_error_of_the_coasted_state():
 
 def test_predicted_miss_features_are_the_coasted_errors():
     from agents.features import ErrorFeatures, n_features
-    from agents.wrappers import coast_to
+    from orbit_env.kepler import coast
 
     env = ErrorFeatures(OrbitTransferEnv("paper-leo", control_step=10.0), predicted=True)
     obs, _ = env.reset(seed=0)
     assert obs.shape == (12 + n_features(True),) and env.observation_space.contains(obs)
     scenario = env.unwrapped.scenario
-    coasted = coast_to(scenario.initial_state, scenario.t_f, scenario)
+    coasted = coast(scenario.initial_state, scenario.t_f, scenario)
     expected_radial = (coasted[0] - scenario.target_state[0]) / scenario.position_tolerance
     assert obs[12 + 4] == pytest.approx(np.sign(expected_radial) * np.log1p(abs(expected_radial)), rel=1e-5)
     # At t_f there is nothing left to coast: the predicted errors are the current ones.

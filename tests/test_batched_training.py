@@ -11,12 +11,11 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from agents.batched_kepler import coast_batch, kepler_propagate_batch, kepler_propagate_rows  # noqa: E402
+from orbit_env.kepler import coast, coast_batch, kepler_propagate_batch, kepler_propagate_rows  # noqa: E402
 from agents.batched_wrappers import BatchedAidsError, BatchedLearningAids  # noqa: E402
 from agents.config import ConfigError, apply_overrides, check_config, load_config  # noqa: E402
 from agents.train import main, make_vec_env  # noqa: E402
 from agents.vec_env import OrbitVecEnv  # noqa: E402
-from agents.wrappers import coast_to  # noqa: E402
 from orbit_env import MU_EARTH, SCENARIOS  # noqa: E402
 from orbit_env.kepler import kepler_propagate  # noqa: E402
 
@@ -49,7 +48,7 @@ def test_array_kepler_coast_matches_the_scalar_one_row_by_row(scenario_id, propa
     assert np.all(np.abs(coasted - expected) <= KEPLER_RTOL * np.maximum(np.abs(expected), 1e-3 * scale))
 
 
-def test_coast_batch_keeps_zero_durations_and_hands_rejected_rows_to_coast_to():
+def test_coast_batch_keeps_zero_durations_and_hands_rejected_rows_to_coast():
     scenario = SCENARIOS["paper-leo"]
     r = scenario.initial_state[0]
     escape = np.sqrt(2.0 * MU_EARTH / r) / r  # a parabola: Kepler's equations do not apply
@@ -58,7 +57,7 @@ def test_coast_batch_keeps_zero_durations_and_hands_rejected_rows_to_coast_to():
     coasted = coast_batch(states, durations, MU_EARTH, [scenario])
     assert np.array_equal(coasted[0], states[0])
     for i in (1, 2):
-        np.testing.assert_allclose(coasted[i], coast_to(states[i], durations[i], scenario), rtol=1e-12)
+        np.testing.assert_allclose(coasted[i], coast(states[i], durations[i], scenario), rtol=1e-12)
     assert not kepler_propagate_batch(states[1:2], durations[1:2], MU_EARTH)[1][0]
     assert not kepler_propagate_rows(states[1:2], durations[1:2], MU_EARTH)[1][0]
 

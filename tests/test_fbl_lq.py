@@ -180,22 +180,30 @@ def test_tracking_law_is_stationary_for_the_cost_of_eq_44(leo):
     assert abs(odd) < STATIONARITY_TOL * even, (odd, even)
 
 
-def test_report_nu_against_the_reference_acceleration_on_the_arc():
-    """Report: from an exact start on the Lambert arc, with z_df its end, nu is not a_d.
+#: On the arc, nu's radial channel leaves a_d by ~1 % to ~80 % at the paper's r-weight (measured
+#: 0.9 %, 82 %, 9 % at t = 0, t_f/2, t_f - 100 s), and matches it to rounding at the printed 9e11.
+ARC_GAP_AT_PAPER_WEIGHT = 1e-3
+ARC_GAP_AT_PRINTED_WEIGHT = 1e-9
+
+
+def test_nu_leaves_the_reference_acceleration_unless_the_r_weight_is_huge():
+    """From an exact start on the Lambert arc, with z_df its end, nu is not a_d.
 
     The cost of Eq. (44) charges nu, not nu - a_d: on the arc, J's gradient is R a_d != 0, so the
     optimal tracker leaves the arc a little to save control. Only in the high-gain limit (the
-    printed r-weight 9e11) does the feed-forward reach a_d.
+    printed r-weight 9e11) does the radial feed-forward reach a_d.
     """
     arc = ReferenceArc(LEO)
     z_end = arc(LEO.t_f)[0]
-    for label, q_diag in (("9e-11", Q_DIAG_PAPER), ("9e11", Q_DIAG_PRINTED)):
+    for q_diag, below in ((Q_DIAG_PAPER, False), (Q_DIAG_PRINTED, True)):
         sweep = FeedbackLinearizationLQ(LEO, q_diag=q_diag, epsilon=ConstantEpsilon(1.0), z_df=z_end).solution
         for t in (0.0, 0.5 * LEO.t_f, LEO.t_f - 100.0):
             z_d, a_d = arc(t)
-            nu = sweep.nu(z_d, t)
-            print(f"\n  r-weight {label}, t = {t:7.1f} s: a_d = {a_d}, nu = {nu}, "
-                  f"relative gap = {np.abs(nu - a_d) / np.abs(a_d)}")
+            radial_gap = abs(sweep.nu(z_d, t)[0] - a_d[0]) / abs(a_d[0])
+            if below:
+                assert radial_gap < ARC_GAP_AT_PRINTED_WEIGHT, (t, radial_gap)
+            else:
+                assert radial_gap > ARC_GAP_AT_PAPER_WEIGHT, (t, radial_gap)
 
 
 # -- Example 1 through the environment -------------------------------------------------------------
@@ -231,24 +239,27 @@ def test_thrust_bound_is_never_exceeded(leo):
     assert far_off.saturated_steps == far_off.total_steps == 1
 
 
-def test_report_example1_errors_saturation_and_timings(leo):
-    controller, result, t_build, t_episode = leo
-    err = result.terminal_error
-    printed = PRINTED_DELTA_V["paper-leo"]["fbl_lq"]
-    print(f"\n  FBL Example 1: delta-V {result.delta_v_km_s:.6f} km/s (printed {printed}, "
-          f"{100.0 * (result.delta_v_km_s - printed) / printed:+.2f} %)")
-    print(f"  terminal error {err['position_km']:.3f} km, {err['velocity_km_s'] * 1e3:.3f} m/s; "
-          f"success (<= {LEO.position_tolerance} km, <= {LEO.velocity_tolerance * 1e3} m/s): {result.success}")
-    print(f"  saturated commands: {controller.saturated_steps} of {controller.total_steps}")
-    print(f"  construction {t_build:.2f} s ({controller.solution.n_rhs} right-hand sides), episode {t_episode:.2f} s")
+def test_example1_never_saturates_at_the_paper_weights(leo):
+    # The paper's weights keep FBL-LQ's command inside the 0.1 g bound on every step of Example 1
+    # (the printed 9e11 saturates nearly every step: the test below).
+    controller, result, *_ = leo
+    assert controller.total_steps == len(result.thrusts)
+    assert controller.saturated_steps == 0
 
 
-def test_report_delta_v_sensitivity_to_epsilon():
+#: Moving the plateau's ramp by +-0.03 moves Example 1's delta-V by about 2 % (measured -2.0 % and
+#: +2.1 %): the reproduction does not hinge on the exact ramp we read off Fig. 3.
+EPSILON_RAMP_STEP = 0.03
+EPSILON_SENSITIVITY = 0.03
+
+
+def test_delta_v_moves_a_few_percent_with_the_epsilon_ramp(leo):
+    _, nominal, *_ = leo
     base = PlateauEpsilon()
-    for epsilon in (PlateauEpsilon(ramp=round(base.ramp - 0.03, 6)), PlateauEpsilon(ramp=round(base.ramp + 0.03, 6)),
-                    PlateauEpsilon(ramp=base.ramp, floor=0.05)):
-        result = run_episode(FeedbackLinearizationLQ(LEO, epsilon=epsilon), LEO)
-        print(f"\n  {epsilon}: delta-V {result.delta_v_km_s:.6f} km/s")
+    for ramp in (base.ramp - EPSILON_RAMP_STEP, base.ramp + EPSILON_RAMP_STEP):
+        result = run_episode(FeedbackLinearizationLQ(LEO, epsilon=PlateauEpsilon(ramp=round(ramp, 6))), LEO)
+        change = (result.delta_v_km_s - nominal.delta_v_km_s) / nominal.delta_v_km_s
+        assert 0.0 < abs(change) <= EPSILON_SENSITIVITY, (ramp, change)
 
 
 def test_printed_r_weight_9e11_saturates_and_misses():
@@ -256,9 +267,6 @@ def test_printed_r_weight_9e11_saturates_and_misses():
     # which a 1 s zero-order hold cannot realise; the loop saturates and misses by far.
     controller = FeedbackLinearizationLQ(LEO, q_diag=Q_DIAG_PRINTED)
     result = run_episode(controller, LEO)
-    err = result.terminal_error
-    print(f"\n  printed 9e11: delta-V {result.delta_v_km_s:.6f} km/s, saturated {controller.saturated_steps} "
-          f"of {controller.total_steps}, terminal error {err['position_km']:.1f} km, {err['velocity_km_s'] * 1e3:.1f} m/s")
     assert controller.saturated_steps >= 0.99 * controller.total_steps
     assert not result.success
     assert np.hypot(result.thrusts[:, 0], result.thrusts[:, 1]).max() <= LEO.thrust_limit * (1.0 + BOUND_SLACK)

@@ -13,6 +13,7 @@ from scipy.integrate import solve_ivp
 
 from orbit_env.constants import MU_EARTH
 from baselines.paper import PRINTED_DELTA_V, TABLE1_LAMBERT
+from lambert_problems import boundary_times, random_problems
 from orbit_env.lambert import LambertError, LambertSolution, lambert
 
 # --------------------------------------------------------------------------------------------
@@ -143,49 +144,9 @@ POSITION_MISS_TOL = 1e-3  # km: 1 m
 VELOCITY_MISS_TOL = 1e-6  # km/s: 1 mm/s
 
 
-def _parabolic_and_minimum_energy_times(
-    r1: np.ndarray, r2: np.ndarray, transfer_angle: float, mu: float
-) -> tuple[float, float]:
-    """(t_p, t_m), s, straight from the paper's equations (independent of the solver's helpers)."""
-    radius1, radius2 = np.linalg.norm(r1), np.linalg.norm(r2)
-    chord = np.linalg.norm(r2 - r1)
-    s = 0.5 * (radius1 + radius2 + chord)
-    sign = 1.0 if transfer_angle < math.pi else -1.0
-    t_parabolic = math.sqrt(2.0) / 3.0 * (s**1.5 - sign * (s - chord) ** 1.5) / math.sqrt(mu)
-    beta = 2.0 * math.asin(math.sqrt((s - chord) / s))
-    t_minimum = (0.5 * s) ** 1.5 * (math.pi - sign * (beta - math.sin(beta))) / math.sqrt(mu)
-    return t_parabolic, t_minimum
-
-
-def _random_case(rng: np.random.Generator, index: int) -> dict:
-    """One random planar Lambert problem; index selects the side of pi and the tof category."""
-    radius1, radius2 = rng.uniform(*RADIUS_RANGE, size=2)
-    beyond_pi = index % 2 == 1
-    transfer_angle = rng.uniform(ANGLE_MARGIN, math.pi - ANGLE_MARGIN)
-    if beyond_pi:
-        transfer_angle += math.pi
-    prograde = bool(rng.integers(2))
-    start_angle = rng.uniform(0.0, 2.0 * math.pi)
-    end_angle = start_angle + (transfer_angle if prograde else -transfer_angle)
-    r1 = radius1 * np.array([math.cos(start_angle), math.sin(start_angle)])
-    r2 = radius2 * np.array([math.cos(end_angle), math.sin(end_angle)])
-    t_parabolic, t_minimum = _parabolic_and_minimum_energy_times(r1, r2, transfer_angle, MU_EARTH)
-    category = ("hyperbolic", "lower", "upper")[(index // 2) % 3]
-    u = rng.uniform()
-    if category == "hyperbolic":
-        tof = t_parabolic * (0.05 + 0.93 * u)
-    elif category == "lower":
-        tof = t_parabolic + (t_minimum - t_parabolic) * (0.02 + 0.96 * u)
-    else:
-        tof = t_minimum * (1.01 + 3.0 * u)
-    return dict(r1=r1, r2=r2, tof=tof, prograde=prograde, expected_branch=category,
-                transfer_angle=transfer_angle)
-
-
 @pytest.fixture(scope="module")
 def random_sample() -> list[dict]:
-    rng = np.random.default_rng(SAMPLE_SEED)
-    cases = [_random_case(rng, index) for index in range(SAMPLE_SIZE)]
+    cases = random_problems(SAMPLE_SIZE, SAMPLE_SEED, RADIUS_RANGE, ANGLE_MARGIN)
     for case in cases:
         case["solution"] = lambert(case["r1"], case["r2"], case["tof"], prograde=case["prograde"])
     return cases
@@ -291,7 +252,7 @@ def test_branch_boundaries_are_finite_and_reach_r2(beyond_pi: bool, boundary: st
     transfer_angle = 4.0 if beyond_pi else 1.2
     r1 = np.array([7000.0, 0.0])
     r2 = 12000.0 * np.array([math.cos(transfer_angle), math.sin(transfer_angle)])
-    t_parabolic, t_minimum = _parabolic_and_minimum_energy_times(r1, r2, transfer_angle, MU_EARTH)
+    t_parabolic, t_minimum = boundary_times(7000.0, 12000.0, transfer_angle)
     t_boundary = t_parabolic if boundary == "parabolic" else t_minimum
     tofs = np.array([t_boundary * (1.0 + offset) for offset in NEAR_BOUNDARY_OFFSETS])
     solutions = [lambert(r1, r2, tof) for tof in tofs]

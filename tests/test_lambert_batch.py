@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from orbit_env.constants import MU_EARTH
+from lambert_problems import boundary_times, random_problems
 from orbit_env.lambert import LambertBatchSolution, LambertError, lambert, lambert_batch
 
 lambert_module = importlib.import_module("orbit_env.lambert")
@@ -23,42 +24,11 @@ ANGLE_MARGIN = 0.02  # rad from 0 and pi
 AGREEMENT_RTOL = 1e-10
 
 
-def _boundary_times(radius1: float, radius2: float, transfer_angle: float) -> tuple[float, float]:
-    """Parabolic and minimum-energy times of flight (s), from Lagrange's form of Lambert's theorem."""
-    chord = math.sqrt(radius1**2 + radius2**2 - 2.0 * radius1 * radius2 * math.cos(transfer_angle))
-    s = 0.5 * (radius1 + radius2 + chord)
-    sign = 1.0 if transfer_angle < math.pi else -1.0
-    t_parabolic = math.sqrt(2.0) / 3.0 * (s**1.5 - sign * (s - chord) ** 1.5) / math.sqrt(MU_EARTH)
-    beta = 2.0 * math.asin(math.sqrt((s - chord) / s))
-    t_minimum = (0.5 * s) ** 1.5 * (math.pi - sign * (beta - math.sin(beta))) / math.sqrt(MU_EARTH)
-    return t_parabolic, t_minimum
-
-
 def _sample(n: int, seed: int = 2024):
-    """Random problems cycling through (side of pi) x (hyperbolic, lower, upper), either direction."""
-    rng = np.random.default_rng(seed)
-    r1, r2, tof, prograde, expected = [], [], [], [], []
-    for index in range(n):
-        radius1, radius2 = rng.uniform(*RADIUS_RANGE, size=2)
-        transfer_angle = rng.uniform(ANGLE_MARGIN, math.pi - ANGLE_MARGIN) + (math.pi if index % 2 else 0.0)
-        direction = bool(rng.integers(2))
-        start = rng.uniform(0.0, 2.0 * math.pi)
-        end = start + (transfer_angle if direction else -transfer_angle)
-        t_parabolic, t_minimum = _boundary_times(radius1, radius2, transfer_angle)
-        branch = ("hyperbolic", "lower", "upper")[(index // 2) % 3]
-        u = rng.uniform()
-        if branch == "hyperbolic":
-            time = t_parabolic * (0.05 + 0.93 * u)
-        elif branch == "lower":
-            time = t_parabolic + (t_minimum - t_parabolic) * (0.02 + 0.96 * u)
-        else:
-            time = t_minimum * (1.01 + 3.0 * u)
-        r1.append(radius1 * np.array([math.cos(start), math.sin(start)]))
-        r2.append(radius2 * np.array([math.cos(end), math.sin(end)]))
-        tof.append(time)
-        prograde.append(direction)
-        expected.append(branch)
-    return np.array(r1), np.array(r2), np.array(tof), np.array(prograde), np.array(expected)
+    """Random problems cycling through (side of pi) x (hyperbolic, lower, upper), either direction, as arrays."""
+    problems = random_problems(n, seed, RADIUS_RANGE, ANGLE_MARGIN)
+    return tuple(np.array([problem[key] for problem in problems])
+                 for key in ("r1", "r2", "tof", "prograde", "expected_branch"))
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +85,7 @@ def test_branch_boundaries_and_the_paper_arc():
     rows, tofs = [], []
     for transfer_angle in (1.2, 4.0):
         r2 = 12000.0 * np.array([math.cos(transfer_angle), math.sin(transfer_angle)])
-        for boundary in _boundary_times(7000.0, 12000.0, transfer_angle):
+        for boundary in boundary_times(7000.0, 12000.0, transfer_angle):
             for offset in (-1e-9, -1e-14, 0.0, 1e-14, 1e-9):
                 rows.append(r2)
                 tofs.append(boundary * (1.0 + offset))
