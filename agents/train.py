@@ -664,6 +664,61 @@ def _resume_seed(seed: int, step: int) -> int:
     return int(np.random.SeedSequence([seed, step]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
+def _resumed_model(plan: RunPlan, n_envs: int, clock: WallClock):
+    """The checkpointed model and its environments (normalization restored), reseeded; sets the clock's past."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.ppo import load_normalization, load_sb3_model
+
+    run_dir, config = plan.run_dir, plan.config
+    folder, manifest = run_dir / "checkpoints", plan.manifest
+    step = int(manifest["num_timesteps"])
+    if "wall_time_s" in manifest:
+        clock.base = float(manifest["wall_time_s"])
+    elif (run_dir / TRAINING_TIME).exists():
+        clock.base = read_training_time(run_dir)[1]  # older runs: their completed invocations
+    seed = _resume_seed(plan.seed, step)
+    venv = make_vec_env(plan.env_id, config, n_envs, seed)
+    if manifest.get("vecnormalize"):
+        statistics = load_normalization(folder / manifest["vecnormalize"])
+        try:
+            statistics.set_venv(venv.venv if isinstance(venv, VecNormalize) else venv)
+        except (ValueError, AssertionError, AttributeError) as exc:
+            raise ModelLoadError(f"the normalization statistics {folder / manifest['vecnormalize']} do not fit "
+                                 f"the environment: {exc}") from exc
+        venv = statistics
+    model = load_sb3_model(folder / manifest["model"], env=venv, device="cpu",
+                           tensorboard_log=str(run_dir / "tb"), custom_objects=_schedules(config))
+    model.set_random_seed(seed)
+    print(f"resuming {run_dir} from step {model.num_timesteps}")
+    for change in plan.changes:
+        print(f"--resume: {change}")
+    return model, venv
+
+
+def _new_model(plan: RunPlan, n_envs: int):
+    """A fresh PPO model on new environments, as the config says."""
+    from stable_baselines3 import PPO
+
+    run_dir, config = plan.run_dir, plan.config
+    venv = make_vec_env(plan.env_id, config, n_envs, plan.seed)
+    ppo_keys = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
+                "clip_range", "ent_coef", "vf_coef", "max_grad_norm", "use_sde", "sde_sample_freq")
+    model = PPO(
+        config.get("policy", "MlpPolicy"),
+        venv,
+        seed=plan.seed,
+        verbose=0,
+        tensorboard_log=str(run_dir / "tb"),
+        policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64])),
+                       "log_std_init": float(config.get("log_std_init", 0.0))},
+        device="cpu",
+        **{k: config[k] for k in ppo_keys if k in config},
+        learning_rate=_schedules(config)["learning_rate"],
+    )
+    return model, venv
+
+
 def run_training(plan: RunPlan) -> Path:
     """Run (or resume) the planned training; returns the run folder.
 
@@ -672,11 +727,8 @@ def run_training(plan: RunPlan) -> Path:
     """
     import torch
     import yaml
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
-
-    from agents.ppo import load_normalization, load_sb3_model
 
     torch.set_num_threads(plan.torch_threads)
     run_dir, config = plan.run_dir, plan.config
@@ -688,45 +740,7 @@ def run_training(plan: RunPlan) -> Path:
         fh.write((plan.command or shlex.join([sys.executable, *sys.argv])) + "\n")
 
     clock = WallClock()
-    if plan.resume:
-        folder, manifest = run_dir / "checkpoints", plan.manifest
-        step = int(manifest["num_timesteps"])
-        if "wall_time_s" in manifest:
-            clock.base = float(manifest["wall_time_s"])
-        elif (run_dir / TRAINING_TIME).exists():
-            clock.base = read_training_time(run_dir)[1]  # older runs: their completed invocations
-        seed = _resume_seed(plan.seed, step)
-        venv = make_vec_env(plan.env_id, config, n_envs, seed)
-        if manifest.get("vecnormalize"):
-            statistics = load_normalization(folder / manifest["vecnormalize"])
-            try:
-                statistics.set_venv(venv.venv if isinstance(venv, VecNormalize) else venv)
-            except (ValueError, AssertionError, AttributeError) as exc:
-                raise ModelLoadError(f"the normalization statistics {folder / manifest['vecnormalize']} do not fit "
-                                     f"the environment: {exc}") from exc
-            venv = statistics
-        model = load_sb3_model(folder / manifest["model"], env=venv, device="cpu",
-                               tensorboard_log=str(run_dir / "tb"), custom_objects=_schedules(config))
-        model.set_random_seed(seed)
-        print(f"resuming {run_dir} from step {model.num_timesteps}")
-        for change in plan.changes:
-            print(f"--resume: {change}")
-    else:
-        venv = make_vec_env(plan.env_id, config, n_envs, plan.seed)
-        ppo_keys = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
-                    "clip_range", "ent_coef", "vf_coef", "max_grad_norm", "use_sde", "sde_sample_freq")
-        model = PPO(
-            config.get("policy", "MlpPolicy"),
-            venv,
-            seed=plan.seed,
-            verbose=0,
-            tensorboard_log=str(run_dir / "tb"),
-            policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64])),
-                           "log_std_init": float(config.get("log_std_init", 0.0))},
-            device="cpu",
-            **{k: config[k] for k in ppo_keys if k in config},
-            learning_rate=_schedules(config)["learning_rate"],
-        )
+    model, venv = _resumed_model(plan, n_envs, clock) if plan.resume else _new_model(plan, n_envs)
     task = EvaluationTask.for_run(plan.env_id, config, plan.trained_on)
     vec_normalize = venv if isinstance(venv, VecNormalize) else None
     if plan.resume:

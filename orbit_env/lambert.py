@@ -52,13 +52,20 @@ accepted near-collinear problems with radius ratios from 1e-6 to 1e6, all branch
 
 Units: km, s, rad, km/s; mu in km^3/s^2. Motion is counter-clockwise (angular momentum +z) when
 prograde, clockwise otherwise. Every failure raises :class:`LambertError`.
+
+Implementation. One solver serves both entry points: :func:`_solve_arc` and the stages it calls
+(geometry, the Newton solve on the branch, elements and velocities) are written once in plain
+floats and ``math``. :func:`lambert` runs it as Python; :func:`lambert_batch` runs the same source
+compiled by Numba (the ``fast`` extra) row by row, or as Python row by row without Numba. The
+stages report a failure as a status code with its figures instead of raising, so the compiled
+loop can carry on, and each front turns a code into a :class:`LambertError` naming the problem
+(the batch names the indices).
 """
 
 from __future__ import annotations
 
 import math
-import sys
-from collections.abc import Callable
+import types
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,7 +85,12 @@ COLLINEAR_ANGLE_TOLERANCE = 1e-10
 #: practical purpose and the transfer angle is meaningless.
 MIN_POSITION_NORM = 1e-6
 
-_EPS = np.finfo(float).eps
+#: ``LambertSolution.branch`` / ``LambertBatchSolution.branch`` values, by branch code.
+BRANCHES = ("lower", "upper", "hyperbolic")
+_LOWER, _UPPER, _HYPERBOLIC = 0, 1, 2
+
+_EPS = 2.220446049250313e-16  # float64 machine epsilon
+_SMALLEST_NORMAL = 2.2250738585072014e-308
 _TWO_PI = 2.0 * math.pi
 
 # Below this argument x - sin x and sinh x - x are summed as series: the direct differences lose
@@ -96,17 +108,29 @@ _PARABOLIC_AXIS_FACTOR = 1e20
 # in a few steps instead of hundreds.
 _GEOMETRIC_BISECTION_RATIO = 4.0
 
+# What a solve ends with: success, or the failure whose figures travel in the result's last two
+# fields (see _solve_arc).
+_SOLVED = 0
+_COLLINEAR = 1  # (transfer angle, rad; the tolerance, rad)
+_NON_FINITE_TIME = 2  # (the semimajor-axis variable x, km; sqrt(mu) t there, km^(3/2))
+_NOT_CONVERGED = 3  # (last x, km; |residual| relative to the time of flight)
+_NON_POSITIVE_P = 4  # (p, km; a, km)
+_NON_FINITE_VELOCITY = 5
+_NON_FINITE_ELEMENTS = 6
+# The fields of _solve_arc's result, in order.
+_FIELDS = ("status", "v1x", "v1y", "v2x", "v2y", "a", "e", "p", "nu1", "nu2", "transfer_angle", "iterations",
+           "branch", "detail1", "detail2")
+_RESULT_SIZE = len(_FIELDS)
+
+# Indices shown in a batch error message, at most.
+_INDICES_SHOWN = 10
+
 
 class LambertError(errors.OrbitEnvInputError):
     """Lambert's problem has no solution for the inputs, or the solver failed on them.
 
     A :class:`~orbit_env.errors.OrbitEnvInputError` (so a ``ValueError``).
     """
-
-
-def _collinear_tolerance(radius1, radius2):
-    """Smallest accepted distance of the transfer angle from 0, pi, 2 pi, rad (floats or arrays)."""
-    return COLLINEAR_ANGLE_TOLERANCE * np.maximum(radius1 / radius2, radius2 / radius1)
 
 
 @dataclass(frozen=True)
@@ -145,8 +169,54 @@ class LambertSolution:
     prograde: bool
 
 
+@dataclass(frozen=True)
+class LambertBatchSolution:
+    """n single-revolution Lambert arcs: :class:`LambertSolution`'s fields as arrays.
+
+    Attributes:
+        v1: Cartesian velocities at r1, km/s, shape (n, 2).
+        v2: Cartesian velocities at r2, km/s, shape (n, 2).
+        a: semimajor axes, km (negative for hyperbolic transfers), shape (n,).
+        e: eccentricities, shape (n,).
+        p: semi-latus recta, km, shape (n,).
+        nu1: true anomalies at r1, rad, in (-pi, pi], shape (n,).
+        nu2: true anomalies at r2, rad (nu1 + transfer_angle), shape (n,).
+        transfer_angle: angles swept in the direction of motion, rad, in (0, 2 pi), shape (n,).
+        tof: times of flight, s, shape (n,).
+        iterations: Newton (or bisection) steps after the seeds, shape (n,), int.
+        branch: "lower", "upper" or "hyperbolic" (see :data:`BRANCHES`), shape (n,), str.
+        prograde: True for counter-clockwise motion, shape (n,), bool.
+    """
+
+    v1: np.ndarray
+    v2: np.ndarray
+    a: np.ndarray
+    e: np.ndarray
+    p: np.ndarray
+    nu1: np.ndarray
+    nu2: np.ndarray
+    transfer_angle: np.ndarray
+    tof: np.ndarray
+    iterations: np.ndarray
+    branch: np.ndarray
+    prograde: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.a)
+
+    def solution(self, index: int) -> LambertSolution:
+        """Problem ``index`` as a :class:`LambertSolution`."""
+        return LambertSolution(
+            v1=self.v1[index].copy(), v2=self.v2[index].copy(), a=float(self.a[index]),
+            e=float(self.e[index]), p=float(self.p[index]), nu1=float(self.nu1[index]),
+            nu2=float(self.nu2[index]), transfer_angle=float(self.transfer_angle[index]),
+            tof=float(self.tof[index]), iterations=int(self.iterations[index]),
+            branch=str(self.branch[index]), prograde=bool(self.prograde[index]),
+        )
+
+
 # --------------------------------------------------------------------------------------------
-# Scalar math helpers (floats only, so a batched version can mirror them term by term).
+# The solver: plain floats and math only (run as Python, or compiled by Numba row by row)
 # --------------------------------------------------------------------------------------------
 
 
@@ -197,9 +267,8 @@ def _parabolic_time_slope_scaled(s: float, s_minus_c: float, sigma: float) -> fl
     return 0.4 * ((0.5 * s) ** 2.5 - sigma * (0.5 * s_minus_c) ** 2.5)
 
 
-def _elliptic_time_scaled(
-    d: float, s: float, c: float, s_minus_c: float, sigma: float, upper: bool
-) -> tuple[float, float]:
+def _elliptic_time_scaled(d: float, s: float, c: float, s_minus_c: float, sigma: float,
+                          upper: bool) -> tuple[float, float]:
     """sqrt(mu) t (km^(3/2)) and its derivative with respect to a (km^(1/2)), elliptic arc.
 
     Args:
@@ -230,15 +299,11 @@ def _elliptic_time_scaled(
     if upper:
         tan_half_alpha = -tan_half_alpha
     tan_half_beta = sigma * math.sqrt(s_minus_c / (c + 2.0 * d))
-    derivative = (
-        1.5 * math.sqrt(a) * phi - (s * tan_half_alpha - s_minus_c * tan_half_beta) / math.sqrt(a)
-    )
+    derivative = 1.5 * math.sqrt(a) * phi - (s * tan_half_alpha - s_minus_c * tan_half_beta) / math.sqrt(a)
     return scaled_time, derivative
 
 
-def _hyperbolic_time_scaled(
-    big_a: float, s: float, s_minus_c: float, sigma: float
-) -> tuple[float, float]:
+def _hyperbolic_time_scaled(big_a: float, s: float, s_minus_c: float, sigma: float) -> tuple[float, float]:
     """sqrt(mu) t (km^(3/2)) and its derivative with respect to A = -a (km^(1/2)), hyperbolic arc.
 
     Args:
@@ -255,20 +320,23 @@ def _hyperbolic_time_scaled(
     # tanh(alpha/2) = sqrt(s/(2A + s)).
     tanh_half_alpha = math.sqrt(s / (2.0 * big_a + s))
     tanh_half_beta = sigma * math.sqrt(s_minus_c / (2.0 * big_a + s_minus_c))
-    derivative = 1.5 * math.sqrt(big_a) * psi - (
-        s * tanh_half_alpha - s_minus_c * tanh_half_beta
-    ) / math.sqrt(big_a)
+    derivative = 1.5 * math.sqrt(big_a) * psi - (s * tanh_half_alpha - s_minus_c * tanh_half_beta) / math.sqrt(big_a)
     return scaled_time, derivative
+
+
+def _time_and_derivative(branch: int, x: float, s: float, c: float, s_minus_c: float,
+                         sigma: float) -> tuple[float, float]:
+    """sqrt(mu) t and its derivative on ``branch`` at the unknown x (d = a - a_m, or A = -a)."""
+    if branch == _HYPERBOLIC:
+        return _hyperbolic_time_scaled(x, s, s_minus_c, sigma)
+    return _elliptic_time_scaled(x, s, c, s_minus_c, sigma, branch == _UPPER)
 
 
 def _safe_ratio(numerator: float, denominator: float) -> float:
     """numerator / denominator for a positive numerator, inf where the denominator is <= 0."""
     if denominator <= 0.0:
         return math.inf
-    try:
-        return numerator / denominator
-    except OverflowError:
-        return math.inf
+    return numerator / denominator  # an overflow is inf, as wanted
 
 
 def _bisection_point(lower: float, upper: float) -> float:
@@ -282,88 +350,275 @@ def _bisection_point(lower: float, upper: float) -> float:
     return 0.5 * (lower + upper)
 
 
-def _safeguarded_newton(
-    scaled_time_and_derivative: Callable[[float], tuple[float, float]],
-    seeds: tuple[float, ...],
-    target_scaled_time: float,
-    increasing: bool,
-    rtol: float,
-    max_iterations: int,
-    parabolic_limit: float,
-) -> tuple[float, int]:
-    """Root x > 0 of T(x) = target for a monotone T, by Newton kept inside a bracket.
+def _safeguarded_newton(branch: int, s: float, c: float, s_minus_c: float, sigma: float, first_seed: float,
+                        second_seed: float, target: float, increasing: bool, rtol: float, max_iterations: int,
+                        limit: float) -> tuple[int, float, int, float]:
+    """Root x > 0 of T(x) = target for T = sqrt(mu) t on ``branch`` (monotone), by Newton kept in a bracket.
 
     Args:
-        scaled_time_and_derivative: x -> (T(x), dT/dx).
-        seeds: candidate first values of x (>= 0), each from an asymptotic model of T; all
-            are evaluated, they narrow the bracket, and Newton starts from the best one.
-        target_scaled_time: sqrt(mu) * tof.
+        branch, s, c, s_minus_c, sigma: the branch and the arc's geometry (:func:`_time_and_derivative`).
+        first_seed, second_seed: candidate first values of x (>= 0; the second NaN when there is
+            none), each from an asymptotic model of T; both are evaluated, they narrow the bracket,
+            and Newton starts from the better one.
+        target: sqrt(mu) * tof.
         increasing: whether T rises with x.
         rtol: converged when |T - target| <= rtol * target.
         max_iterations: most Newton (or bisection) steps after the seeds.
-        parabolic_limit: x beyond which T is t_p within rounding (inf where T is unbounded); a
-            root beyond it is accepted at the limit.
+        limit: x beyond which T is t_p within rounding (inf where T is unbounded); a root beyond
+            it is accepted at the limit.
 
     Returns:
-        (x, number of Newton/bisection steps taken).
+        ``(status, x, steps, figure)``: ``_SOLVED`` with the root; ``_NON_FINITE_TIME`` with the x
+        where T was not finite and T there; ``_NOT_CONVERGED`` with the last x and its relative
+        residual.
     """
     lower, upper = 0.0, math.inf
-    tolerance = rtol * target_scaled_time
-
-    def evaluate(x: float) -> tuple[float, float, bool]:
-        nonlocal lower, upper
-        scaled_time, derivative = scaled_time_and_derivative(x)
-        residual = scaled_time - target_scaled_time
-        if not math.isfinite(residual):
-            raise LambertError(
-                f"sqrt(mu) * time of flight evaluated to {scaled_time!r} km^(3/2) at the "
-                f"semimajor-axis variable x = {x!r} km"
-            )
-        root_above = (residual < 0.0) == increasing
-        if root_above:
-            lower = max(lower, x)
+    tolerance = rtol * target
+    x = residual = derivative = math.nan
+    root_above = False
+    for k in range(2):
+        seed = first_seed if k == 0 else second_seed
+        if math.isnan(seed):
+            continue
+        trial = min(seed, limit)
+        scaled_time, slope = _time_and_derivative(branch, trial, s, c, s_minus_c, sigma)
+        r = scaled_time - target
+        if not math.isfinite(r):
+            return _NON_FINITE_TIME, trial, 0, scaled_time
+        above = (r < 0.0) == increasing
+        if above:
+            lower = max(lower, trial)
         else:
-            upper = min(upper, x)
-        return residual, derivative, root_above
-
-    best: tuple[float, float, float, bool] | None = None
-    for seed in seeds:
-        x = min(seed, parabolic_limit)
-        residual, derivative, root_above = evaluate(x)
-        if best is None or abs(residual) < abs(best[1]):
-            best = (x, residual, derivative, root_above)
-    assert best is not None, "at least one seed is required"
-    x, residual, derivative, root_above = best
+            upper = min(upper, trial)
+        if math.isnan(x) or abs(r) < abs(residual):
+            x, residual, derivative, root_above = trial, r, slope, above
 
     step = 0
     while True:
         if abs(residual) <= tolerance:
-            return x, step
-        if root_above and x >= parabolic_limit:
-            return x, step  # tof within rounding of t_p: the arc is numerically parabolic
+            return _SOLVED, x, step, 0.0
+        if root_above and x >= limit:
+            return _SOLVED, x, step, 0.0  # tof within rounding of t_p: the arc is numerically parabolic
         if step == max_iterations:
-            break
+            return _NOT_CONVERGED, x, step, abs(residual) / target
         x_next = math.nan
         if math.isfinite(derivative) and derivative != 0.0:
             x_next = x - residual / derivative
         if not lower < x_next < upper:  # also catches NaN
             x_next = _bisection_point(lower, upper)
-        x_next = min(x_next, parabolic_limit)
+        x_next = min(x_next, limit)
         if abs(x_next - x) <= 2.0 * _EPS * x:
-            return x, step  # at machine resolution: no representable x does better
+            return _SOLVED, x, step, 0.0  # at machine resolution: no representable x does better
         x = x_next
         step += 1
-        residual, derivative, root_above = evaluate(x)
-    raise LambertError(
-        f"Lambert solve did not converge in {max_iterations} iterations "
-        f"(last x = {x!r} km, |residual| = {abs(residual) / target_scaled_time:.3e} relative "
-        f"to the time of flight, rtol = {rtol!r})"
-    )
+        scaled_time, derivative = _time_and_derivative(branch, x, s, c, s_minus_c, sigma)
+        residual = scaled_time - target
+        if not math.isfinite(residual):
+            return _NON_FINITE_TIME, x, step, scaled_time
+        root_above = (residual < 0.0) == increasing
+        if root_above:
+            lower = max(lower, x)
+        else:
+            upper = min(upper, x)
+
+
+def _transfer_geometry(x1: float, y1: float, x2: float, y2: float, prograde: bool) -> tuple:
+    """Stage 1: radii, the swept angle and the triangle of the arc, from the two positions (km).
+
+    Returns ``(radius1, radius2, transfer_angle, collinear_tolerance, sin_half_squared,
+    cos_half_squared, sin_transfer, chord, semiperimeter, s_minus_c, sigma)``.
+    """
+    radius1 = math.hypot(x1, y1)
+    radius2 = math.hypot(x2, y2)
+    cross = x1 * y2 - y1 * x2
+    dot = x1 * x2 + y1 * y2
+    counter_clockwise_angle = math.atan2(cross, dot) % _TWO_PI
+    transfer_angle = counter_clockwise_angle if prograde else (_TWO_PI - counter_clockwise_angle) % _TWO_PI
+    collinear_tolerance = COLLINEAR_ANGLE_TOLERANCE * max(radius1 / radius2, radius2 / radius1)
+    # Half-angle functions from unit vectors, |u1 - u2| = 2 sin(theta/2) and
+    # |u1 + u2| = 2 |cos(theta/2)|: accurate near theta = 0 and pi, where 1 -/+ cos(theta) cancel.
+    ux1, uy1 = x1 / radius1, y1 / radius1
+    ux2, uy2 = x2 / radius2, y2 / radius2
+    sin_half_squared = 0.25 * ((ux1 - ux2) ** 2 + (uy1 - uy2) ** 2)
+    cos_half_squared = 0.25 * ((ux1 + ux2) ** 2 + (uy1 + uy2) ** 2)
+    sin_transfer = cross / (radius1 * radius2) if prograde else -cross / (radius1 * radius2)
+    chord = math.hypot(x2 - x1, y2 - y1)
+    semiperimeter = 0.5 * (radius1 + radius2 + chord)
+    # s (s - c) = r1 r2 cos^2(theta/2): s - c without the cancellation of s - c near theta = pi.
+    s_minus_c = radius1 * radius2 * cos_half_squared / semiperimeter
+    sigma = 1.0 if transfer_angle < math.pi else -1.0
+    return (radius1, radius2, transfer_angle, collinear_tolerance, sin_half_squared, cos_half_squared,
+            sin_transfer, chord, semiperimeter, s_minus_c, sigma)
+
+
+def _elliptic_arc(s: float, c: float, s_minus_c: float, sigma: float, target: float, parabolic_scaled: float,
+                  slope_scaled: float, rtol: float, max_iterations: int) -> tuple:
+    """Stage 2 on the lower or upper branch: seeds, Newton on d = a - a_m, the shape factors.
+
+    Returns ``(status, branch, semimajor_axis, shape_scale, shape_factor_p, shape_factor_e,
+    iterations, x, figure)``, x the Newton variable (here d) and figure as
+    :func:`_safeguarded_newton` returns them; Eq. (9)'s p and e follow from the shape factors.
+    """
+    half_s = 0.5 * s
+    minimum_energy_scaled = _elliptic_time_scaled(0.0, s, c, s_minus_c, sigma, False)[0]
+    upper_branch = target > minimum_energy_scaled
+    branch = _UPPER if upper_branch else _LOWER
+    # Seeds from the two ends of each branch; the solver evaluates both and starts from the
+    # better. Near a_m, sqrt(mu) t ~ sqrt(mu) t_m +/- 2 s sqrt(a - a_m).
+    near_minimum_energy = (abs(target - minimum_energy_scaled) / (2.0 * s)) ** 2
+    if upper_branch:
+        # Far above t_m, alpha -> 2 pi: sqrt(mu) t ~ 2 pi a^(3/2) - sqrt(mu) t_p.
+        far = ((target + parabolic_scaled) / _TWO_PI) ** (2.0 / 3.0) - half_s
+        limit = math.inf  # t(a) grows without bound: no parabolic limit on this branch
+    else:
+        # Near the parabola, sqrt(mu) t ~ sqrt(mu) t_p + K/a.
+        far = _safe_ratio(slope_scaled, target - parabolic_scaled) - half_s
+        limit = _PARABOLIC_AXIS_FACTOR * s
+    # d = 0 (tof = t_m exactly) is a valid seed: T is finite there, only dT/da is infinite.
+    status, d, iterations, figure = _safeguarded_newton(
+        branch, s, c, s_minus_c, sigma, near_minimum_energy, far if far > 0.0 else math.nan, target,
+        upper_branch, rtol, max_iterations, limit)  # t(a) rises on the upper branch, falls on the lower
+    semimajor_axis = half_s + d
+    alpha0 = 2.0 * math.atan2(math.sqrt(s), math.sqrt(2.0 * d))
+    beta = sigma * 2.0 * math.atan2(math.sqrt(s_minus_c), math.sqrt(c + 2.0 * d))
+    # Eq. (9): p = 4 a (s - r1)(s - r2) sin^2((alpha + beta)/2) / c^2, and e^2 = 1 - p/a,
+    # rewritten as c^2 e^2 = (r1 - r2)^2 + 4 r1 r2 sin^2(theta/2) cos^2((alpha + beta)/2) so
+    # that small eccentricities do not cancel. On the upper branch alpha = 2 pi - alpha0 and
+    # sin^2, cos^2 of (alpha + beta)/2 equal those of (alpha0 - beta)/2: using the latter
+    # avoids sin(pi - x) for small x, which loses x's relative precision when a is large.
+    half_sum = 0.5 * (alpha0 - beta) if upper_branch else 0.5 * (alpha0 + beta)
+    return (status, branch, semimajor_axis, semimajor_axis, math.sin(half_sum) ** 2, math.cos(half_sum) ** 2,
+            iterations, d, figure)
+
+
+def _hyperbolic_arc(s: float, c: float, s_minus_c: float, sigma: float, target: float, parabolic_scaled: float,
+                    slope_scaled: float, rtol: float, max_iterations: int) -> tuple:
+    """Stage 2 on the hyperbolic branch: seeds, Newton on A = -a, the shape factors (as :func:`_elliptic_arc`)."""
+    # Fast transfers: sqrt(mu) t ~ sqrt(A) (s - sigma (s - c)) (a straight line at the excess
+    # speed); slow ones: sqrt(mu) t ~ sqrt(mu) t_p - K/A. A must stay > 0 (A = 0 is the
+    # degenerate infinite-energy line); a seed that underflowed is lifted to the smallest normal
+    # float, and the bracket does the rest.
+    fast = max((target / (s - sigma * s_minus_c)) ** 2, _SMALLEST_NORMAL)
+    near_parabolic = max(_safe_ratio(slope_scaled, parabolic_scaled - target), _SMALLEST_NORMAL)
+    status, big_a, iterations, figure = _safeguarded_newton(
+        _HYPERBOLIC, s, c, s_minus_c, sigma, fast, near_parabolic, target, True, rtol, max_iterations,
+        _PARABOLIC_AXIS_FACTOR * s)
+    alpha = 2.0 * math.asinh(math.sqrt(s / (2.0 * big_a)))
+    beta = sigma * 2.0 * math.asinh(math.sqrt(s_minus_c / (2.0 * big_a)))
+    half_sum = 0.5 * (alpha + beta)
+    # Hyperbolic Eq. (9): p = 4 A (s - r1)(s - r2) sinh^2(...)/c^2, e^2 = 1 + p/A.
+    return (status, _HYPERBOLIC, -big_a, big_a, math.sinh(half_sum) ** 2, math.cosh(half_sum) ** 2,
+            iterations, big_a, figure)
+
+
+def _solve_arc(x1: float, y1: float, x2: float, y2: float, tof: float, mu: float, prograde: bool, rtol: float,
+               max_iterations: int) -> tuple:
+    """The whole solve on validated inputs: geometry, the branch's Newton solve, elements, velocities.
+
+    Returns the 15 floats named by ``_FIELDS``: ``status`` (``_SOLVED`` or a failure code), the
+    velocities, a, e, p, nu1, nu2, the transfer angle, the iterations, the branch code, and two
+    figures describing a failure.
+    """
+    nan = math.nan
+    (radius1, radius2, transfer_angle, collinear_tolerance, sin_half_squared, _, sin_transfer, chord,
+     s, s_minus_c, sigma) = _transfer_geometry(x1, y1, x2, y2, prograde)
+    distance_to_collinear = min(transfer_angle, abs(transfer_angle - math.pi), _TWO_PI - transfer_angle)
+    if not distance_to_collinear >= collinear_tolerance:
+        return (float(_COLLINEAR), nan, nan, nan, nan, nan, nan, nan, nan, nan, transfer_angle, 0.0, nan,
+                transfer_angle, collinear_tolerance)
+    target = math.sqrt(mu) * tof
+    parabolic_scaled = _parabolic_time_scaled(s, chord, s_minus_c, sigma)
+    slope_scaled = _parabolic_time_slope_scaled(s, s_minus_c, sigma)
+    if target > parabolic_scaled:
+        arc = _elliptic_arc(s, chord, s_minus_c, sigma, target, parabolic_scaled, slope_scaled, rtol, max_iterations)
+    else:
+        arc = _hyperbolic_arc(s, chord, s_minus_c, sigma, target, parabolic_scaled, slope_scaled, rtol, max_iterations)
+    status, branch, semimajor_axis, shape_scale, shape_factor_p, shape_factor_e, iterations, x, figure = arc
+    if status != _SOLVED:
+        return (float(status), nan, nan, nan, nan, nan, nan, nan, nan, nan, transfer_angle, float(iterations),
+                float(branch), x, figure)
+    # Eq. (9) on either branch: p = 4 a (s - r1)(s - r2) sin^2(.)/c^2 (A and sinh^2 if hyperbolic).
+    p = 4.0 * shape_scale * radius1 * radius2 * sin_half_squared * shape_factor_p / chord**2
+    eccentricity = math.sqrt((radius1 - radius2) ** 2 + 4.0 * radius1 * radius2 * sin_half_squared * shape_factor_e) / chord
+    if not (math.isfinite(p) and p > 0.0):
+        return (float(_NON_POSITIVE_P), nan, nan, nan, nan, semimajor_axis, nan, p, nan, nan, transfer_angle,
+                float(iterations), float(branch), p, semimajor_axis)
+
+    # Lagrange coefficients over the swept angle; 1 - cos(theta) = 2 sin^2(theta/2).
+    one_minus_cos = 2.0 * sin_half_squared
+    f = 1.0 - radius2 / p * one_minus_cos
+    g = radius1 * radius2 * sin_transfer / math.sqrt(mu * p)
+    g_dot = 1.0 - radius1 / p * one_minus_cos
+    v1x, v1y = (x2 - f * x1) / g, (y2 - f * y1) / g
+    v2x, v2y = (g_dot * x2 - x1) / g, (g_dot * y2 - y1) / g
+    if not (math.isfinite(v1x) and math.isfinite(v1y) and math.isfinite(v2x) and math.isfinite(v2y)):
+        return (float(_NON_FINITE_VELOCITY), v1x, v1y, v2x, v2y, semimajor_axis, eccentricity, p, nan, nan,
+                transfer_angle, float(iterations), float(branch), nan, nan)
+
+    # Eq. (10) gives e cos(nu) = p/r - 1; the radial velocity r_dot = sqrt(mu/p) e sin(nu) fixes
+    # the sign (and, via atan2, keeps nu accurate near 0 and pi where acos is ill-conditioned).
+    radial_velocity1 = (x1 * v1x + y1 * v1y) / radius1
+    nu1 = math.atan2(radial_velocity1 * math.sqrt(p / mu), p / radius1 - 1.0)
+    if nu1 == -math.pi:
+        nu1 = math.pi
+    nu2 = nu1 + transfer_angle
+    finite = (math.isfinite(semimajor_axis) and math.isfinite(eccentricity) and math.isfinite(nu1)
+              and math.isfinite(nu2))
+    return (float(_SOLVED if finite else _NON_FINITE_ELEMENTS), v1x, v1y, v2x, v2y, semimajor_axis, eccentricity, p,
+            nu1, nu2, transfer_angle, float(iterations), float(branch), nan, nan)
+
+
+def _solve_rows(position1, position2, tof, mu, prograde, rtol, max_iterations, out) -> None:
+    """:func:`_solve_arc` of every row of ``position1``, ``position2`` (n, 2), ``tof``, ``prograde`` (n,) into ``out`` (n, 15)."""
+    for i in range(tof.shape[0]):
+        row = _solve_arc(position1[i, 0], position1[i, 1], position2[i, 0], position2[i, 1], tof[i], mu,
+                         prograde[i], rtol, max_iterations)
+        for k in range(_RESULT_SIZE):
+            out[i, k] = row[k]
+
+
+#: The solver's functions in the order they must be compiled (each calls only those before it).
+_KERNEL_FUNCTIONS = ("_x_minus_sin", "_sinh_minus_x", "_parabolic_time_scaled", "_parabolic_time_slope_scaled",
+                     "_elliptic_time_scaled", "_hyperbolic_time_scaled", "_time_and_derivative", "_safe_ratio",
+                     "_bisection_point", "_safeguarded_newton", "_transfer_geometry", "_elliptic_arc",
+                     "_hyperbolic_arc", "_solve_arc", "_solve_rows")
+_COMPILED_ROWS = None
+
+
+def _compiled_rows():
+    """:func:`_solve_rows` compiled by Numba from this module's own source, or None without Numba.
+
+    Each function is compiled with the solver functions it calls pointed at their compiled
+    versions; "numpy" error model, so a division by zero or an overflow gives inf / NaN (then a
+    failure code), as the checks expect. Compiled once per process (a few seconds).
+    """
+    global _COMPILED_ROWS
+    if _COMPILED_ROWS is None:
+        try:
+            import numba
+        except ImportError:
+            _COMPILED_ROWS = False
+        else:
+            namespace = dict(globals())
+            for name in _KERNEL_FUNCTIONS:
+                function = globals()[name]
+                clone = types.FunctionType(function.__code__, namespace, name, function.__defaults__)
+                namespace[name] = numba.njit(error_model="numpy", cache=True)(clone)
+            _COMPILED_ROWS = namespace["_solve_rows"]
+    return _COMPILED_ROWS or None
 
 
 # --------------------------------------------------------------------------------------------
-# Input validation
+# Input validation: one set of rules, for one problem or n
 # --------------------------------------------------------------------------------------------
+
+
+def _index_list(indices: np.ndarray) -> str:
+    """'[3, 17, ...] (5 of 100)' for an error message."""
+    indices = np.asarray(indices).ravel()
+    shown = indices[:_INDICES_SHOWN].tolist()
+    more = f", ... ({indices.size} in all)" if indices.size > _INDICES_SHOWN else ""
+    return f"{shown}{more}"
 
 
 def _real_array(value: object, name: str, what: str) -> np.ndarray:
@@ -374,42 +629,63 @@ def _real_array(value: object, name: str, what: str) -> np.ndarray:
         raise LambertError(f"{name} must be {what}; got {errors.describe(value)}") from None
 
 
-def _as_prograde(value: object, n: int | None = None) -> bool | np.ndarray:
-    """The direction of motion: a bool (``n`` None), or a bool or bool array of shape (n,).
+def _as_position(value: object, name: str) -> tuple[float, float]:
+    """One position (x, y), km: a finite real (2,) vector away from the focus."""
+    position = _real_array(value, name, "a planar position of 2 real numbers, km")
+    if position.shape != (2,):
+        raise LambertError(f"{name} must have shape (2,), km; got shape {position.shape}: {value!r}")
+    x, y = float(position[0]), float(position[1])
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise LambertError(f"{name} must be finite, km; got {[x, y]}")
+    if math.hypot(x, y) < MIN_POSITION_NORM:
+        raise LambertError(f"{name} = {[x, y]} km is at the focus (|{name}| < {MIN_POSITION_NORM} km)")
+    return x, y
 
-    Only real booleans are accepted (``prograde="False"`` is an error, not True): the scalar and
+
+def _as_positions(value: object, name: str) -> np.ndarray:
+    """n positions, km, as an (n, 2) float array: the rules of :func:`_as_position` for each row."""
+    positions = _real_array(value, name, "planar positions of shape (n, 2) (real numbers), km")
+    if positions.ndim != 2 or positions.shape[1] != 2:
+        raise LambertError(f"{name} must have shape (n, 2), km; got shape {positions.shape}")
+    finite = np.isfinite(positions).all(axis=1)
+    if not finite.all():
+        raise LambertError(f"{name} must be finite, km; problems {_index_list(np.flatnonzero(~finite))} are not")
+    at_focus = np.hypot(positions[:, 0], positions[:, 1]) < MIN_POSITION_NORM
+    if at_focus.any():
+        raise LambertError(f"{name} is at the focus (|{name}| < {MIN_POSITION_NORM} km) for problems "
+                           f"{_index_list(np.flatnonzero(at_focus))}")
+    return positions
+
+
+def _as_times(value: object, n: int) -> np.ndarray:
+    """n times of flight, s, as an (n,) float array: each as :func:`_as_positive_finite` demands."""
+    what = f"a number or an array of shape ({n},), s"
+    try:
+        times = np.array(np.broadcast_to(_real_array(value, "tof", what), (n,)))
+    except ValueError as error:  # LambertError, or a shape that does not broadcast
+        if isinstance(error, LambertError):
+            raise
+        raise LambertError(f"tof must be {what}; got {errors.describe(value)}") from None
+    bad = ~(np.isfinite(times) & (times > 0.0))
+    if bad.any():
+        raise LambertError(f"tof must be positive and finite, s; problems {_index_list(np.flatnonzero(bad))} are not")
+    return times
+
+
+def _as_prograde(value: object, n: int | None = None) -> bool | np.ndarray:
+    """The direction of motion: a bool (``n`` None), or a bool or bool array of shape (n,) as (n,) bools.
+
+    Only real booleans are accepted (``prograde="False"`` is an error, not True): the single and
     batched solvers take the same values.
     """
+    if n is None and isinstance(value, (bool, np.bool_)):
+        return bool(value)
     directions = np.asarray(value) if isinstance(value, (bool, np.bool_, np.ndarray, list, tuple)) else None
     shapes = ((),) if n is None else ((), (n,))
     if directions is None or directions.dtype != bool or directions.shape not in shapes:
         allowed = "True or False" if n is None else f"a bool or a bool array of shape ({n},)"
         raise LambertError(f"prograde must be {allowed}; got {errors.describe(value)}")
     return bool(directions) if n is None else np.array(np.broadcast_to(directions, (n,)))
-
-
-def _as_iteration_limit(value: object) -> int:
-    try:
-        return errors.integer(value, "max_iterations", low=1)
-    except errors.OrbitEnvInputError as error:
-        raise LambertError(str(error).replace("must be an integer", "must be an integer >= 1")) from None
-
-
-def _as_position(value: object, name: str) -> np.ndarray:
-    position = _real_array(value, name, "a planar position of 2 real numbers, km")
-    if position.shape != (2,):
-        raise LambertError(
-            f"{name} must have shape (2,), km; got shape {position.shape}: {value!r}"
-        )
-    if not np.all(np.isfinite(position)):
-        raise LambertError(f"{name} must be finite, km; got {position.tolist()}")
-    norm = math.hypot(position[0], position[1])
-    if norm < MIN_POSITION_NORM:
-        raise LambertError(
-            f"{name} = {position.tolist()} km is at the focus (|{name}| = {norm!r} km "
-            f"< {MIN_POSITION_NORM} km)"
-        )
-    return position
 
 
 def _as_positive_finite(value: object, name: str, unit: str) -> float:
@@ -422,8 +698,80 @@ def _as_positive_finite(value: object, name: str, unit: str) -> float:
     return number
 
 
+def _solver_options(mu: object, rtol: object, max_iterations: object) -> tuple[float, float, int]:
+    mu = _as_positive_finite(mu, "mu", "km^3/s^2")
+    rtol = _as_positive_finite(rtol, "rtol", "dimensionless")
+    if rtol >= 1.0:
+        raise LambertError(f"rtol must be below 1; got {rtol!r}")
+    try:
+        iterations = errors.integer(max_iterations, "max_iterations", low=1)
+    except errors.OrbitEnvInputError as error:
+        raise LambertError(str(error).replace("must be an integer", "must be an integer >= 1")) from None
+    return mu, rtol, iterations
+
+
+def _failure(status: int, rows: np.ndarray, detail1: np.ndarray, detail2: np.ndarray, what: str, rtol: float,
+             max_iterations: int) -> LambertError:
+    """The error for the problems ``rows`` that ended with ``status`` (``what`` names them)."""
+    first1, first2 = float(detail1[0]), float(detail2[0])
+    if status == _COLLINEAR:
+        return LambertError(
+            f"r1 and r2 are collinear with the focus for {what} (transfer angle {first1!r} rad is within "
+            f"{first2:.3g} rad of 0 or pi, {COLLINEAR_ANGLE_TOLERANCE} rad x the radius ratio): the transfer "
+            "plane and the f-g velocities are undefined or inaccurate")
+    if status == _NON_FINITE_TIME:
+        return LambertError(f"sqrt(mu) * time of flight evaluated to {first2!r} km^(3/2) for {what} (at the "
+                            f"semimajor-axis variable x = {first1!r} km)")
+    if status == _NOT_CONVERGED:
+        return LambertError(f"Lambert solve did not converge in {max_iterations} iterations for {what} "
+                            f"(|residual| up to {float(np.max(detail2)):.3e} relative to the time of flight, "
+                            f"rtol = {rtol!r})")
+    if status == _NON_POSITIVE_P:
+        return LambertError(f"semi-latus rectum p = {first1!r} km is not positive (a = {first2!r} km) for {what}")
+    if status == _NON_FINITE_VELOCITY:
+        return LambertError(f"non-finite velocity for {what}")
+    return LambertError(f"non-finite orbital elements for {what}")
+
+
+def _solve_arc_in_python(x1, y1, x2, y2, tof, mu, prograde, rtol, max_iterations) -> tuple:
+    """:func:`_solve_arc` as Python, a floating-point range error reported as non-finite elements.
+
+    Only absurd magnitudes reach it (e.g. tof ~ 1e300 s, where a^(3/2) overflows); compiled, the
+    same arithmetic gives inf, which the checks report the same way.
+    """
+    try:
+        return _solve_arc(x1, y1, x2, y2, tof, mu, prograde, rtol, max_iterations)
+    except (OverflowError, ZeroDivisionError):
+        return (float(_NON_FINITE_ELEMENTS),) + (math.nan,) * (_RESULT_SIZE - 1)
+
+
+def _solve_validated(position1: np.ndarray, position2: np.ndarray, tof: np.ndarray, mu: float,
+                     prograde: np.ndarray, rtol: float, max_iterations: int) -> np.ndarray:
+    """The (n, 15) results of every problem: the compiled rows with Numba, else Python row by row."""
+    out = np.empty((tof.shape[0], _RESULT_SIZE))
+    kernel = _compiled_rows()
+    if kernel is not None:
+        kernel(position1, position2, tof, mu, prograde, rtol, max_iterations, out)
+        return out
+    for i in range(tof.shape[0]):
+        out[i] = _solve_arc_in_python(float(position1[i, 0]), float(position1[i, 1]), float(position2[i, 0]),
+                                      float(position2[i, 1]), float(tof[i]), mu, bool(prograde[i]), rtol,
+                                      max_iterations)
+    return out
+
+
+def _raise_failures(results: np.ndarray, rtol: float, max_iterations: int, describe) -> None:
+    """Raise for the first failure code among ``results`` (``describe(rows)`` names the problems)."""
+    status = results[:, 0]
+    failed = np.flatnonzero(status != _SOLVED)
+    if failed.size:
+        code = int(status[failed[0]])
+        rows = failed[status[failed] == code]
+        raise _failure(code, rows, results[rows, 13], results[rows, 14], describe(rows), rtol, max_iterations)
+
+
 # --------------------------------------------------------------------------------------------
-# Public solver
+# The two entry points
 # --------------------------------------------------------------------------------------------
 
 
@@ -457,507 +805,22 @@ def lambert(
             nonzero (2,) vector; r1, r2 collinear with the focus), no convergence within
             max_iterations, or a non-finite result.
     """
-    position1 = _as_position(r1, "r1")
-    position2 = _as_position(r2, "r2")
+    x1, y1 = _as_position(r1, "r1")
+    x2, y2 = _as_position(r2, "r2")
     tof = _as_positive_finite(tof, "tof", "s")
-    mu = _as_positive_finite(mu, "mu", "km^3/s^2")
-    rtol = _as_positive_finite(rtol, "rtol", "dimensionless")
-    if rtol >= 1.0:
-        raise LambertError(f"rtol must be below 1; got {rtol!r}")
-    max_iterations = _as_iteration_limit(max_iterations)
+    mu, rtol, max_iterations = _solver_options(mu, rtol, max_iterations)
     prograde = _as_prograde(prograde)
-
-    try:
-        return _solve(position1, position2, tof, mu, prograde, rtol, max_iterations)
-    except (OverflowError, ZeroDivisionError) as error:
-        # Only reachable for absurd magnitudes (e.g. tof ~ 1e300 s, where a^(3/2) overflows).
-        raise LambertError(
-            f"floating-point range exceeded ({error}) for r1 = {position1.tolist()} km, "
-            f"r2 = {position2.tolist()} km, tof = {tof!r} s, mu = {mu!r} km^3/s^2"
-        ) from error
-
-
-def _solve(
-    position1: np.ndarray,
-    position2: np.ndarray,
-    tof: float,
-    mu: float,
-    prograde: bool,
-    rtol: float,
-    max_iterations: int,
-) -> LambertSolution:
-    """The solve proper, on validated inputs (see :func:`lambert`)."""
-    # Scalar geometry in Python floats: they overflow to inf quietly where numpy would warn, and
-    # every result is checked for finiteness below.
-    x1, y1 = float(position1[0]), float(position1[1])
-    x2, y2 = float(position2[0]), float(position2[1])
-    radius1 = math.hypot(x1, y1)
-    radius2 = math.hypot(x2, y2)
-    cross = x1 * y2 - y1 * x2
-    dot = x1 * x2 + y1 * y2
-    counter_clockwise_angle = math.atan2(cross, dot) % _TWO_PI
-    if prograde:
-        transfer_angle = counter_clockwise_angle
-    else:
-        transfer_angle = (_TWO_PI - counter_clockwise_angle) % _TWO_PI
-    distance_to_collinear = min(
-        transfer_angle, abs(transfer_angle - math.pi), _TWO_PI - transfer_angle
-    )
-    collinear_tolerance = float(_collinear_tolerance(radius1, radius2))
-    if not distance_to_collinear >= collinear_tolerance:
-        raise LambertError(
-            f"r1 = {position1.tolist()} km and r2 = {position2.tolist()} km are collinear with the "
-            f"focus (transfer angle {transfer_angle!r} rad is within {collinear_tolerance:.3g} rad of "
-            f"0 or pi, {COLLINEAR_ANGLE_TOLERANCE} rad x the radius ratio): the transfer plane and "
-            "the f-g velocities are undefined or inaccurate"
-        )
-
-    # Half-angle functions from unit vectors, |u1 - u2| = 2 sin(theta/2) and
-    # |u1 + u2| = 2 |cos(theta/2)|: accurate near theta = 0 and pi, where 1 -/+ cos(theta) cancel.
-    ux1, uy1 = x1 / radius1, y1 / radius1
-    ux2, uy2 = x2 / radius2, y2 / radius2
-    sin_half_squared = 0.25 * ((ux1 - ux2) ** 2 + (uy1 - uy2) ** 2)
-    cos_half_squared = 0.25 * ((ux1 + ux2) ** 2 + (uy1 + uy2) ** 2)
-    sin_transfer = cross / (radius1 * radius2) if prograde else -cross / (radius1 * radius2)
-
-    chord = math.hypot(x2 - x1, y2 - y1)
-    semiperimeter = 0.5 * (radius1 + radius2 + chord)
-    # s (s - c) = r1 r2 cos^2(theta/2): s - c without the cancellation of s - c near theta = pi.
-    s_minus_c = radius1 * radius2 * cos_half_squared / semiperimeter
-    sigma = 1.0 if transfer_angle < math.pi else -1.0
-    sqrt_mu = math.sqrt(mu)
-    target = sqrt_mu * tof
-
-    parabolic_scaled = _parabolic_time_scaled(semiperimeter, chord, s_minus_c, sigma)
-    slope_scaled = _parabolic_time_slope_scaled(semiperimeter, s_minus_c, sigma)
-    parabolic_limit = _PARABOLIC_AXIS_FACTOR * semiperimeter
-    half_s = 0.5 * semiperimeter
-
-    if target > parabolic_scaled:
-        minimum_energy_scaled, _ = _elliptic_time_scaled(
-            0.0, semiperimeter, chord, s_minus_c, sigma, upper=False
-        )
-        upper_branch = target > minimum_energy_scaled
-        branch = "upper" if upper_branch else "lower"
-        # Seeds from the two ends of each branch; the solver evaluates both and starts from the
-        # better. Near a_m, sqrt(mu) t ~ sqrt(mu) t_m +/- 2 s sqrt(a - a_m).
-        near_minimum_energy = (abs(target - minimum_energy_scaled) / (2.0 * semiperimeter)) ** 2
-        if upper_branch:
-            # Far above t_m, alpha -> 2 pi: sqrt(mu) t ~ 2 pi a^(3/2) - sqrt(mu) t_p.
-            far = ((target + parabolic_scaled) / _TWO_PI) ** (2.0 / 3.0) - half_s
-            limit = math.inf  # t(a) grows without bound: no parabolic limit on this branch
-        else:
-            # Near the parabola, sqrt(mu) t ~ sqrt(mu) t_p + K/a.
-            far = _safe_ratio(slope_scaled, target - parabolic_scaled) - half_s
-            limit = parabolic_limit
-        # d = 0 (tof = t_m exactly) is a valid seed: T is finite there, only dT/da is infinite.
-        seeds = (near_minimum_energy, far) if far > 0.0 else (near_minimum_energy,)
-
-        def scaled_time_and_derivative(d: float) -> tuple[float, float]:
-            return _elliptic_time_scaled(d, semiperimeter, chord, s_minus_c, sigma, upper_branch)
-
-        # t(a) rises with a on the upper branch and falls on the lower one.
-        d, iterations = _safeguarded_newton(
-            scaled_time_and_derivative, seeds, target, upper_branch, rtol, max_iterations, limit
-        )
-        semimajor_axis = half_s + d
-        alpha0 = 2.0 * math.atan2(math.sqrt(semiperimeter), math.sqrt(2.0 * d))
-        beta = sigma * 2.0 * math.atan2(math.sqrt(s_minus_c), math.sqrt(chord + 2.0 * d))
-        # Eq. (9): p = 4 a (s - r1)(s - r2) sin^2((alpha + beta)/2) / c^2, and e^2 = 1 - p/a,
-        # rewritten as c^2 e^2 = (r1 - r2)^2 + 4 r1 r2 sin^2(theta/2) cos^2((alpha + beta)/2) so
-        # that small eccentricities do not cancel. On the upper branch alpha = 2 pi - alpha0 and
-        # sin^2, cos^2 of (alpha + beta)/2 equal those of (alpha0 - beta)/2: using the latter
-        # avoids sin(pi - x) for small x, which loses x's relative precision when a is large.
-        half_sum = 0.5 * (alpha0 - beta) if upper_branch else 0.5 * (alpha0 + beta)
-        shape_factor_p = math.sin(half_sum) ** 2
-        shape_factor_e = math.cos(half_sum) ** 2
-        p = 4.0 * semimajor_axis * radius1 * radius2 * sin_half_squared * shape_factor_p / chord**2
-    else:
-        branch = "hyperbolic"
-        # Fast transfers: sqrt(mu) t ~ sqrt(A) (s - sigma (s - c)) (a straight line at the excess
-        # speed); slow ones: sqrt(mu) t ~ sqrt(mu) t_p - K/A.
-        fast = (target / (semiperimeter - sigma * s_minus_c)) ** 2
-        near_parabolic = _safe_ratio(slope_scaled, parabolic_scaled - target)
-        # A must stay > 0 (A = 0 is the degenerate infinite-energy line); a seed that underflowed
-        # is lifted to the smallest normal float, and the bracket does the rest.
-        seeds = tuple(max(seed, sys.float_info.min) for seed in (fast, near_parabolic))
-
-        def scaled_time_and_derivative(big_a: float) -> tuple[float, float]:
-            return _hyperbolic_time_scaled(big_a, semiperimeter, s_minus_c, sigma)
-
-        big_a, iterations = _safeguarded_newton(
-            scaled_time_and_derivative, seeds, target, True, rtol, max_iterations, parabolic_limit
-        )
-        semimajor_axis = -big_a
-        alpha = 2.0 * math.asinh(math.sqrt(semiperimeter / (2.0 * big_a)))
-        beta = sigma * 2.0 * math.asinh(math.sqrt(s_minus_c / (2.0 * big_a)))
-        half_sum = 0.5 * (alpha + beta)
-        # Hyperbolic Eq. (9): p = 4 A (s - r1)(s - r2) sinh^2(...)/c^2, e^2 = 1 + p/A.
-        shape_factor_p = math.sinh(half_sum) ** 2
-        shape_factor_e = math.cosh(half_sum) ** 2
-        p = 4.0 * big_a * radius1 * radius2 * sin_half_squared * shape_factor_p / chord**2
-
-    eccentricity = (
-        math.sqrt(
-            (radius1 - radius2) ** 2
-            + 4.0 * radius1 * radius2 * sin_half_squared * shape_factor_e
-        )
-        / chord
-    )
-    if not (math.isfinite(p) and p > 0.0):
-        raise LambertError(
-            f"semi-latus rectum p = {p!r} km is not positive (a = {semimajor_axis!r} km)"
-        )
-
-    # Lagrange coefficients over the swept angle; 1 - cos(theta) = 2 sin^2(theta/2).
-    one_minus_cos = 2.0 * sin_half_squared
-    f = 1.0 - radius2 / p * one_minus_cos
-    g = radius1 * radius2 * sin_transfer / math.sqrt(mu * p)
-    g_dot = 1.0 - radius1 / p * one_minus_cos
-    v1 = ((x2 - f * x1) / g, (y2 - f * y1) / g)
-    v2 = ((g_dot * x2 - x1) / g, (g_dot * y2 - y1) / g)
-    if not all(math.isfinite(component) for component in (*v1, *v2)):
-        raise LambertError(
-            f"non-finite velocity (v1 = {v1}, v2 = {v2} km/s) for r1 = "
-            f"{position1.tolist()} km, r2 = {position2.tolist()} km, tof = {tof!r} s"
-        )
-
-    # Eq. (10) gives e cos(nu) = p/r - 1; the radial velocity r_dot = sqrt(mu/p) e sin(nu) fixes
-    # the sign (and, via atan2, keeps nu accurate near 0 and pi where acos is ill-conditioned).
-    radial_velocity1 = (x1 * v1[0] + y1 * v1[1]) / radius1
-    nu1 = math.atan2(radial_velocity1 * math.sqrt(p / mu), p / radius1 - 1.0)
-    if nu1 == -math.pi:
-        nu1 = math.pi
-    nu2 = nu1 + transfer_angle
-    elements = {"a": semimajor_axis, "e": eccentricity, "p": p, "nu1": nu1, "nu2": nu2}
-    if not all(math.isfinite(value) for value in elements.values()):
-        raise LambertError(
-            f"non-finite orbital elements {elements} for r1 = {position1.tolist()} km, "
-            f"r2 = {position2.tolist()} km, tof = {tof!r} s, mu = {mu!r} km^3/s^2"
-        )
-
+    # One problem: plain Python (Numba's call overhead and first compilation would cost more).
+    row = _solve_arc_in_python(x1, y1, x2, y2, tof, mu, prograde, rtol, max_iterations)
+    if row[0] != _SOLVED:
+        raise _failure(int(row[0]), np.zeros(1, dtype=int), np.array([row[13]]), np.array([row[14]]),
+                       f"r1 = {[x1, y1]} km, r2 = {[x2, y2]} km, tof = {tof!r} s, mu = {mu!r} km^3/s^2",
+                       rtol, max_iterations)
     return LambertSolution(
-        v1=np.array(v1),
-        v2=np.array(v2),
-        a=float(semimajor_axis),
-        e=float(eccentricity),
-        p=float(p),
-        nu1=float(nu1),
-        nu2=float(nu2),
-        transfer_angle=float(transfer_angle),
-        tof=tof,
-        iterations=int(iterations),
-        branch=branch,
-        prograde=prograde,
+        v1=np.array((row[1], row[2])), v2=np.array((row[3], row[4])), a=row[5], e=row[6], p=row[7],
+        nu1=row[8], nu2=row[9], transfer_angle=row[10], tof=tof, iterations=int(row[11]),
+        branch=BRANCHES[int(row[12])], prograde=prograde,
     )
-
-
-# --------------------------------------------------------------------------------------------
-# Batched solver: the scalar solver's steps on arrays, every problem in lockstep
-# --------------------------------------------------------------------------------------------
-
-#: ``LambertBatchSolution.branch`` values, by branch code.
-BRANCHES = ("lower", "upper", "hyperbolic")
-_LOWER, _UPPER, _HYPERBOLIC = range(len(BRANCHES))
-_BRANCH_ARRAY = np.array(BRANCHES)
-# Indices named in an error message, at most.
-_INDICES_SHOWN = 10
-# lambert_batch solves this many problems at a time: the ~30 temporaries of a Newton step then
-# stay in the CPU caches (measured ~25 % faster than one pass over 100,000 problems).
-_BATCH_CHUNK = 16384
-
-
-@dataclass(frozen=True)
-class LambertBatchSolution:
-    """n single-revolution Lambert arcs: :class:`LambertSolution`'s fields as arrays.
-
-    Attributes:
-        v1: Cartesian velocities at r1, km/s, shape (n, 2).
-        v2: Cartesian velocities at r2, km/s, shape (n, 2).
-        a: semimajor axes, km (negative for hyperbolic transfers), shape (n,).
-        e: eccentricities, shape (n,).
-        p: semi-latus recta, km, shape (n,).
-        nu1: true anomalies at r1, rad, in (-pi, pi], shape (n,).
-        nu2: true anomalies at r2, rad (nu1 + transfer_angle), shape (n,).
-        transfer_angle: angles swept in the direction of motion, rad, in (0, 2 pi), shape (n,).
-        tof: times of flight, s, shape (n,).
-        iterations: Newton (or bisection) steps after the seeds, shape (n,), int.
-        branch: "lower", "upper" or "hyperbolic" (see :data:`BRANCHES`), shape (n,), str.
-        prograde: True for counter-clockwise motion, shape (n,), bool.
-    """
-
-    v1: np.ndarray
-    v2: np.ndarray
-    a: np.ndarray
-    e: np.ndarray
-    p: np.ndarray
-    nu1: np.ndarray
-    nu2: np.ndarray
-    transfer_angle: np.ndarray
-    tof: np.ndarray
-    iterations: np.ndarray
-    branch: np.ndarray
-    prograde: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.a)
-
-    def solution(self, index: int) -> LambertSolution:
-        """Problem ``index`` as a :class:`LambertSolution`."""
-        return LambertSolution(
-            v1=self.v1[index].copy(), v2=self.v2[index].copy(), a=float(self.a[index]),
-            e=float(self.e[index]), p=float(self.p[index]), nu1=float(self.nu1[index]),
-            nu2=float(self.nu2[index]), transfer_angle=float(self.transfer_angle[index]),
-            tof=float(self.tof[index]), iterations=int(self.iterations[index]),
-            branch=str(self.branch[index]), prograde=bool(self.prograde[index]),
-        )
-
-
-def _index_list(indices: np.ndarray) -> str:
-    """'[3, 17, ...] (5 of 100)' for an error message."""
-    indices = np.asarray(indices).ravel()
-    shown = indices[:_INDICES_SHOWN].tolist()
-    more = f", ... ({indices.size} in all)" if indices.size > _INDICES_SHOWN else ""
-    return f"{shown}{more}"
-
-
-# x - sin x = x^3 (1/3! - x^2/5! + x^4/7! - ...) and sinh x - x = x^3 (1/3! + x^2/5! + ...),
-# summed by Horner's rule. Eight terms reach 1e-18 relative for |x| < 0.5 (the scalar helpers
-# sum ten the other way round; the two differ by an ulp or so).
-_SERIES_ARRAY_TERMS = 8
-_SIN_SERIES = tuple((-1.0) ** k / math.factorial(2 * k + 3) for k in range(_SERIES_ARRAY_TERMS))
-_SINH_SERIES = tuple(1.0 / math.factorial(2 * k + 3) for k in range(_SERIES_ARRAY_TERMS))
-
-
-def _odd_series_cubed(x: np.ndarray, coefficients: tuple[float, ...]) -> np.ndarray:
-    """x^3 * sum_k coefficients[k] x^(2k), by Horner's rule."""
-    x_squared = x * x
-    total = coefficients[-1]
-    for coefficient in coefficients[-2::-1]:
-        total = total * x_squared + coefficient
-    return total * x_squared * x
-
-
-def _x_minus_sin_array(x: np.ndarray, sin_x: np.ndarray | None = None) -> np.ndarray:
-    """Element-wise :func:`_x_minus_sin`: a series where |x| < 0.5.
-
-    ``sin_x`` may be passed when the caller has sin(x) more cheaply than ``np.sin`` (which costs
-    ~15 ns an element here, several times the rest of a Newton step).
-    """
-    out = x - (np.sin(x) if sin_x is None else sin_x)
-    small = np.abs(x) < _SERIES_ARGUMENT_LIMIT
-    if small.any():
-        out[small] = _odd_series_cubed(x[small], _SIN_SERIES)
-    return out
-
-
-def _sinh_minus_x_array(x: np.ndarray, sinh_x: np.ndarray | None = None) -> np.ndarray:
-    """Element-wise :func:`_sinh_minus_x`: a series where |x| < 0.5 (``sinh_x`` as above)."""
-    out = (np.sinh(x) if sinh_x is None else sinh_x) - x
-    small = np.abs(x) < _SERIES_ARGUMENT_LIMIT
-    if small.any():
-        out[small] = _odd_series_cubed(x[small], _SINH_SERIES)
-    return out
-
-
-def _parabolic_time_scaled_array(s, c, s_minus_c, sigma):
-    """Element-wise :func:`_parabolic_time_scaled`, km^(3/2)."""
-    sum_of_cubes_roots = s**1.5 + s_minus_c**1.5
-    # For sigma = +1, s^(3/2) - (s-c)^(3/2) without the cancellation (see the scalar version).
-    difference = c * (s * s + s * s_minus_c + s_minus_c * s_minus_c) / sum_of_cubes_roots
-    return math.sqrt(2.0) / 3.0 * np.where(sigma > 0.0, difference, sum_of_cubes_roots)
-
-
-def _elliptic_time_scaled_array(d, s, c, s_minus_c, sigma, upper_sign, sqrt_s=None, sqrt_s_minus_c=None):
-    """Element-wise :func:`_elliptic_time_scaled`: (sqrt(mu) t, d(sqrt(mu) t)/da).
-
-    ``upper_sign`` is -1 on the upper branch and +1 on the lower one; ``sqrt_s`` and
-    ``sqrt_s_minus_c`` may be passed precomputed. Arithmetic differs from the scalar version
-    only where that is much faster, changing results by a few ulps: a^(3/2) as a sqrt(a), sign
-    products for branch selections, and sin(alpha0) = 2 sin(alpha0/2) cos(alpha0/2) from the
-    half-angle definitions instead of np.sin (likewise for beta0).
-    """
-    if sqrt_s is None:
-        sqrt_s, sqrt_s_minus_c = np.sqrt(s), np.sqrt(s_minus_c)
-    a = 0.5 * s + d
-    sqrt_a = np.sqrt(a)
-    two_a = 2.0 * a
-    two_d = 2.0 * d
-    c_plus_two_d = c + two_d
-    sqrt_two_d = np.sqrt(two_d)
-    sqrt_c_plus_two_d = np.sqrt(c_plus_two_d)
-    alpha0 = 2.0 * np.arctan2(sqrt_s, sqrt_two_d)
-    beta0 = 2.0 * np.arctan2(sqrt_s_minus_c, sqrt_c_plus_two_d)
-    # sin^2(alpha0/2) = s/2a, cos^2(alpha0/2) = 2d/2a; sin^2(beta0/2) = (s-c)/2a, cos^2 = (c+2d)/2a.
-    sin_alpha0 = 2.0 * sqrt_s * sqrt_two_d / two_a
-    sin_beta0 = 2.0 * sqrt_s_minus_c * sqrt_c_plus_two_d / two_a
-    # Upper branch: (2 pi - alpha0) - sin(2 pi - alpha0) = 2 pi - (alpha0 - sin alpha0).
-    alpha_term = (1.0 - upper_sign) * math.pi + upper_sign * _x_minus_sin_array(alpha0, sin_alpha0)
-    phi = alpha_term - sigma * _x_minus_sin_array(beta0, sin_beta0)
-    scaled_time = a * sqrt_a * phi
-    # tan(alpha/2) is infinite at a_m (d = 0), dt/da's vertical tangent; Newton then bisects.
-    tan_half_alpha = upper_sign * (sqrt_s / sqrt_two_d)
-    tan_half_beta = sigma * (sqrt_s_minus_c / sqrt_c_plus_two_d)
-    derivative = 1.5 * sqrt_a * phi - (s * tan_half_alpha - s_minus_c * tan_half_beta) / sqrt_a
-    return scaled_time, derivative
-
-
-def _hyperbolic_time_scaled_array(big_a, s, s_minus_c, sigma):
-    """Element-wise :func:`_hyperbolic_time_scaled`: (sqrt(mu) t, d(sqrt(mu) t)/dA)."""
-    sqrt_big_a = np.sqrt(big_a)
-    half_alpha_sinh_squared = s / (2.0 * big_a)
-    half_beta_sinh_squared = s_minus_c / (2.0 * big_a)
-    half_alpha_sinh = np.sqrt(half_alpha_sinh_squared)
-    half_beta_sinh = np.sqrt(half_beta_sinh_squared)
-    alpha = 2.0 * np.arcsinh(half_alpha_sinh)
-    beta0 = 2.0 * np.arcsinh(half_beta_sinh)
-    # sinh x = 2 sinh(x/2) cosh(x/2), cosh(x/2) = sqrt(1 + sinh^2(x/2)): no np.sinh needed.
-    sinh_alpha = 2.0 * half_alpha_sinh * np.sqrt(1.0 + half_alpha_sinh_squared)
-    sinh_beta0 = 2.0 * half_beta_sinh * np.sqrt(1.0 + half_beta_sinh_squared)
-    psi = _sinh_minus_x_array(alpha, sinh_alpha) - sigma * _sinh_minus_x_array(beta0, sinh_beta0)
-    scaled_time = big_a * sqrt_big_a * psi
-    tanh_half_alpha = np.sqrt(s / (2.0 * big_a + s))
-    tanh_half_beta = sigma * np.sqrt(s_minus_c / (2.0 * big_a + s_minus_c))
-    derivative = 1.5 * sqrt_big_a * psi - (s * tanh_half_alpha - s_minus_c * tanh_half_beta) / sqrt_big_a
-    return scaled_time, derivative
-
-
-def _safe_ratio_array(numerator, denominator):
-    """Element-wise :func:`_safe_ratio`: inf where the denominator is <= 0 (or the ratio overflows)."""
-    return np.where(denominator > 0.0, numerator / np.where(denominator > 0.0, denominator, 1.0), np.inf)
-
-
-def _bisection_point_array(lower, upper):
-    """Element-wise :func:`_bisection_point`."""
-    ratio = _GEOMETRIC_BISECTION_RATIO
-    return np.where(
-        np.isinf(upper), ratio * lower,
-        np.where(lower == 0.0, upper / ratio,
-                 np.where(upper > ratio * lower, np.sqrt(lower * upper), 0.5 * (lower + upper))),
-    )
-
-
-def _safeguarded_newton_array(time_and_derivative, parameters, seeds, target, increasing, rtol, max_iterations,
-                              limit, names):
-    """Element-wise :func:`_safeguarded_newton`, every problem of the group in lockstep.
-
-    Args:
-        time_and_derivative: (x, *parameters) -> (T(x), dT/dx), element-wise.
-        parameters: arrays of the group's problems that ``time_and_derivative`` takes after x.
-        seeds: arrays of candidate first values, NaN where a problem has no such seed (the first
-            array has none missing).
-        target: sqrt(mu) * tof per problem.
-        increasing: whether T rises with x, per problem.
-        rtol, max_iterations: as in the scalar solver.
-        limit: the parabolic limit on x per problem (inf where T is unbounded).
-        names: the caller's index of each problem, for error messages.
-
-    Returns:
-        (x, iterations) per problem.
-    """
-    m = target.size
-    x_out = np.empty(m)
-    iterations_out = np.empty(m, dtype=np.int64)
-    # Working arrays of the problems still iterating, compacted as problems finish (a gather per
-    # array only when some finish, not at every step).
-    position = np.arange(m)
-    parameters = tuple(parameters)
-    tolerance = rtol * target
-    lower = np.zeros(m)
-    upper = np.full(m, np.inf)
-
-    def evaluate(values):
-        scaled_time, slope = time_and_derivative(values, *parameters)
-        r = scaled_time - target
-        if not np.isfinite(r).all():
-            bad = ~np.isfinite(r)
-            raise LambertError(
-                f"sqrt(mu) * time of flight evaluated to a non-finite value for problems "
-                f"{_index_list(names[position[bad]])} (semimajor-axis variable x = "
-                f"{values[bad][:3].tolist()} km)"
-            )
-        above = (r < 0.0) == increasing
-        np.maximum(lower, values, out=lower, where=above)
-        np.minimum(upper, values, out=upper, where=~above)
-        return r, slope, above
-
-    x = residual = derivative = root_above = None
-    for seed in seeds:
-        # A missing seed repeats the first one: no better, and the same bracket.
-        values = np.minimum(seed if x is None else np.where(np.isnan(seed), x, seed), limit)
-        r, slope, above = evaluate(values)
-        if x is None:
-            x, residual, derivative, root_above = values, r, slope, above
-        else:
-            better = np.abs(r) < np.abs(residual)
-            x = np.where(better, values, x)
-            residual = np.where(better, r, residual)
-            derivative = np.where(better, slope, derivative)
-            root_above = np.where(better, above, root_above)
-
-    step = 0
-    while True:
-        done = (np.abs(residual) <= tolerance) | (root_above & (x >= limit))
-        if done.any():
-            x_out[position[done]] = x[done]
-            iterations_out[position[done]] = step
-            keep = ~done
-            position, x, residual, derivative, root_above = (
-                position[keep], x[keep], residual[keep], derivative[keep], root_above[keep])
-            target, tolerance, increasing, limit, lower, upper = (
-                target[keep], tolerance[keep], increasing[keep], limit[keep], lower[keep], upper[keep])
-            parameters = tuple(p[keep] for p in parameters)
-        if not position.size:
-            return x_out, iterations_out
-        if step == max_iterations:
-            raise LambertError(
-                f"Lambert solve did not converge in {max_iterations} iterations for problems "
-                f"{_index_list(names[position])} (|residual| up to "
-                f"{np.max(np.abs(residual) / target):.3e} relative to the time of flight, "
-                f"rtol = {rtol!r})"
-            )
-        x_next = x - residual / derivative
-        # Where the Newton step leaves the bracket, bisect. That also covers the scalar solver's
-        # "derivative not finite or zero" case: an infinite derivative gives x_next = x, which is
-        # an end of the bracket (the last evaluation put it there), a zero one gives +-inf, and
-        # NaN fails both comparisons.
-        outside = ~((lower < x_next) & (x_next < upper))
-        if outside.any():
-            x_next[outside] = _bisection_point_array(lower[outside], upper[outside])
-        x_next = np.minimum(x_next, limit)
-        # At machine resolution no representable x does better: those stop where they are.
-        resolved = np.abs(x_next - x) <= 2.0 * _EPS * x
-        if resolved.any():
-            x_out[position[resolved]] = x[resolved]
-            iterations_out[position[resolved]] = step
-            keep = ~resolved
-            position, x_next = position[keep], x_next[keep]
-            target, tolerance, increasing, limit, lower, upper = (
-                target[keep], tolerance[keep], increasing[keep], limit[keep], lower[keep], upper[keep])
-            parameters = tuple(p[keep] for p in parameters)
-            if not position.size:
-                return x_out, iterations_out
-        x = x_next
-        step += 1
-        residual, derivative, root_above = evaluate(x)
-
-
-def _as_positions(value: object, name: str) -> np.ndarray:
-    positions = _real_array(value, name, "planar positions of shape (n, 2) (real numbers), km")
-    if positions.ndim != 2 or positions.shape[1] != 2:
-        raise LambertError(f"{name} must have shape (n, 2), km; got shape {positions.shape}")
-    if not np.isfinite(positions).all():
-        bad = ~np.isfinite(positions).all(axis=1)
-        raise LambertError(f"{name} must be finite, km; problems {_index_list(np.flatnonzero(bad))} are not")
-    # |r|^2 < MIN^2 (an overflow to inf is no false alarm, an underflow to 0 a right one).
-    with np.errstate(over="ignore", under="ignore"):
-        at_focus = positions[:, 0] ** 2 + positions[:, 1] ** 2 < MIN_POSITION_NORM**2
-    if at_focus.any():
-        raise LambertError(
-            f"{name} is at the focus (|{name}| < {MIN_POSITION_NORM} km) for problems "
-            f"{_index_list(np.flatnonzero(at_focus))}"
-        )
-    return positions
 
 
 def lambert_batch(
@@ -970,11 +833,12 @@ def lambert_batch(
     rtol: float = 1e-13,
     max_iterations: int = 100,
 ) -> LambertBatchSolution:
-    """Solve n planar single-revolution Lambert problems at once (vectorized :func:`lambert`).
+    """Solve n planar single-revolution Lambert problems at once (:func:`lambert` for each row).
 
-    The same method as :func:`lambert` (Newton on the semimajor axis with the same seeds,
-    bracket and bisection fallback, the same branches: lower, upper, hyperbolic, either side of
-    pi), on arrays; results agree with the scalar solver to rounding.
+    The same solver as :func:`lambert`, compiled by Numba when it is installed (the ``fast``
+    extra; ~1M solves/s here), else run as Python row by row: each row equals ``lambert`` of it
+    (to the last bit in Python; compiled, to within the C library's rounding of the elementary
+    functions).
 
     Args:
         r1: initial positions, km, Cartesian, shape (n, 2).
@@ -998,175 +862,14 @@ def lambert_batch(
     n = position1.shape[0]
     if position2.shape[0] != n:
         raise LambertError(f"r1 and r2 must hold as many positions; got {n} and {position2.shape[0]}")
-    try:
-        times = np.array(np.broadcast_to(_real_array(tof, "tof", f"a number or an array of shape ({n},), s"), (n,)))
-    except ValueError as error:  # LambertError, or a shape that does not broadcast
-        if isinstance(error, LambertError):
-            raise
-        raise LambertError(f"tof must be a number or an array of shape ({n},), s; got {errors.describe(tof)}") from None
-    bad_time = ~(np.isfinite(times) & (times > 0.0))
-    if bad_time.any():
-        raise LambertError(f"tof must be positive and finite, s; problems {_index_list(np.flatnonzero(bad_time))} are not")
-    mu = _as_positive_finite(mu, "mu", "km^3/s^2")
-    rtol = _as_positive_finite(rtol, "rtol", "dimensionless")
-    if rtol >= 1.0:
-        raise LambertError(f"rtol must be below 1; got {rtol!r}")
-    max_iterations = _as_iteration_limit(max_iterations)
+    times = _as_times(tof, n)
+    mu, rtol, max_iterations = _solver_options(mu, rtol, max_iterations)
     directions = _as_prograde(prograde, n)
-    # Overflow and 0/0 become inf/nan here and are reported as LambertError by the checks below.
-    with np.errstate(all="ignore"):
-        if n <= _BATCH_CHUNK:
-            return _solve_batch(position1, position2, times, mu, directions, rtol, max_iterations, 0)
-        parts = [
-            _solve_batch(position1[k:k + _BATCH_CHUNK], position2[k:k + _BATCH_CHUNK], times[k:k + _BATCH_CHUNK],
-                         mu, directions[k:k + _BATCH_CHUNK], rtol, max_iterations, k)
-            for k in range(0, n, _BATCH_CHUNK)
-        ]
-    return LambertBatchSolution(**{
-        name: np.concatenate([getattr(part, name) for part in parts])
-        for name in LambertBatchSolution.__dataclass_fields__
-    })
-
-
-def _solve_batch(position1, position2, tof, mu, prograde, rtol, max_iterations, offset) -> LambertBatchSolution:
-    """The batched solve proper, on validated inputs (see :func:`lambert_batch`); mirrors _solve.
-
-    ``offset`` is the index of the first problem in the caller's arrays, for error messages.
-    """
-    n = tof.size
-    x1, y1 = position1[:, 0], position1[:, 1]
-    x2, y2 = position2[:, 0], position2[:, 1]
-    radius1 = np.hypot(x1, y1)
-    radius2 = np.hypot(x2, y2)
-    cross = x1 * y2 - y1 * x2
-    dot = x1 * x2 + y1 * y2
-    counter_clockwise_angle = np.arctan2(cross, dot) % _TWO_PI
-    transfer_angle = np.where(prograde, counter_clockwise_angle, (_TWO_PI - counter_clockwise_angle) % _TWO_PI)
-    distance_to_collinear = np.minimum(
-        np.minimum(transfer_angle, np.abs(transfer_angle - math.pi)), _TWO_PI - transfer_angle
-    )
-    collinear = ~(distance_to_collinear >= _collinear_tolerance(radius1, radius2))
-    if collinear.any():
-        raise LambertError(
-            f"r1 and r2 are collinear with the focus (transfer angle within "
-            f"{COLLINEAR_ANGLE_TOLERANCE} rad x the radius ratio of 0 or pi) for problems "
-            f"{_index_list(offset + np.flatnonzero(collinear))}: the transfer plane and the f-g velocities "
-            "are undefined or inaccurate"
-        )
-
-    ux1, uy1 = x1 / radius1, y1 / radius1
-    ux2, uy2 = x2 / radius2, y2 / radius2
-    sin_half_squared = 0.25 * ((ux1 - ux2) ** 2 + (uy1 - uy2) ** 2)
-    cos_half_squared = 0.25 * ((ux1 + ux2) ** 2 + (uy1 + uy2) ** 2)
-    sin_transfer = np.where(prograde, cross / (radius1 * radius2), -cross / (radius1 * radius2))
-    chord = np.hypot(x2 - x1, y2 - y1)
-    semiperimeter = 0.5 * (radius1 + radius2 + chord)
-    s_minus_c = radius1 * radius2 * cos_half_squared / semiperimeter
-    sigma = np.where(transfer_angle < math.pi, 1.0, -1.0)
-    target = math.sqrt(mu) * tof
-    parabolic_scaled = _parabolic_time_scaled_array(semiperimeter, chord, s_minus_c, sigma)
-    slope_scaled = 0.4 * ((0.5 * semiperimeter) ** 2.5 - sigma * (0.5 * s_minus_c) ** 2.5)
-    parabolic_limit = _PARABOLIC_AXIS_FACTOR * semiperimeter
-    half_s = 0.5 * semiperimeter
-
-    semimajor_axis = np.empty(n)
-    iterations = np.zeros(n, dtype=np.int64)
-    branch = np.full(n, _HYPERBOLIC, dtype=np.int64)
-    shape_factor_p = np.empty(n)
-    shape_factor_e = np.empty(n)
-    shape_scale = np.empty(n)  # a on the elliptic branches, A = -a on the hyperbolic one
-
-    elliptic = np.flatnonzero(target > parabolic_scaled)
-    if elliptic.size:
-        s, c, smc, sg = semiperimeter[elliptic], chord[elliptic], s_minus_c[elliptic], sigma[elliptic]
-        tgt, tp, hs = target[elliptic], parabolic_scaled[elliptic], half_s[elliptic]
-        minimum_energy_scaled, _ = _elliptic_time_scaled_array(np.zeros(elliptic.size), s, c, smc, sg, 1.0)
-        upper = tgt > minimum_energy_scaled
-        near_minimum_energy = (np.abs(tgt - minimum_energy_scaled) / (2.0 * s)) ** 2
-        far = np.where(
-            upper,
-            ((tgt + tp) / _TWO_PI) ** (2.0 / 3.0) - hs,
-            _safe_ratio_array(slope_scaled[elliptic], tgt - tp) - hs,
-        )
-        limit = np.where(upper, np.inf, parabolic_limit[elliptic])
-
-        d, steps = _safeguarded_newton_array(
-            _elliptic_time_scaled_array, (s, c, smc, sg, np.where(upper, -1.0, 1.0), np.sqrt(s), np.sqrt(smc)),
-            (near_minimum_energy, np.where(far > 0.0, far, np.nan)), tgt, upper, rtol, max_iterations,
-            limit, offset + elliptic,
-        )
-        a = hs + d
-        # sin and cos of (alpha0 +/- beta)/2 from the half angles' own definitions,
-        # sin^2(alpha0/2) = s/2a, cos^2(alpha0/2) = 2d/2a, sin^2(beta0/2) = (s-c)/2a,
-        # cos^2(beta0/2) = (c+2d)/2a, by the angle-sum formulas: as accurate as the scalar
-        # solver's sin((alpha0 - beta)/2) (no sin(pi - x) either) and no np.sin, np.cos.
-        two_a = 2.0 * a
-        sin_half_alpha, cos_half_alpha = np.sqrt(s / two_a), np.sqrt(2.0 * d / two_a)
-        sin_half_beta, cos_half_beta = sg * np.sqrt(smc / two_a), np.sqrt((c + 2.0 * d) / two_a)
-        # Upper branch: (alpha + beta)/2 with alpha = 2 pi - alpha0 has the sin^2 and cos^2 of
-        # (alpha0 - beta)/2.
-        beta_sign = np.where(upper, -1.0, 1.0)
-        sin_half_sum = sin_half_alpha * cos_half_beta + beta_sign * cos_half_alpha * sin_half_beta
-        cos_half_sum = cos_half_alpha * cos_half_beta - beta_sign * sin_half_alpha * sin_half_beta
-        semimajor_axis[elliptic] = a
-        shape_scale[elliptic] = a
-        shape_factor_p[elliptic] = sin_half_sum**2
-        shape_factor_e[elliptic] = cos_half_sum**2
-        iterations[elliptic] = steps
-        branch[elliptic] = np.where(upper, _UPPER, _LOWER)
-
-    hyperbolic = np.flatnonzero(~(target > parabolic_scaled))
-    if hyperbolic.size:
-        s, smc, sg = semiperimeter[hyperbolic], s_minus_c[hyperbolic], sigma[hyperbolic]
-        tgt, tp = target[hyperbolic], parabolic_scaled[hyperbolic]
-        fast = (tgt / (s - sg * smc)) ** 2
-        near_parabolic = _safe_ratio_array(slope_scaled[hyperbolic], tp - tgt)
-        seeds = tuple(np.maximum(seed, sys.float_info.min) for seed in (fast, near_parabolic))
-
-        big_a, steps = _safeguarded_newton_array(
-            _hyperbolic_time_scaled_array, (s, smc, sg), seeds, tgt, np.ones(hyperbolic.size, dtype=bool),
-            rtol, max_iterations, parabolic_limit[hyperbolic], offset + hyperbolic,
-        )
-        # Here the angles themselves, not the angle-sum formulas of the elliptic case: for fast
-        # transfers beyond pi sinh(alpha/2) and sinh(beta/2) are large and nearly cancel.
-        alpha = 2.0 * np.arcsinh(np.sqrt(s / (2.0 * big_a)))
-        beta = sg * 2.0 * np.arcsinh(np.sqrt(smc / (2.0 * big_a)))
-        half_sum = 0.5 * (alpha + beta)
-        semimajor_axis[hyperbolic] = -big_a
-        shape_scale[hyperbolic] = big_a
-        shape_factor_p[hyperbolic] = np.sinh(half_sum) ** 2
-        shape_factor_e[hyperbolic] = np.cosh(half_sum) ** 2
-        iterations[hyperbolic] = steps
-
-    # Eq. (9) on either branch: p = 4 a (s - r1)(s - r2) sin^2(.)/c^2 (A and sinh^2 if hyperbolic).
-    p = 4.0 * shape_scale * radius1 * radius2 * sin_half_squared * shape_factor_p / chord**2
-    eccentricity = np.sqrt((radius1 - radius2) ** 2 + 4.0 * radius1 * radius2 * sin_half_squared * shape_factor_e) / chord
-    bad = ~(np.isfinite(p) & (p > 0.0))
-    if bad.any():
-        raise LambertError(f"semi-latus rectum p is not positive for problems {_index_list(offset + np.flatnonzero(bad))}")
-
-    one_minus_cos = 2.0 * sin_half_squared
-    f = 1.0 - radius2 / p * one_minus_cos
-    g = radius1 * radius2 * sin_transfer / np.sqrt(mu * p)
-    g_dot = 1.0 - radius1 / p * one_minus_cos
-    v1 = np.empty((n, 2))
-    v2 = np.empty((n, 2))
-    v1[:, 0], v1[:, 1] = (x2 - f * x1) / g, (y2 - f * y1) / g
-    v2[:, 0], v2[:, 1] = (g_dot * x2 - x1) / g, (g_dot * y2 - y1) / g
-    if not (np.isfinite(v1).all() and np.isfinite(v2).all()):
-        bad = ~(np.isfinite(v1).all(axis=1) & np.isfinite(v2).all(axis=1))
-        raise LambertError(f"non-finite velocity for problems {_index_list(offset + np.flatnonzero(bad))}")
-
-    radial_velocity1 = (x1 * v1[:, 0] + y1 * v1[:, 1]) / radius1
-    nu1 = np.arctan2(radial_velocity1 * np.sqrt(p / mu), p / radius1 - 1.0)
-    nu1 = np.where(nu1 == -math.pi, math.pi, nu1)
-    nu2 = nu1 + transfer_angle
-    bad = ~(np.isfinite(semimajor_axis) & np.isfinite(eccentricity) & np.isfinite(nu1) & np.isfinite(nu2))
-    if bad.any():
-        raise LambertError(f"non-finite orbital elements for problems {_index_list(offset + np.flatnonzero(bad))}")
-
+    results = _solve_validated(position1, position2, times, mu, directions, rtol, max_iterations)
+    _raise_failures(results, rtol, max_iterations, lambda rows: f"problems {_index_list(rows)}")
     return LambertBatchSolution(
-        v1=v1, v2=v2, a=semimajor_axis, e=eccentricity, p=p, nu1=nu1, nu2=nu2,
-        transfer_angle=transfer_angle, tof=tof, iterations=iterations, branch=_BRANCH_ARRAY[branch],
-        prograde=prograde,
+        v1=results[:, 1:3].copy(), v2=results[:, 3:5].copy(), a=results[:, 5].copy(), e=results[:, 6].copy(),
+        p=results[:, 7].copy(), nu1=results[:, 8].copy(), nu2=results[:, 9].copy(),
+        transfer_angle=results[:, 10].copy(), tof=times, iterations=results[:, 11].astype(np.int64),
+        branch=np.array(BRANCHES)[results[:, 12].astype(np.int64)], prograde=directions,
     )

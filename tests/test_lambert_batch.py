@@ -103,14 +103,25 @@ def test_branch_boundaries_and_the_paper_arc():
     assert batch.a[-1] == pytest.approx(7078.0, abs=0.05) and batch.e[-1] == pytest.approx(0.042581, abs=5e-7)
 
 
-def test_chunked_solves_equal_one_pass(sample, monkeypatch):
-    r1, r2, tof, prograde, _, _ = sample
-    whole = lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300])
-    monkeypatch.setattr(lambert_module, "_BATCH_CHUNK", 64)
-    chunked = lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300])
-    for name in LambertBatchSolution.__dataclass_fields__:
-        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name), err_msg=name)
-    # Errors still name the caller's indices.
+#: Compiled by Numba the solver's elementary functions come from the C library, not CPython's
+#: math module: results may differ in the last bits, and a Newton solve by one step.
+COMPILED_AGREEMENT_RTOL = 1e-12
+
+
+def test_the_compiled_rows_are_the_python_solver(sample, monkeypatch):
+    r1, r2, tof, prograde, _, scalar = sample
+    assert lambert_module._compiled_rows() is not None, "Numba (the fast extra) is part of the test set-up"
+    compiled = lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300])
+    monkeypatch.setattr(lambert_module, "_compiled_rows", lambda: None)  # as without Numba
+    python = lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300])
+    for i in range(300):  # without Numba each row is lambert() of it, bit for bit
+        assert np.array_equal(python.v1[i], scalar[i].v1) and python.a[i] == scalar[i].a
+    for name in ("v1", "v2", "a", "e", "p", "nu1", "nu2", "transfer_angle"):
+        np.testing.assert_allclose(getattr(compiled, name), getattr(python, name), rtol=COMPILED_AGREEMENT_RTOL,
+                                   atol=1e-12, err_msg=name)
+    assert (compiled.branch == python.branch).all()
+    assert np.abs(compiled.iterations - python.iterations).max() <= 1
+    # Errors name the caller's indices either way.
     bad = r2[:300].copy()
     bad[200] = r1[200] * 2.0  # collinear with r1
     with pytest.raises(LambertError, match=r"\[200\]"):
