@@ -33,11 +33,11 @@ def test_every_builtin_method_loads():
     assert "ppo" in available_methods()  # contributed by agents through the entry point
 
 
-def test_strict_protocol_success_claims_hold_and_the_bound_is_kept():
-    results = evaluate(["paper-leo", "paper-geo"], ["strict"], ["min_energy", "sliding_mode", "sliding_mode_strict"])
-    for scenario_id, rows in results["strict"].items():
+def test_strict_protocol_success_claims_hold_and_the_bound_is_kept(paper_episode):
+    for scenario_id in ("paper-leo", "paper-geo"):
         scenario = SCENARIOS[scenario_id]
-        for row in rows:
+        for method in ("min_energy", "sliding_mode", "sliding_mode_strict"):
+            row = paper_episode(method, scenario_id, "strict")
             assert not row.error, row.error
             episode = row.episode
             assert np.all(np.hypot(*episode.thrusts.T) <= scenario.thrust_limit * (1 + 1e-12))

@@ -279,12 +279,15 @@ EXPECTED_MISSES = {
 
 
 @pytest.mark.parametrize("name,method", list(_comparison_cases()))
-def test_delta_v_at_most_every_other_successful_controller(name, method):
+def test_delta_v_at_most_every_other_successful_controller(name, method, paper_episode):
     """Strict protocol: a method that meets the success criterion at t_f spends at least the floor."""
     scenario = ALL[name]
-    factory = load_method(method)
-    flown_scenario = factory.scenario_for_protocol(scenario, "strict")
-    other = run_episode(factory(flown_scenario), flown_scenario, method=method)
+    if name in SCENARIOS and SCENARIOS[name] == scenario:
+        other = paper_episode(method, name, "strict").episode  # flown once for the whole session
+    else:
+        factory = load_method(method)
+        flown_scenario = factory.scenario_for_protocol(scenario, "strict")
+        other = run_episode(factory(flown_scenario), flown_scenario, method=method)
     if (name, method) in EXPECTED_MISSES:
         assert not other.success, f"{method} now succeeds on {name}: remove it from EXPECTED_MISSES"
         return

@@ -49,6 +49,9 @@ MODULE = Path(__file__).with_name("independent_min_fuel.py")
 #: Issue #10's target for a LEO-class transfer on a 1 s grid, on this project's 2-core machines
 #: (measured 6-9 s; the full 18,000-step LEO -> GEO case is in benchmarks/floor_speed.py).
 LEO_ONE_SECOND_GRID_TARGET_S = 30.0
+#: A floor solved through two coarser grids agrees with the cached direct-coarse solve to IPOPT's
+#: precision (measured 2e-15 relative on Example 1).
+REFINED_AGREES_WITH_CACHE = 1e-9
 #: Its target for a raise to GEO over several hours (measured 52 s for the 18,000-step case).
 GEO_RAISE_TARGET_S = 300.0
 #: The transfers of the floor's speed targets (benchmarks/floor_speed.py).
@@ -205,6 +208,21 @@ def test_one_second_grid_raise_solved_coarse_to_fine_matches_independent():
     assert_flies(independent)
 
 
+def test_two_levels_of_coarsening_land_on_the_cached_floor(monkeypatch):
+    """Example 1's 2,783-step grid with the direct limit at 250 steps: solved 28 -> 279 -> 2,783,
+    the recursion the 18,000-step case below takes, on the cached floor (the default suite's check
+    of it; the 18,000-step case itself is marked slow)."""
+    from baselines import fuel_optimal
+
+    monkeypatch.setattr(fuel_optimal, "DIRECT_STEPS", 250)
+    floor = solve_fuel_optimal(SCENARIOS["paper-leo"], progress=False)
+    assert floor.stats["stages"]["coarse"]["n_steps"] == 279
+    assert floor.stats["stages"]["coarse"]["stages"]["coarse"]["n_steps"] == 28
+    assert floor.delta_v == pytest.approx(fuel_optimal.fuel_optimal_solution(SCENARIOS["paper-leo"]).delta_v,
+                                          rel=REFINED_AGREES_WITH_CACHE)
+
+
+@pytest.mark.slow
 def test_leo_to_geo_raise_solved_coarse_to_fine_matches_independent():
     """6778 -> 42164 km in 5 h at 1 g, polar angle free, on a 1 s grid (18,000 steps, solved
     180 -> 1,800 -> 18,000): it raised on this grid before (it solved on a 10 s grid only)."""
