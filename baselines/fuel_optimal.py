@@ -4,67 +4,19 @@ Problem (Lee & Cochran's dynamics, Eqs. 1-2, with the thrust bound of their exam
 
     minimize  delta-V = int_0^t_f |u| dt
     subject to  X_dot = [r_dot, theta_dot, f(X) + B(X) u],   |u| <= u_max,
-                X(0) = X_0,  t_f fixed,  the scenario's enforced components of X(t_f) fixed
-                (all four for Example 1; the polar angle free for the apogee kick).
+                X(0) = X_0,  t_f fixed,  the scenario's enforced components of X(t_f) fixed.
 
-Method: direct multiple shooting on the environment's own time grid (the steps of
-``Scenario.step_end_times`` up to t_f), with one zero-order-hold thrust per control step and the
-environment's exact RK4 step (same sub-step count, same formula) as the defect constraint
-X_{k+1} = RK4(X_k, u_k, dt_k). The optimum of this NLP is therefore the minimum-fuel ZOH control
-of the environment itself, feasible for it by construction, not an approximation to be
-re-discretized. It is solved with CasADi's automatic derivatives (exact sparse Jacobians and
-Hessians) and IPOPT, a maintained interior-point NLP solver, in named stages:
-
-1. minimum energy, sum |a_k|^2 dt_k with the convex, smooth bound |a_k|^2 <= 1 (a = u / u_max),
-   started from the scenario's reference arc and zero thrust. It has the same feasible set as the
-   fuel problem, so this stage is also the feasibility test: when it is infeasible (t_f too short
-   for the thrust bound), :class:`FuelOptimalInfeasibleError` says so, with the least terminal
-   miss the bound can reach (a minimum-miss solve) as its evidence.
-2. minimum fuel, from two starts, each polished (3) and checked (4). The first: sum s_k dt_k
-   with a_k = s_k (cos alpha_k, sin alpha_k), 0 <= s_k <= 1, started from stage 1 (smooth,
-   simple bounds, fast). At s = 0 the angle drops out, so steps can stall there pointing away
-   from a primer longer than 1; the polish restarts them. The second: a smoothing continuation
-   on sum w (sqrt(|a|^2 + delta^2) - delta), delta from 1 to 1e-3, in Cartesian thrust (no false
-   stationary points; its coasting thrust points along the primer). On grids of up to
-   BOTH_STARTS_STEPS steps both run and the cheaper result is kept, their relative difference in
-   ``stats["stages"]["starts"]``; on longer grids the second runs only when the first fails.
-3. polish: throttles within 1e-3 of a bound are fixed on it (and the angles of coasting steps
-   fixed), the rest re-solved; steps that violate the discrete primer conditions are freed along
-   their primer and stay free; at the end throttles within 1e-5 of a bound are put on it (IPOPT's
-   barrier leaves them a hair inside). An interior-point method approaches the bounds only as its
-   barrier vanishes, slowly when the switching function is close to 1 (in the apogee kick |p|
-   stays within 1e-5 of 1 on the whole coast), which is why the exact bang-off-bang history needs
-   this stage.
-4. the check: the necessary conditions below are verified on the returned history (figures in
-   ``stats["necessary_conditions"]``), and the history is flown through the environment's
-   integrator and must meet the success criterion.
-
-Grids longer than DIRECT_STEPS steps are solved coarse to fine: the same scenario on a grid
-REFINEMENT_FACTOR times coarser (whose nodes are nodes of the fine grid) is solved first, by
-these same rules (so an 18,000-step grid goes 180 -> 1,800 -> 18,000), its optimum carried onto
-the fine grid (throttle and angle per coarse step, states flown from the coarse nodes, defect
-multipliers by the discrete adjoint recursion) and polished there, with the steps within one
-coarse step of each switch free in the first round. What is returned is still an optimum of the
-fine grid's own NLP, checked by (4); when the refinement fails, the direct solve runs on the fine
-grid. Each IPOPT iteration costs time linear in the grid; the refinement cuts the iterations on
-the fine grid to a few dozen (measured: Example 1 from 14 s to 6 s, a 5 h LEO -> GEO raise on a
-1 s grid from over 20 min to under 1 min; ``benchmarks/floor_speed.py``).
-
-Necessary conditions (discrete Pontryagin, the KKT conditions of this NLP): with the defect
-multipliers lambda_k, the primer of step k is p_k = (dX_{k+1}/da_k)^T lambda_k / w_k, where w_k
-is the cost weight of the step. A step thrusts at full throttle along p_k where |p_k| > 1, coasts
-where |p_k| < 1, and takes an intermediate throttle only where |p_k| = 1: bang-off-bang, with one
-intermediate (switching) step at each switch. :attr:`FuelOptimalSolution.primer` holds p_k.
-
-Global optimality is not proven: the problem is nonconvex, and IPOPT returns a point that meets
-the necessary conditions. Starting the fuel stage from the minimum-energy solution matters: from a
-constant or random throttle, or from the impulsive burns, IPOPT stops at worse stationary points
-(Example 1: 0.350 to 0.738 km/s against 0.3407 km/s). An independent N-burn shooting solution
-(``tests/independent_min_fuel.py``, solve_ivp + SLSQP) agrees to 3e-7 on Example 1.
-
-Units at the interface: km, s, rad, km/s, rad/s, km/s^2. The NLP itself is nondimensional
-(length r(0), time sqrt(r(0)^3 / mu), so mu = 1), because in km and s its variables span ten
-orders of magnitude; RK4 commutes with that scaling, so the discrete problem is the same.
+Direct multiple shooting on the environment's own time grid, one zero-order-hold thrust per
+control step and the environment's exact RK4 step as the defect constraint, so the optimum is the
+minimum-fuel control of the environment itself. CasADi (exact sparse derivatives) and IPOPT solve
+it in named stages: minimum energy (the feasibility test: :class:`FuelOptimalInfeasibleError`
+with the least reachable miss), minimum fuel from two starts, a polish to the exact bang-off-bang
+history, and a check of the discrete necessary conditions (the primer p_k: full throttle along
+p_k where |p_k| > 1, coast where |p_k| < 1) and of the flight through the environment. Grids over
+DIRECT_STEPS steps are solved coarse to fine. The NLP is nondimensional (length r(0), time
+sqrt(r(0)^3 / mu)); the interface is in km, s, rad, km/s, km/s^2. Global optimality is not proven
+(the problem is nonconvex). The method, its checks, the second method and the solve times:
+docs/floor.md.
 
 The solutions of the paper's two scenarios are cached under ``baselines/data/`` and loaded when a
 scenario's fields match the cached ones exactly. Regenerate them with

@@ -13,6 +13,6 @@ stamp=.venv/.orbit-env-setup
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     .venv/bin/python -m pip install --quiet --upgrade pip
     .venv/bin/python -m pip install --quiet "torch==2.13.0"
-    .venv/bin/python -m pip install --quiet -e ".[baselines,rl,dev,fast,scale]"
+    .venv/bin/python -m pip install --quiet -e ".[baselines,rl,dev,fast,scale,zoo]"
     touch "$stamp"
 fi
