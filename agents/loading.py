@@ -56,16 +56,12 @@ def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
     import gymnasium as gym
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.config import ConfigError, hyperparameters, read_run_config
-    from agents.ppo import load_normalization, load_sb3_model, read_trained_on
+    from agents.config import hyperparameters
+    from agents.ppo import load_normalization, load_sb3_model, read_run
     from agents.train import make_vec_env
 
     folder = run_folder(run)
-    try:
-        config = read_run_config(folder)
-    except ConfigError as exc:
-        raise ModelLoadError(str(exc)) from exc
-    trained_on = read_trained_on(folder, config)
+    config, trained_on = read_run(folder)
     env_id, hyper = config["env_id"], hyperparameters(config)
     models = folder / "best" if best else folder
     probe = gym.make(env_id, **dict(hyper.get("env_kwargs") or {}))

@@ -61,6 +61,19 @@ def read_trained_on(folder: Path, config: dict) -> TrainedOn:
     return trained_on
 
 
+def read_run(folder: str | Path) -> tuple[dict, TrainedOn]:
+    """A run folder's validated config and what it was trained on (:func:`read_trained_on`);
+    an unreadable config is a :class:`ModelLoadError`."""
+    from agents.config import ConfigError, read_run_config
+
+    folder = Path(folder)
+    try:
+        config = read_run_config(folder)
+    except ConfigError as exc:
+        raise ModelLoadError(str(exc)) from exc
+    return config, read_trained_on(folder, config)
+
+
 def check_model_archive(path: Path) -> None:
     """Raise :class:`ModelLoadError` unless ``path`` is a complete SB3 model archive.
 
@@ -215,14 +228,8 @@ class PPOPolicy:
         and control step; for a family-trained run, any member of the family), or a registry id,
         taken at the run's control step. Anything else raises :class:`ScenarioMismatchError`.
         """
-        from agents.config import ConfigError, read_run_config
-
         folder = Path(folder)
-        try:
-            config = read_run_config(folder)
-        except ConfigError as exc:
-            raise ModelLoadError(str(exc)) from exc
-        trained_on = read_trained_on(folder, config)
+        config, trained_on = read_run(folder)
         models = folder / "best" if best else folder
         label = label or f"the PPO model in {models}"
         flown = _scenario_to_fly(scenario, trained_on, label)
@@ -305,14 +312,7 @@ def _shipped_folder(name: str) -> Path:
 
 
 def _shipped_trained_on(name: str) -> TrainedOn:
-    from agents.config import ConfigError, read_run_config
-
-    folder = _shipped_folder(name)
-    try:
-        config = read_run_config(folder)
-    except ConfigError as exc:
-        raise ModelLoadError(str(exc)) from exc
-    return read_trained_on(folder, config)
+    return read_run(_shipped_folder(name))[1]
 
 
 class ShippedPolicies:
