@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from orbit_env.perturbations import PRESETS
+
 DEFAULT_HYPERPARAMS = Path(__file__).with_name("hyperparams") / "ppo.yml"
 
 
@@ -65,11 +67,16 @@ def _choice(*allowed: str) -> Rule:
     return Rule(f"one of {allowed}", lambda v: isinstance(v, str) and v in allowed, numeric=False)
 
 
+_PRESET_NAMES = tuple(sorted(PRESETS))
+
 #: The keyword arguments of ``gym.make`` an orbit_env id takes from ``env_kwargs``.
 ENV_KWARGS_RULES: dict[str, Rule] = {
     "control_step": _POSITIVE,
     "terminal_weight": _NON_NEGATIVE,
     "scenario": Rule("a scenario id (a string)", lambda v: isinstance(v, str), numeric=False),
+    # Training under model error (domain randomization): every episode a fresh draw of the preset.
+    "perturbations": Rule(f"a perturbation preset ({', '.join(sorted(_PRESET_NAMES))})",
+                          lambda v: isinstance(v, str) and v in _PRESET_NAMES, numeric=False),
 }
 
 
@@ -193,6 +200,9 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
     if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
         raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
                           "allowed with it: 'target', 'coast' (or use vec_env: dummy)")
+    if out.get("vec_env") == "batched" and dict(out.get("env_kwargs") or {}).get("perturbations", "none") != "none":
+        raise ConfigError(f"{where}: env_kwargs perturbations is not available with vec_env 'batched' (the batched "
+                          "environment flies the nominal model); use vec_env: dummy")
     if out.get("n_steps", 2) * out.get("n_envs", 1) < 2:
         raise ConfigError(f"{where}: n_steps * n_envs must be at least 2 (PPO normalizes advantages over the "
                           f"rollout), got n_steps={out.get('n_steps')} and n_envs={out.get('n_envs', 1)}")

@@ -26,7 +26,7 @@ from agents.errors import ModelLoadError, ScenarioMismatchError
 from agents.provenance import TrainedOn, trained_on_from_run_config
 
 __all__ = ["MODELS_DIR", "ModelLoadError", "PPOPolicy", "ScenarioMismatchError", "ShippedPolicies", "policy_options",
-           "shipped_model_dir", "shipped_policy"]
+           "shipped_model_dir", "shipped_policy", "shipped_realistic_policy"]
 
 MODELS_DIR = Path(__file__).with_name("models")
 #: The fingerprint of the scenario each shipped model was trained on, as registered when it was
@@ -295,29 +295,33 @@ def _scenario_to_fly(scenario: Scenario | ScenarioFamily | str, trained_on: Trai
     return scenario
 
 
-def shipped_model_dir(scenario_id: str) -> Path:
-    """Where the shipped model for a scenario id lives."""
+def shipped_model_dir(scenario_id: str, variant: str | None = None) -> Path:
+    """Where the shipped model for a scenario id lives (``variant``: e.g. "realistic", the model
+    trained under that perturbation preset, beside the nominal one)."""
     if scenario_id not in ENV_IDS:
         raise ModelLoadError(f"no Gymnasium id for scenario {scenario_id!r}")
-    return MODELS_DIR / _run_folder_name(ENV_IDS[scenario_id])
+    return MODELS_DIR / (_run_folder_name(ENV_IDS[scenario_id]) + (f"__{variant}" if variant else ""))
 
 
-def _shipped_folder(name: str) -> Path:
-    folder = shipped_model_dir(name)
+def _shipped_folder(name: str, variant: str | None = None) -> Path:
+    folder = shipped_model_dir(name, variant)
     if not (folder / "model.zip").is_file():
         expected = (folder / "model.zip").relative_to(MODELS_DIR.parents[1])
-        raise ModelLoadError(f"no shipped PPO model for {name!r} (expected {expected}); "
+        kind = f"{variant} PPO model" if variant else "PPO model"
+        raise ModelLoadError(f"no shipped {kind} for {name!r} (expected {expected}); "
                              "train one with python train.py, see the README")
     return folder
 
 
-def _shipped_trained_on(name: str) -> TrainedOn:
-    return read_run(_shipped_folder(name))[1]
+def _shipped_trained_on(name: str, variant: str | None = None) -> TrainedOn:
+    return read_run(_shipped_folder(name, variant))[1]
 
 
 class ShippedPolicies:
     """The ``ppo`` method (the instance :data:`shipped_policy`): ``shipped_policy(scenario)`` is the
-    :class:`PPOPolicy` of the model shipped for it.
+    :class:`PPOPolicy` of the model shipped for it; with ``variant`` ("realistic": the method
+    ``ppo_realistic``, :data:`shipped_realistic_policy`) the model trained under that perturbation
+    preset, shipped beside it.
 
     ``scenario`` is a registry id (flown at the model's control step) or a Scenario, which must
     be the one the model was trained on, at its control step (``scenario_for_protocol`` gives it);
@@ -325,28 +329,34 @@ class ShippedPolicies:
     :class:`ScenarioMismatchError`. The harness calls it as it calls a controller class.
     """
 
-    name = "ppo"
+    def __init__(self, variant: str | None = None):
+        self.variant = variant
+        self.name = "ppo" + (f"_{variant}" if variant else "")
 
     def trained_on(self, scenario_id: str) -> TrainedOn:
         """What the shipped model for ``scenario_id`` was trained on."""
-        return _shipped_trained_on(scenario_id)
+        return _shipped_trained_on(scenario_id, self.variant)
 
     def scenario_for_protocol(self, scenario: Scenario, protocol: str) -> Scenario:
         """``scenario`` on the model's control grid (the agent acts on the grid it was trained on;
         delta-V and the success criterion are the same under either protocol)."""
-        step = _shipped_trained_on(_registry_name(scenario)).control_step
+        step = _shipped_trained_on(_registry_name(scenario), self.variant).control_step
         if isinstance(scenario, Scenario) and scenario.control_step != step:
             return scenario.replace(control_step=step)
         return scenario
 
     def __call__(self, scenario: Scenario | str) -> PPOPolicy:
         name = _registry_name(scenario)
-        folder = _shipped_folder(name)
-        return PPOPolicy.from_run_folder(folder, scenario, label=f"the shipped PPO model for {name!r}")
+        folder = _shipped_folder(name, self.variant)
+        policy = PPOPolicy.from_run_folder(folder, scenario, label=f"the shipped {self.name} model for {name!r}")
+        policy.name = self.name
+        return policy
 
 
-#: The ``orbit_env.methods`` entry point ``ppo``.
+#: The ``orbit_env.methods`` entry point ``ppo``: the models trained on the nominal model.
 shipped_policy = ShippedPolicies()
+#: The entry point ``ppo_realistic``: the models trained under the ``realistic`` perturbations.
+shipped_realistic_policy = ShippedPolicies("realistic")
 
 
 def _registry_name(scenario: Scenario | ScenarioFamily | str) -> str:

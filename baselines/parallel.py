@@ -60,7 +60,10 @@ class RaySession:
     def __enter__(self):
         ray = import_ray()
         if not ray.is_initialized():
-            options = {"include_dashboard": False, "configure_logging": True, "logging_level": "WARNING"}
+            # Workers' output stays in their logs (a sweep's trials write their own): their errors reach
+            # the caller as exceptions, and Ray's shutdown noise does not reach the terminal.
+            options = {"include_dashboard": False, "configure_logging": True, "logging_level": "WARNING",
+                       "log_to_driver": False}
             try:
                 if self.address:
                     ray.init(address=self.address, **options)

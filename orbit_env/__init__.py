@@ -58,7 +58,7 @@ ENV_IDS: dict[str, str] = {
     "random-meo": "orbit_env/RandomMEO-v0",
 }
 
-_ENTRY_POINT = "orbit_env.env:OrbitTransferEnv"
+_ENTRY_POINT = "orbit_env.perturbations:orbit_transfer_env"
 #: ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` builds the batched env.
 _VECTOR_ENTRY_POINT = "orbit_env.vector:BatchedOrbitTransferEnv"
 if "orbit_env/OrbitTransfer-v0" not in registry:

@@ -484,3 +484,14 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
         velocity = velocity + noise[2:] * (config.velocity_noise_mm_s * 1e-6)  # mm/s -> km/s
         # The unwrapped angle stays on the true state's branch.
         return tuple(float(v) for v in cartesian_to_polar(position, velocity, theta_near=state[1]))
+
+
+def orbit_transfer_env(scenario: ScenarioLike | str = "paper-leo", *, perturbations: PerturbationConfig | str | None = None,
+                       **kwargs) -> OrbitTransferEnv:
+    """The registered ids' entry point: an :class:`OrbitTransferEnv`, or with ``perturbations`` (a
+    preset name or a :class:`PerturbationConfig`) a :class:`PerturbedOrbitTransferEnv`, so that
+    ``gym.make("orbit_env/PaperGEO-v0", perturbations="realistic")`` flies the model error.
+    ``kwargs`` are the environment's own (``control_step``, ``terminal_weight``, ``render_mode``)."""
+    if perturbations is None:
+        return OrbitTransferEnv(scenario, **kwargs)
+    return PerturbedOrbitTransferEnv(scenario, perturbations=perturbations, **kwargs)
