@@ -250,3 +250,12 @@ def test_throttle_steering_actions_map_to_bounded_thrust():
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
     np.testing.assert_allclose(info["thrust"], [0.0, env.unwrapped.scenario.thrust_limit], atol=1e-12)
+
+
+def test_a_missing_variant_model_is_a_clear_error_naming_the_variant(tmp_path, monkeypatch):
+    import agents.ppo
+
+    monkeypatch.setattr(agents.ppo, "MODELS_DIR", tmp_path)
+    with pytest.raises(ModelLoadError, match="no shipped realistic PPO model for 'paper-geo'"):
+        agents.ppo.shipped_realistic_policy("paper-geo")
+    assert agents.ppo.shipped_realistic_policy.name == "ppo_realistic"

@@ -377,3 +377,17 @@ def test_monte_carlo_statistics_and_reproducibility():
     assert 0.0 <= first.success_rate <= 1.0 and first.wall_time_s > 0.0
     assert first.delta_v_km_s == again.delta_v_km_s and first.seeds == again.seeds
     assert first.delta_v_km_s[0] != first.delta_v_km_s[1]  # independent draws
+
+
+def test_the_registered_ids_fly_a_preset_when_asked():
+    import gymnasium as gym
+
+    import orbit_env  # noqa: F401  (registers the ids)
+
+    plain = gym.make("orbit_env/PaperGEO-v0")
+    perturbed = gym.make("orbit_env/PaperGEO-v0", perturbations="realistic")
+    assert type(plain.unwrapped) is OrbitTransferEnv
+    assert isinstance(perturbed.unwrapped, PerturbedOrbitTransferEnv)
+    assert perturbed.unwrapped.perturbations == PRESETS["realistic"]
+    with pytest.raises(OrbitEnvInputError, match="perturbations must be"):
+        gym.make("orbit_env/PaperGEO-v0", perturbations="stormy")

@@ -57,6 +57,16 @@ def test_cross_key_checks():
         apply_overrides(load_config(GEO_ID), ["error_features=false", "predicted_miss_features=true"])
 
 
+def test_training_under_a_perturbation_preset_is_a_checked_env_kwarg():
+    base = load_config("orbit_env/PaperGEO-v0")
+    config = apply_overrides(base, ["env_kwargs={control_step: 1.0, perturbations: realistic}"])
+    assert config["env_kwargs"]["perturbations"] == "realistic"
+    with pytest.raises(ConfigError, match="perturbation preset"):
+        apply_overrides(base, ["env_kwargs={perturbations: stormy}"])
+    with pytest.raises(ConfigError, match="not available with vec_env 'batched'"):
+        apply_overrides(base, ["vec_env=batched", "env_kwargs={perturbations: harsh}"])
+
+
 def test_exponent_numbers_in_a_yaml_file_are_strings_and_the_error_says_so(tmp_path):
     path = tmp_path / "ppo.yml"
     path.write_text(f"{GEO_ID}:\n  n_timesteps: 1e5\n")
