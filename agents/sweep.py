@@ -28,6 +28,7 @@ import shlex
 import shutil
 import sys
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,10 @@ RECORDED = ("env", "seeds", "sweep", "hyperparams", "config", "timesteps", "n_en
             "torch_threads", "cpus_per_trial")
 
 
+#: Most trials one sweep may hold (a typo such as --seeds 0-99999 is refused, not scheduled).
+MAX_TRIALS = 1000
+
+
 def parse_seeds(text: str) -> list[int]:
     """``"0-4"`` -> [0, 1, 2, 3, 4]; ``"0,2,7"`` -> [0, 2, 7]; ranges and lists mix (``"0-2,5"``)."""
     seeds: list[int] = []
@@ -53,28 +58,49 @@ def parse_seeds(text: str) -> list[int]:
         high = int(match.group(2)) if match.group(2) is not None else low
         if high < low:
             raise ConfigError(f"--seeds: the range {part.strip()!r} runs backwards; write {high}-{low}")
+        if high - low + 1 + len(seeds) > MAX_TRIALS:
+            raise ConfigError(f"--seeds: {text!r} names more than {MAX_TRIALS} seeds")
         seeds.extend(range(low, high + 1))
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds: {text!r} names a seed twice")
     return seeds
 
 
+def _split_values(values: str) -> list[str]:
+    """Split ``1e-4,3e-4`` or ``[64,64],[128,128]`` at the commas outside brackets."""
+    parts, depth, start = [], 0, 0
+    for index, char in enumerate(values):
+        depth += char in "[{(" and 1 or 0
+        depth -= char in "]})" and 1 or 0
+        if char == "," and depth == 0:
+            parts.append(values[start:index])
+            start = index + 1
+    parts.append(values[start:])
+    return [part.strip() for part in parts]
+
+
 def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
     """``["learning_rate=1e-4,3e-4", "n_envs=256,512"]`` -> [(key, [value texts]), ...]."""
+    from agents.config import allowed_keys
+
     grid: list[tuple[str, list[str]]] = []
     for item in items:
         key, sep, values = item.partition("=")
         key = key.strip()
-        texts = [v.strip() for v in values.split(",")]
+        texts = _split_values(values)
         if not sep or not key or not all(texts):
             raise ConfigError(f"--sweep: {item!r} is not of the form key=value1,value2,...")
         if key in (k for k, _ in grid):
             raise ConfigError(f"--sweep: {key} is given twice")
         if key in ("seed", "n_timesteps"):
             raise ConfigError(f"--sweep: {key} is not swept: use --seeds / --timesteps")
-        if len(set(texts)) != len(texts):
-            raise ConfigError(f"--sweep: {item!r} names a value twice")
+        if key not in allowed_keys():
+            raise ConfigError(f"--sweep: unknown hyperparameter {key!r}; allowed: {sorted(allowed_keys())}")
+        if len({point_folder(((key, text),)) for text in texts}) != len(texts):
+            raise ConfigError(f"--sweep: {item!r} names a value twice (or two values with one folder name)")
         grid.append((key, texts))
+    if len(grid_points(grid)) > MAX_TRIALS:
+        raise ConfigError(f"--sweep: the grid has more than {MAX_TRIALS} points")
     return grid
 
 
@@ -136,42 +162,78 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
     return {key: getattr(args, key) for key in RECORDED}
 
 
+#: Defaults of the recorded options that a resume may change (train.py's own defaults).
+_DEFAULTS = {"torch_threads": 1, "cpus_per_trial": 1}
+
+
+def read_sweep_record(log_dir: Path) -> dict[str, Any]:
+    """A sweep folder's ``sweep.yml``, checked (a hand edit that breaks it is a :class:`ConfigError`)."""
+    import yaml
+
+    path = log_dir / SWEEP_FILE
+    if not path.is_file():
+        raise ConfigError(f"--resume: no {SWEEP_FILE} in {log_dir}: it is not a sweep folder (train.py "
+                          "--log-dir DIR --resume without --seeds resumes a single run)")
+    try:
+        record = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, OSError) as exc:
+        raise ConfigError(f"{path}: cannot be read: {' '.join(str(exc).split())}") from None
+    if not isinstance(record, dict) or set(record) != set(RECORDED):
+        raise ConfigError(f"{path}: must be a mapping of exactly {list(RECORDED)} (as train.py wrote it)")
+    kinds = {"env": (str,), "seeds": (str,), "sweep": (list, type(None)), "hyperparams": (list,),
+             "config": (str, type(None)), "timesteps": (int, type(None)), "n_envs": (int, type(None)),
+             "checkpoint_freq": (int, type(None)), "torch_threads": (int,), "cpus_per_trial": (int,)}
+    for key, allowed in kinds.items():
+        value = record[key]
+        if not isinstance(value, allowed) or isinstance(value, bool) or (
+                isinstance(value, list) and not all(isinstance(v, str) for v in value)):
+            raise ConfigError(f"{path}: {key} must be {' or '.join(t.__name__ for t in allowed)}, got {value!r}")
+        if isinstance(value, int) and value < 1:
+            raise ConfigError(f"{path}: {key} must be >= 1, got {value!r}")
+    return record
+
+
 def plan_sweep(args: argparse.Namespace) -> SweepPlan:
     """Check a sweep's command line (or the recorded sweep on ``--resume``) and every trial's plan.
 
     No Ray, torch or SB3 import: every mistake shows before anything starts.
     """
-    import yaml
-
-    from agents.train import check_env_id
+    from agents.train import RESUME_CHANGEABLE, check_env_id
 
     log_dir = Path(args.log_dir)
-    record = log_dir / SWEEP_FILE
     if args.resume:
-        if not record.is_file():
-            raise ConfigError(f"--resume: no {SWEEP_FILE} in {log_dir}: it is not a sweep folder (train.py "
-                              "--log-dir DIR --resume without --seeds resumes a single run)")
-        recorded = yaml.safe_load(record.read_text())
-        for key in ("env", "seeds", "sweep"):
+        recorded = read_sweep_record(log_dir)
+        for key in ("env", "seeds", "sweep", "n_envs", "config"):
             given = getattr(args, key)
             if given not in (None, []) and given != recorded.get(key):
                 raise ConfigError(f"--resume: the sweep in {log_dir} was started with --{key.replace('_', '-')} "
                                   f"{recorded.get(key)!r}, not {given!r}; a resumed sweep keeps its trials")
+        swept = {key for key, _ in parse_grid(list(recorded["sweep"] or []))}
+        for item in args.hyperparams:
+            key = item.partition("=")[0].strip()
+            if key in swept or key not in RESUME_CHANGEABLE:
+                why = "it is swept" if key in swept else f"a resumed run may change only {', '.join(RESUME_CHANGEABLE)}"
+                raise ConfigError(f"--resume --hyperparams {item!r}: {why}")
         options = {**recorded}
-        # What a resumed run may change (agents.train.RESUME_CHANGEABLE) passes through to each trial.
+        # What a resumed run may change passes through to each trial; resources may change too.
         for key in ("timesteps", "checkpoint_freq"):
             if getattr(args, key) is not None:
                 options[key] = getattr(args, key)
-        options["hyperparams"] = [*recorded.get("hyperparams", []), *args.hyperparams]
+        for key in ("torch_threads", "cpus_per_trial"):
+            if getattr(args, key) != _DEFAULTS[key]:
+                options[key] = getattr(args, key)
+        options["hyperparams"] = [*recorded["hyperparams"], *args.hyperparams]
     else:
         if args.env is None:
             raise ConfigError("--env is required for a new sweep (--resume takes the sweep's own)")
         if log_dir.exists() and (not log_dir.is_dir() or any(log_dir.iterdir())):
-            raise ConfigError(f"the sweep folder {log_dir} is not empty; --resume continues the sweep in it, or "
-                              "pick another --log-dir")
+            raise ConfigError(f"the sweep folder {log_dir} is not empty (or is a file); --resume continues the "
+                              "sweep in it, or pick another --log-dir")
         options = _options(args)
     check_env_id(options["env"])
-    seeds = parse_seeds(options["seeds"] if options["seeds"] is not None else "0")
+    if options["seeds"] is None:
+        options["seeds"] = "0"  # --sweep alone: the grid at seed 0
+    seeds = parse_seeds(options["seeds"])
     grid = parse_grid(list(options["sweep"] or []))
     for key, _ in grid:
         if key == "n_envs" and options["n_envs"] is not None:
@@ -184,7 +246,10 @@ def plan_sweep(args: argparse.Namespace) -> SweepPlan:
         for seed in seeds:
             folder = log_dir.joinpath(*(p for p in (point_folder(point),) if p), f"seed{seed}")
             trials.append(Trial(seed, point, folder))
-    n_timesteps = int(options["timesteps"] or apply_overrides(base, options["hyperparams"])["n_timesteps"])
+    n_timesteps = options["timesteps"] or apply_overrides(base, options["hyperparams"]).get("n_timesteps")
+    if n_timesteps is None:
+        raise ConfigError("no n_timesteps: give --timesteps or set n_timesteps in the hyperparameters")
+    n_timesteps = int(n_timesteps)
     status = {trial.name: trial_status(trial, n_timesteps) for trial in trials}
     command = shlex.join([sys.executable, *sys.argv])
     return SweepPlan(log_dir, options, trials, n_timesteps, status, command, getattr(args, "ray_address", None))
@@ -194,10 +259,11 @@ def trial_arguments(plan: SweepPlan, trial: Trial) -> argparse.Namespace:
     """The ``train.py`` arguments of one trial (a resume when it has a checkpoint)."""
     options = plan.options
     resume = plan.status[trial.name] != "new"
+    # The grid point's values last, on a resume too: they are the trial's own (unchanged) values.
     return argparse.Namespace(
         env=options["env"], seed=trial.seed, log_dir=str(trial.run_dir.resolve()), resume=resume,
         timesteps=options["timesteps"], n_envs=options["n_envs"], config=options["config"],
-        hyperparams=trial.overrides(list(options["hyperparams"])) if not resume else list(options["hyperparams"]),
+        hyperparams=trial.overrides(list(options["hyperparams"])),
         checkpoint_freq=options["checkpoint_freq"], torch_threads=options["torch_threads"], no_progress_bar=True,
     )
 
@@ -215,9 +281,13 @@ def train_trial(tune_config: dict[str, Any]) -> None:
     with open(log, "a") as fh, contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
         print(f"== {time.strftime('%Y-%m-%d %H:%M:%S')} {'resume' if args.resume else 'start'} {args.log_dir}",
               flush=True)
-        plan = plan_run(args)
-        plan.command = spec["command"]
-        run_training(plan)
+        try:
+            plan = plan_run(args)
+            plan.command = spec["command"]
+            run_training(plan)
+        except BaseException:
+            traceback.print_exc(file=fh)  # the console says "see the log": the reason is here
+            raise
     run_dir = Path(args.log_dir)
     steps, seconds = read_training_time(run_dir)
     tune.report({"num_timesteps": steps, "training_seconds": seconds, **last_evaluation(run_dir)})
@@ -254,7 +324,7 @@ def run_sweep(plan: SweepPlan) -> int:
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     from ray import tune
 
-    from agents.train import _atomic_write_text
+    from agents.train import EXIT_INTERRUPTED, _atomic_write_text
     from baselines.parallel import RaySession
 
     plan.log_dir.mkdir(parents=True, exist_ok=True)
@@ -307,6 +377,7 @@ def run_sweep(plan: SweepPlan) -> int:
             )
             tuner.fit()
     wall = time.perf_counter() - started
+    unfinished = [t.name for t in todo if trial_status(t, plan.n_timesteps) != "done" and t.name not in failed]
     report = sweep_report(plan, wall)
     _atomic_write_text(plan.log_dir / REPORT_FILE, report)
     print(report)
@@ -315,6 +386,11 @@ def run_sweep(plan: SweepPlan) -> int:
         print(f"train.py: {len(failed)} trial(s) failed: {', '.join(failed)}; python train.py --log-dir "
               f"{plan.log_dir} --resume runs them again", file=sys.stderr)
         return 1
+    if unfinished:
+        # Tune turns Ctrl-C into a stop of every trial and returns: not a success.
+        print(f"train.py: sweep stopped with {len(unfinished)} trial(s) unfinished ({', '.join(unfinished)}); "
+              f"continue with python train.py --log-dir {plan.log_dir} --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
 
 

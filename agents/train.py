@@ -781,7 +781,7 @@ def _is_sweep(args: argparse.Namespace) -> bool:
     """A sweep: --seeds or --sweep given, or --resume of a folder holding a sweep."""
     from agents.sweep import SWEEP_FILE
 
-    return bool(args.seeds or args.sweep) or (args.resume and (Path(args.log_dir) / SWEEP_FILE).is_file())
+    return args.seeds is not None or args.sweep is not None or (args.resume and (Path(args.log_dir) / SWEEP_FILE).is_file())
 
 
 def _main_sweep(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
@@ -796,6 +796,8 @@ def _main_sweep(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
         return run_sweep(plan)
     except (ConfigError, ModelLoadError, ParallelError) as exc:
         parser.exit(2, f"train.py: error: {exc}\n")
+    except OSError as exc:  # the sweep folder cannot be written
+        parser.exit(2, f"train.py: error: cannot write the sweep folder {args.log_dir}: {exc.strerror or exc}\n")
     except KeyboardInterrupt:
         print(f"train.py: sweep interrupted; finished trials are kept, the others continue from their last "
               f"checkpoint with python train.py --log-dir {args.log_dir} --resume", file=sys.stderr)

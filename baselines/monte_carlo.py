@@ -174,14 +174,14 @@ def evaluate_perturbed(scenarios: list, methods: list[str], perturbations: Pertu
 
     Every method flies the same ``draws`` perturbation draws (the seeds of :func:`draw_seeds`) on
     every scenario: what ``orbit-env evaluate --perturb`` prints. With parallel ``workers`` each
-    (scenario, method) is split into ``workers.count`` chunks of consecutive draws, one task each;
+    (scenario, method) is split into ``workers.capacity`` chunks of consecutive draws, one task each;
     the statistics are the serial ones (``wall_time_s`` then sums the chunks' times).
     """
     preset = perturbations if isinstance(perturbations, str) else "custom"
     config = perturbation_config(perturbations)
     draws = errors.integer(draws, "draws", low=1)
     seeds = draw_seeds(seed, draws)
-    chunks = min(draws, workers.count) if workers.parallel else 1
+    chunks = min(draws, workers.capacity) if workers.parallel else 1
     bounds = np.linspace(0, draws, chunks + 1).round().astype(int)
     resolved = [get_scenario(s) for s in scenarios]
     pairs = [(scenario, method) for scenario in resolved for method in methods]

@@ -90,9 +90,10 @@ class Workers:
     them all; ``map`` outside a ``with`` block starts (and stops) Ray for that call alone.
     """
 
-    def __init__(self, count: int = 1, address: str | None = None):
+    def __init__(self, count: int = 1, address: str | None = None, *, from_environment: bool = True):
         self.count = check_worker_count(count)
-        self.address = address
+        # RAY_ADDRESS set means "use that cluster", as for ray.init itself (unless told not to look).
+        self.address = address or (os.environ.get("RAY_ADDRESS") if from_environment else None) or None
         self._session: RaySession | None = None
         if self.parallel:
             import_ray()  # say now, before any work, when Ray is missing
@@ -100,6 +101,14 @@ class Workers:
     @property
     def parallel(self) -> bool:
         return self.count > 1 or bool(self.address)
+
+    @property
+    def capacity(self) -> int:
+        """How many tasks can run at once: ``count`` locally, the cluster's CPUs when attached."""
+        if self.address and self._session is not None:
+            ray = import_ray()
+            return max(self.count, int(ray.cluster_resources().get("CPU", self.count)))
+        return self.count
 
     def __enter__(self) -> "Workers":
         if self.parallel:
@@ -141,10 +150,12 @@ class Workers:
                     results[index] = ray.get(ref)
                 except ray.exceptions.RayTaskError as exc:
                     raise exc.as_instanceof_cause() from None
+                except ray.exceptions.RayError as exc:  # a worker that died (killed, out of memory)
+                    raise ParallelError(f"a Ray worker failed on item {index}: {type(exc).__name__}: {exc}") from None
                 if on_result is not None:
                     on_result(index, results[index])
         return results
 
 
-#: Work in this process, one item after another.
-SERIAL = Workers(1)
+#: Work in this process, one item after another (whatever RAY_ADDRESS says).
+SERIAL = Workers(1, from_environment=False)

@@ -89,12 +89,48 @@ def test_a_killed_sweep_resumes_to_two_complete_runs_and_the_table(tmp_path):
     (["--seeds", "0", "--sweep", "learning_rate"], "key=value1,value2"),
     (["--seeds", "0", "--sweep", "learning_rate=-1,1e-4"], "learning_rate"),
     (["--cpus-per-trial", "2"], "go with a sweep"),
+    (["--seeds", ""], "not a list of seeds"),
+    (["--seeds", "0-5000"], "more than 1000 seeds"),
+    (["--seeds", "0", "--sweep", "learning_rat=1e-4,3e-4"], "unknown hyperparameter 'learning_rat'"),
+    (["--seeds", "0", "--sweep", "learning_rate=1e-4,1e-4"], "names a value twice"),
 ])
 def test_sweep_command_line_errors_exit_2_naming_the_problem(tmp_path, argv, message):
     result = _train([*TINY, "--log-dir", str(tmp_path / "x"), *argv])
     assert result.returncode == 2, result.stdout + result.stderr
     assert message in result.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_grid_values_may_hold_commas_inside_brackets():
+    from agents.sweep import grid_points, parse_grid, point_folder
+
+    grid = parse_grid(["net_arch=[64,64],[128,128]", "learning_rate=1e-4,3e-4"])
+    assert grid == [("net_arch", ["[64,64]", "[128,128]"]), ("learning_rate", ["1e-4", "3e-4"])]
+    assert [point_folder(p) for p in grid_points(grid)][:2] == ["net_arch-6464_learning_rate-1e-4",
+                                                                 "net_arch-6464_learning_rate-3e-4"]
+
+
+@pytest.mark.parametrize("record, message", [
+    ("env: [unclosed", "cannot be read"),
+    ("", "must be a mapping of exactly"),
+    ("env: orbit_env/PaperGEO-v0\n", "must be a mapping of exactly"),
+])
+def test_a_broken_sweep_record_makes_resume_exit_2(tmp_path, record, message):
+    (tmp_path / "sweep.yml").write_text(record)
+    result = _train(["--log-dir", str(tmp_path), "--resume"])
+    assert result.returncode == 2 and message in result.stderr, result.stderr
+
+
+def test_resume_refuses_hyperparameters_a_resumed_run_cannot_change(tmp_path):
+    import yaml
+
+    record = {"env": "orbit_env/PaperGEO-v0", "seeds": "0-1", "sweep": ["learning_rate=1e-4,3e-4"],
+              "hyperparams": [], "config": None, "timesteps": 2048, "n_envs": 2, "checkpoint_freq": None,
+              "torch_threads": 1, "cpus_per_trial": 1}
+    (tmp_path / "sweep.yml").write_text(yaml.safe_dump(record))
+    for item, message in (("n_steps=64", "may change only"), ("learning_rate=5e-4", "it is swept")):
+        result = _train(["--log-dir", str(tmp_path), "--resume", "--hyperparams", item])
+        assert result.returncode == 2 and message in result.stderr, result.stderr
 
 
 @pytest.fixture(scope="module")
