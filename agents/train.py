@@ -211,11 +211,19 @@ def _schedules(config: dict[str, Any]) -> dict[str, Any]:
 @dataclass
 class EvaluationTask:
     """What the checkpoint evaluations fly: one deterministic episode of ``scenario`` (for a family,
-    its member of ``reset(seed=0)``), the true task without shaping, through the harness."""
+    its member of ``reset(seed=0)``), the true task without shaping, through the harness; for a
+    run trained under a perturbation preset, under that preset's draw of seed 0 (the task it
+    trains for: a policy that has learned, say, the rising acceleration of a constant-force engine
+    misses on the nominal model)."""
 
     scenario: Any  # orbit_env.Scenario
     config: dict[str, Any]
     trained_on: Any  # agents.provenance.TrainedOn
+
+    @property
+    def perturbations(self) -> str | None:
+        preset = dict(self.config.get("env_kwargs", {})).get("perturbations")
+        return None if preset in (None, "none") else preset
 
     @classmethod
     def for_run(cls, env_id: str, config: dict[str, Any], trained_on) -> "EvaluationTask":
@@ -243,7 +251,12 @@ def evaluate_model(model, task: EvaluationTask, vec_normalize) -> dict[str, Any]
     from orbit_env.scenarios import terminal_penalty
 
     policy = PPOPolicy.from_model(model, vec_normalize, **policy_options(task.config, task.trained_on, task.scenario))
-    episode = run_episode(policy, task.scenario)
+    env = None
+    if task.perturbations is not None:
+        from orbit_env.perturbations import PerturbedOrbitTransferEnv
+
+        env = PerturbedOrbitTransferEnv(task.scenario, perturbations=task.perturbations)
+    episode = run_episode(policy, task.scenario, env=env, seed=0)
     error, scenario = episode.terminal_error, task.scenario
     return {
         "num_timesteps": int(model.num_timesteps),

@@ -67,6 +67,18 @@ def test_training_under_a_perturbation_preset_is_a_checked_env_kwarg():
         apply_overrides(base, ["vec_env=batched", "env_kwargs={perturbations: harsh}"])
 
 
+def test_checkpoint_evaluations_fly_the_preset_a_run_trains_under():
+    from agents.provenance import trained_on_for_env
+    from agents.train import EvaluationTask
+
+    base = load_config("orbit_env/PaperGEO-v0")
+    perturbed = apply_overrides(base, ["env_kwargs={control_step: 1.0, perturbations: realistic}"])
+    for config, preset in ((base, None), (perturbed, "realistic")):
+        task = EvaluationTask.for_run("orbit_env/PaperGEO-v0", config,
+                                      trained_on_for_env("orbit_env/PaperGEO-v0", config["env_kwargs"]))
+        assert task.perturbations == preset and task.scenario.name == "paper-geo"
+
+
 def test_exponent_numbers_in_a_yaml_file_are_strings_and_the_error_says_so(tmp_path):
     path = tmp_path / "ppo.yml"
     path.write_text(f"{GEO_ID}:\n  n_timesteps: 1e5\n")
