@@ -348,7 +348,8 @@ class ShippedPolicies:
     def __call__(self, scenario: Scenario | str) -> PPOPolicy:
         name = _registry_name(scenario)
         folder = _shipped_folder(name, self.variant)
-        policy = PPOPolicy.from_run_folder(folder, scenario, label=f"the shipped {self.name} model for {name!r}")
+        kind = f"PPO model ({self.variant})" if self.variant else "PPO model"
+        policy = PPOPolicy.from_run_folder(folder, scenario, label=f"the shipped {kind} for {name!r}")
         policy.name = self.name
         return policy
 

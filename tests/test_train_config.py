@@ -31,7 +31,7 @@ BAD_OVERRIDES = [
     ("n_timesteps=-1", "n_timesteps must be a whole number >= 1"),
     ("n_timesteps=1000.5", "n_timesteps must be a whole number >= 1"),
     ("batch_size=1", "batch_size must be an integer >= 2, got 1"),
-    ("env_kwargs=5", "env_kwargs must be a mapping of ['control_step', 'scenario', 'terminal_weight']"),
+    ("env_kwargs=5", "env_kwargs must be a mapping of ['control_step', 'perturbations', 'scenario', 'terminal_weight']"),
     ("env_kwargs={control_step: -1}", "env_kwargs must be a mapping"),
     ("env_kwargs={dt: 1}", "env_kwargs must be a mapping"),
     ("net_arch=[64, 0]", "net_arch must be a non-empty list of integers >= 1"),
