@@ -46,6 +46,11 @@ class TargetDistanceShaping(gym.Wrapper):
         self.towards = towards
         self._potential = 0.0
 
+    @property
+    def potential(self) -> float:
+        """Phi of the current state (0 after a terminal step), the reward's units."""
+        return self._potential
+
     def _phi(self, state, t: float) -> float:
         base = self.env.unwrapped
         scenario = base.scenario

@@ -164,7 +164,7 @@ def test_shaping_is_potential_based_and_telescopes(towards):
 
     env = TargetDistanceShaping(OrbitTransferEnv("paper-leo", control_step=10.0), gamma=1.0, towards=towards)
     _, info = env.reset(seed=0)
-    start_potential = env._potential
+    start_potential = env.potential
     total, terminated = 0.0, False
     rng = np.random.default_rng(0)
     while not terminated:
@@ -201,7 +201,7 @@ def test_coast_potential_is_the_terminal_error_of_the_coasted_state():
     env = TargetDistanceShaping(OrbitTransferEnv("paper-geo", control_step=1.0), gamma=1.0, towards="coast")
     env.reset(seed=0)
     base = env.unwrapped
-    start = env._potential
+    start = env.potential
     # Coasting leaves the predicted miss where it is: no shaping reward for an idle engine.
     for _ in range(20):
         _, _, _, _, info = env.step(np.zeros(2))
@@ -213,7 +213,7 @@ def test_coast_potential_is_the_terminal_error_of_the_coasted_state():
     # environment's terminal penalty (one idle step is what is left to coast).
     while base._step_index < len(base._times) - 1:
         env.step(np.zeros(2))
-    predicted = env._potential
+    predicted = env.potential
     _, reward, terminated, _, info = env.step(np.zeros(2))
     assert terminated and info["reward_terminal"] == pytest.approx(predicted, rel=1e-6)
 
