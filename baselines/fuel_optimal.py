@@ -1127,13 +1127,16 @@ def _infeasible_error(tx: "_Transcription", options: dict, status: str) -> "Fuel
 
 
 # -- the cache -----------------------------------------------------------------------------------
+#: The fields ``scenario_key`` hashes, in this order (every field but the name and the
+#: description; a test keeps the list complete): the order is the key's, not the dataclass's.
+KEY_FIELDS = ("initial_state", "target_state", "t_f", "thrust_limit", "enforced", "reference", "overrun",
+              "control_step", "max_integration_step", "position_tolerance", "velocity_tolerance", "mu")
+
+
 def scenario_key(scenario: Scenario) -> str:
     """SHA-256 of every field of ``scenario`` except its name and description (exact floats)."""
     parts = [f"v{CACHE_VERSION}"]
-    for f in dataclasses.fields(scenario):
-        if f.name in ("name", "description"):
-            continue
-        parts.append(f"{f.name}={_exact(getattr(scenario, f.name))}")
+    parts += [f"{name}={_exact(getattr(scenario, name))}" for name in KEY_FIELDS]
     return hashlib.sha256(";".join(parts).encode()).hexdigest()
 
 

@@ -80,8 +80,32 @@ def _polar_state(name: str, values) -> tuple[float, float, float, float]:
     return state
 
 
-class _EscapeRadius:
-    """``escape_radius`` from a class's ``length_scale``: one rule for scenarios and families."""
+#: The settings a scenario copies from its family (``EpisodeSettings.shared_settings``).
+SHARED_SETTINGS = ("control_step", "max_integration_step", "position_tolerance", "velocity_tolerance", "mu")
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodeSettings:
+    """What a :class:`Scenario` and a :class:`ScenarioFamily` both hold, declared once (keywords).
+
+    Attributes:
+        control_step: s between actions.
+        max_integration_step: longest RK4 sub-step, s.
+        position_tolerance, velocity_tolerance: the success criterion at t_f, km and km/s.
+        mu: gravitational parameter, km^3/s^2.
+        description: one line for listings.
+    """
+
+    control_step: float = 1.0
+    max_integration_step: float = 10.0
+    position_tolerance: float = 1.0
+    velocity_tolerance: float = 1e-3
+    mu: float = MU_EARTH
+    description: str = ""
+
+    def shared_settings(self) -> dict:
+        """The settings of :data:`SHARED_SETTINGS`, as keywords for a Scenario."""
+        return {name: getattr(self, name) for name in SHARED_SETTINGS}
 
     @property
     def escape_radius(self) -> float:
@@ -90,7 +114,7 @@ class _EscapeRadius:
 
 
 @dataclass(frozen=True)
-class Scenario(_EscapeRadius):
+class Scenario(EpisodeSettings):
     """One planar thrust-bounded transfer (units km, s, rad, km/s, rad/s, km/s^2).
 
     Attributes:
@@ -120,12 +144,6 @@ class Scenario(_EscapeRadius):
     enforced: tuple[bool, bool, bool, bool] = (True, True, True, True)
     reference: str = "lambert"
     overrun: float = 0.0
-    control_step: float = 1.0
-    max_integration_step: float = 10.0
-    position_tolerance: float = 1.0
-    velocity_tolerance: float = 1e-3
-    mu: float = MU_EARTH
-    description: str = ""
 
     def __post_init__(self) -> None:
         # Every field is checked against the ranges of orbit_env.errors, so that an episode built
@@ -413,7 +431,7 @@ MAX_REDRAWS = 1000
 
 
 @dataclass(frozen=True)
-class ScenarioFamily(_EscapeRadius):
+class ScenarioFamily(EpisodeSettings):
     """A seeded random family of coplanar circle-to-circle transfers, feasible by construction.
 
     Each draw takes the initial radius uniformly from ``radius_range`` and the final radius from
@@ -441,12 +459,6 @@ class ScenarioFamily(_EscapeRadius):
     angle_range: tuple[float, float]
     time_factor_range: tuple[float, float] = (1.0, 1.0)
     thrust_limit: float = 0.1 * G0
-    control_step: float = 1.0
-    max_integration_step: float = 10.0
-    position_tolerance: float = 1.0
-    velocity_tolerance: float = 1e-3
-    mu: float = MU_EARTH
-    description: str = ""
     final_radius_range: tuple[float, float] | None = None
     max_impulsive_ratio: float = math.inf
     max_burn_fraction: float = math.inf
@@ -490,11 +502,7 @@ class ScenarioFamily(_EscapeRadius):
             target_state=circular_state(rf, angle, self.mu),
             t_f=factor * circle_to_circle_time(r0, angle, self.mu, r_final=rf),
             thrust_limit=self.thrust_limit,
-            control_step=self.control_step,
-            max_integration_step=self.max_integration_step,
-            position_tolerance=self.position_tolerance,
-            velocity_tolerance=self.velocity_tolerance,
-            mu=self.mu,
+            **self.shared_settings(),
         )
 
     def margins(self, scenario: Scenario) -> dict[str, float]:

@@ -331,3 +331,12 @@ def test_controller_is_registered_under_its_name():
     assert FuelOptimalController.name == "fuel_optimal"
     controller = FuelOptimalController("paper-leo")
     assert controller.solution.from_cache
+
+
+def test_the_cache_key_hashes_every_field_but_the_name_and_description():
+    import dataclasses
+
+    from baselines.fuel_optimal import KEY_FIELDS
+
+    names = {f.name for f in dataclasses.fields(Scenario)} - {"name", "description"}
+    assert len(KEY_FIELDS) == len(set(KEY_FIELDS)) and set(KEY_FIELDS) == names
