@@ -181,7 +181,7 @@ class LinearSchedule:
     """The linear learning-rate schedule of models saved before SB3's own was used: kept so that
     plain ``PPO.load`` of those files can unpickle it. Clamped at 0 past the end of the run.
 
-    New runs use ``stable_baselines3.common.utils.LinearSchedule`` (see :func:`_schedules`).
+    New runs use ``stable_baselines3.common.utils.LinearSchedule`` (see :func:`learning_rate_schedules`).
     """
 
     def __init__(self, initial: float):
@@ -191,7 +191,7 @@ class LinearSchedule:
         return self.initial * max(progress_remaining, 0.0)
 
 
-def _schedules(config: dict[str, Any]) -> dict[str, Any]:
+def learning_rate_schedules(config: dict[str, Any]) -> dict[str, Any]:
     """PPO's learning_rate (and the model's lr_schedule) for the config's learning_rate_schedule.
 
     The linear schedule is SB3's, from the rate to 0 over the run and 0 after it: PPO's last
@@ -385,7 +385,7 @@ def _progress_bar_callback(total: int):
     return AbsoluteProgressBar()
 
 
-class _StopRequest:
+class StopRequest:
     """Turns the first SIGINT / SIGTERM into a request to stop at the next environment step.
 
     The previous handlers come back at once, so a second Ctrl-C interrupts immediately.
@@ -701,7 +701,7 @@ def _resumed_model(plan: RunPlan, n_envs: int, clock: WallClock):
                                  f"the environment: {exc}") from exc
         venv = statistics
     model = load_sb3_model(folder / manifest["model"], env=venv, device="cpu",
-                           tensorboard_log=str(run_dir / "tb"), custom_objects=_schedules(config))
+                           tensorboard_log=str(run_dir / "tb"), custom_objects=learning_rate_schedules(config))
     model.set_random_seed(seed)
     print(f"resuming {run_dir} from step {model.num_timesteps}")
     for change in plan.changes:
@@ -727,7 +727,7 @@ def _new_model(plan: RunPlan, n_envs: int):
                        "log_std_init": float(config.get("log_std_init", 0.0))},
         device="cpu",
         **{k: config[k] for k in ppo_keys if k in config},
-        learning_rate=_schedules(config)["learning_rate"],
+        learning_rate=learning_rate_schedules(config)["learning_rate"],
     )
     return model, venv
 
@@ -761,7 +761,7 @@ def run_training(plan: RunPlan) -> Path:
         # (the same numbers, the checkpoint holds the same weights and statistics).
         record_evaluation(run_dir, model, task, vec_normalize, wall_time_s=clock.base)
     remaining = total - int(model.num_timesteps)
-    stop = _StopRequest()
+    stop = StopRequest()
     with stop.installed():
         print(f"training {plan.env_id} from step {model.num_timesteps} to {total}; run folder {run_dir}", flush=True)
         clock.start()

@@ -131,10 +131,9 @@ class ReferenceController:
     def _normalize(self, thrust: np.ndarray) -> np.ndarray:
         """Thrust (km/s^2) to the action convention, magnitude at most 1."""
         action = thrust / self.scenario.thrust_limit
-        norm = float(np.hypot(action[0], action[1]))
-        if not np.isfinite(norm):
+        if not np.isfinite(action).all():
             raise FloatingPointError(f"{self.name}: non-finite thrust {thrust!r}")
-        return action / norm if norm > 1.0 else action
+        return np.array(limit_thrust(float(action[0]), float(action[1]), 1.0))
 
 
 def saturate(thrust: np.ndarray, limit: float) -> np.ndarray:

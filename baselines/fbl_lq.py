@@ -22,7 +22,7 @@ from scipy.integrate import solve_ivp
 
 from baselines.base import ReferenceController, saturate
 from orbit_env import LambertError, Scenario
-from orbit_env.dynamics import feedback_linearizing_thrust
+from orbit_env.dynamics import feedback_linearizing_thrust, thrust_magnitude
 from orbit_env.scenarios import paper_leo
 
 #: Q0 of Eq. (44) exactly as printed (Sec. VI), on the [r, theta, r_dot, theta_dot] errors:
@@ -494,7 +494,7 @@ class FeedbackLinearizationLQ(ReferenceController):
         # Eq. (28): u = B(X)^-1 (nu - f(X)).
         thrust = np.array(feedback_linearizing_thrust(r, r_dot, theta_dot, nu[0], nu[1], scenario.mu))
         self.total_steps += 1
-        if math.hypot(thrust[0], thrust[1]) > scenario.thrust_limit:
+        if thrust_magnitude(thrust[0], thrust[1]) > scenario.thrust_limit:
             self.saturated_steps += 1
         return saturate(thrust, scenario.thrust_limit)
 

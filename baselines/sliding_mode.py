@@ -23,6 +23,7 @@ import numpy as np
 from baselines.base import ReferenceController, saturate
 from orbit_env import Scenario, decode_observation, get_scenario, kepler_propagate
 from orbit_env.dynamics import equations_of_motion, feedback_linearizing_thrust, rk4_zoh, substeps_for
+from orbit_env.vector import thrust_magnitude
 from orbit_env.scenarios import paper_geo, paper_leo
 
 # -- the parameters: Table 2, transported to any scenario, checked against the control step -----
@@ -522,7 +523,7 @@ class FiniteBurnReference:
     @property
     def delta_v(self) -> float:
         """Delta-V of the planned burns, km/s."""
-        return float(np.sum(np.hypot(self.thrusts[:, 0], self.thrusts[:, 1]) * np.diff(self.times)))
+        return float(np.sum(thrust_magnitude(self.thrusts[:, 0], self.thrusts[:, 1]) * np.diff(self.times)))
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         t = float(t)

@@ -16,8 +16,9 @@ overhead costs more than the arithmetic.
 :func:`equations_of_motion` is the one home of Eqs. (1)-(2): arithmetic only, so it serves plain
 floats, NumPy arrays and CasADi symbols alike (the environment, the controllers, the floor's NLP);
 :func:`feedback_linearizing_thrust` is its inverse in the thrust. ``rk4_zoh``,
-``equations_of_motion``, ``limit_thrust`` and ``substeps_for`` are the environment's hot path (and
-compiled by Numba from this source): they take validated floats and check nothing. The
+``equations_of_motion``, ``thrust_magnitude``, ``limit_thrust`` and ``substeps_for`` are the
+environment's hot path (and compiled by Numba from this source): they take validated floats and
+check nothing. The
 other public functions raise :class:`~orbit_env.errors.OrbitEnvInputError` for inputs that are
 not finite real numbers of the right shape, or a state at the focus (r = 0).
 """
@@ -174,14 +175,33 @@ def propagate(state, thrust, duration: float, max_step: float, mu: float = MU_EA
     return np.array(out)
 
 
+def thrust_magnitude(u_r, u_theta):
+    """|u| = sqrt(u_r^2 + u_theta^2) of a thrust (km/s^2, or any unit of u), for finite components.
+
+    The one norm of a thrust: the environment's bound and delta-V, the batched environment's NumPy
+    and Numba paths (:mod:`orbit_env.vector` runs this code on arrays with NumPy's sqrt) and the
+    controllers all use it. A product, a sum and a square root, each correctly rounded by IEEE 754,
+    so every path gives the same bits (the C library's ``hypot`` and CPython's differ in the last
+    bit for ~0.5 % of inputs, and one bit of thrust can round a float32 observation differently
+    hundreds of steps later). The square overflows to inf beyond ~1e154: :func:`limit_thrust`
+    handles that.
+    """
+    return math.sqrt(u_r * u_r + u_theta * u_theta)
+
+
 def limit_thrust(u_r: float, u_theta: float, thrust_limit: float) -> tuple[float, float]:
     """Scale a thrust vector (km/s^2) down to magnitude ``thrust_limit`` when it exceeds it.
 
-    The paper bounds the thrust *magnitude*, not each component. ``math.hypot`` does not overflow
-    for huge finite inputs, so any finite request yields a bounded thrust.
+    The paper bounds the thrust *magnitude*, not each component. Any finite request yields a
+    bounded thrust in the requested direction, however large.
     """
-    magnitude = math.hypot(u_r, u_theta)
+    magnitude = thrust_magnitude(u_r, u_theta)
     if magnitude > thrust_limit:
+        if magnitude == math.inf:
+            # The square overflowed (a request beyond ~1e154): bring the request into range first.
+            largest = max(abs(u_r), abs(u_theta))
+            u_r, u_theta = u_r / largest, u_theta / largest
+            magnitude = thrust_magnitude(u_r, u_theta)
         # Unit direction first: thrust_limit / magnitude can be subnormal for huge requests.
         return (u_r / magnitude) * thrust_limit, (u_theta / magnitude) * thrust_limit
     return u_r, u_theta

@@ -12,7 +12,7 @@ from gymnasium import spaces
 
 from orbit_env import errors
 from orbit_env.constants import R_EARTH
-from orbit_env.dynamics import limit_thrust, rk4_zoh, substeps_for
+from orbit_env.dynamics import limit_thrust, rk4_zoh, substeps_for, thrust_magnitude
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
 from orbit_env.units import CanonicalUnits
 from orbit_env.scenarios import (
@@ -352,7 +352,7 @@ class OrbitTransferEnv(gym.Env):
             raise OrbitEnvInputError(_divergence_message(self.scenario, start, (u_r, u_theta), duration, x))
         self._t = self._times[self._step_index]
         self._step_index += 1
-        spent = math.hypot(u_r, u_theta) * duration
+        spent = thrust_magnitude(u_r, u_theta) * duration
         self._delta_v += spent
         self._last_thrust = (u_r, u_theta)
         if self.render_mode is not None:

@@ -745,11 +745,26 @@ def _solve_arc_in_python(x1, y1, x2, y2, tof, mu, prograde, rtol, max_iterations
         return (float(_NON_FINITE_ELEMENTS),) + (math.nan,) * (_RESULT_SIZE - 1)
 
 
-def _solve_validated(position1: np.ndarray, position2: np.ndarray, tof: np.ndarray, mu: float,
-                     prograde: np.ndarray, rtol: float, max_iterations: int) -> np.ndarray:
-    """The (n, 15) results of every problem: the compiled rows with Numba, else Python row by row."""
-    out = np.empty((tof.shape[0], _RESULT_SIZE))
+#: Names accepted for ``lambert_batch``'s ``backend``.
+BATCH_BACKENDS = ("auto", "python", "numba")
+
+
+def _kernel_for(backend: object):
+    """The compiled rows for ``backend``, or None for Python rows; LambertError for a bad name."""
+    if not isinstance(backend, str) or backend not in BATCH_BACKENDS:
+        raise LambertError(f"backend must be one of {BATCH_BACKENDS}, got {backend!r}")
+    if backend == "python":
+        return None
     kernel = _compiled_rows()
+    if kernel is None and backend == "numba":
+        raise LambertError("backend='numba' needs the optional numba package (the fast extra: pip install numba)")
+    return kernel
+
+
+def _solve_validated(position1: np.ndarray, position2: np.ndarray, tof: np.ndarray, mu: float,
+                     prograde: np.ndarray, rtol: float, max_iterations: int, kernel) -> np.ndarray:
+    """The (n, 15) results of every problem: by the compiled rows ``kernel``, or Python row by row (None)."""
+    out = np.empty((tof.shape[0], _RESULT_SIZE))
     if kernel is not None:
         kernel(position1, position2, tof, mu, prograde, rtol, max_iterations, out)
         return out
@@ -832,6 +847,7 @@ def lambert_batch(
     prograde: bool | object = True,
     rtol: float = 1e-13,
     max_iterations: int = 100,
+    backend: str = "auto",
 ) -> LambertBatchSolution:
     """Solve n planar single-revolution Lambert problems at once (:func:`lambert` for each row).
 
@@ -848,6 +864,7 @@ def lambert_batch(
         prograde: True for counter-clockwise motion; one bool or a bool array of shape (n,).
         rtol: relative tolerance on the time of flight (0 < rtol < 1).
         max_iterations: most Newton-Raphson steps (>= 1).
+        backend: "auto" (compiled when Numba is installed, else Python), "python" or "numba".
 
     Returns:
         The :class:`LambertBatchSolution`.
@@ -865,7 +882,8 @@ def lambert_batch(
     times = _as_times(tof, n)
     mu, rtol, max_iterations = _solver_options(mu, rtol, max_iterations)
     directions = _as_prograde(prograde, n)
-    results = _solve_validated(position1, position2, times, mu, directions, rtol, max_iterations)
+    kernel = _kernel_for(backend)
+    results = _solve_validated(position1, position2, times, mu, directions, rtol, max_iterations, kernel)
     _raise_failures(results, rtol, max_iterations, lambda rows: f"problems {_index_list(rows)}")
     return LambertBatchSolution(
         v1=results[:, 1:3].copy(), v2=results[:, 3:5].copy(), a=results[:, 5].copy(), e=results[:, 6].copy(),

@@ -64,7 +64,7 @@ import numpy as np
 
 from orbit_env import errors
 from orbit_env.constants import G0, R_EARTH
-from orbit_env.dynamics import equations_of_motion, rk4_zoh, state_derivative, substeps_for
+from orbit_env.dynamics import equations_of_motion, rk4_zoh, state_derivative, substeps_for, thrust_magnitude
 from orbit_env.env import (
     OrbitTransferEnv,
     clip_start_observations,
@@ -428,7 +428,7 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
             angle = draws.pointing_bias_rad + math.radians(config.pointing_noise_deg) * noise_p
             c, s = math.cos(angle), math.sin(angle)
             u_r, u_theta = factor * (c * u_r - s * u_theta), factor * (s * u_r + c * u_theta)
-        magnitude = math.hypot(u_r, u_theta)
+        magnitude = thrust_magnitude(u_r, u_theta)
         if ve is not None:
             left = self._mass_ratio / draws.dry_mass_ratio
             available = ve * math.log(left) if left > 1.0 else 0.0  # delta-V left, km/s
@@ -436,7 +436,7 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
                 # Out of propellant within this step: burn what is left, spread over the step.
                 scale = available / (magnitude * duration) if magnitude > 0.0 else 0.0
                 u_r, u_theta = u_r * scale, u_theta * scale
-                magnitude = math.hypot(u_r, u_theta)
+                magnitude = thrust_magnitude(u_r, u_theta)
                 self._mass_ratio = draws.dry_mass_ratio
             else:
                 self._mass_ratio *= math.exp(-magnitude * duration / ve)

@@ -19,6 +19,7 @@ Units: km, s, rad, km/s, rad/s, km/s^2, as in the single environment.
 from __future__ import annotations
 
 import math
+import types
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from orbit_env import errors
+from orbit_env import dynamics, errors
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import rk4_zoh
 from orbit_env.env import OrbitTransferEnv, clip_start_observations, encode_observations, fuel_reference, terminal_reward
@@ -44,11 +45,6 @@ _TERMINAL_ERROR_KEYS = ("position_km", "velocity_km_s", "r_km", "theta_rad", "r_
 #: Names accepted for ``backend``.
 BACKENDS = ("auto", "numpy", "numba")
 
-# Veltkamp's splitting constant 2^27 + 1 and the smallest normal double, for hypot below.
-_VELTKAMP = 134217729.0
-_DBL_MIN = 2.2250738585072014e-308
-
-
 def numba_available() -> bool:
     """Whether the optional Numba backend can be used (Numba imports)."""
     try:
@@ -64,72 +60,32 @@ def numba_available() -> bool:
 # --------------------------------------------------------------------------------------------
 
 
-def _square_error(x: np.ndarray, square: np.ndarray) -> np.ndarray:
-    """The exact rounding error x*x - fl(x*x), by Dekker's splitting (NumPy has no fma).
+def rebind_globals(function, **replaced):
+    """A copy of ``function`` running its own code with some of its globals replaced.
 
-    An error-free transformation gives the one exact value, so this equals what CPython's
-    fma-based ``dl_mul`` computes.
+    How the single environment's scalar code serves arrays here (``math`` bound to NumPy) and the
+    compiled kernel (globals pointed at compiled helpers), without being written again.
     """
-    t = x * _VELTKAMP
-    x_hi = t - (t - x)
-    x_lo = x - x_hi
-    return ((x_hi * x_hi - square) + 2.0 * x_hi * x_lo) + x_lo * x_lo
+    namespace = dict(function.__globals__)
+    namespace.update(replaced)
+    return types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__)
 
 
-def hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """sqrt(x^2 + y^2) element-wise for finite x, y, equal to CPython's ``math.hypot``.
-
-    ``np.hypot`` (the C library's) differs from ``math.hypot`` in the last bit for about 0.5 % of
-    inputs; the single environment bounds the thrust with ``math.hypot``, and one bit of thrust is
-    enough to make a float32 observation round differently a few hundred steps later. This is
-    CPython's algorithm (``vector_norm`` in Modules/mathmodule.c: scaling by a power of two, an
-    error-free sum of squares and one correction step) for two coordinates. Where both are
-    subnormal the result may differ from ``math.hypot`` in the last place.
-    """
-    # Overflow to inf is the right answer (as math.hypot's); 0/0 at (0, 0) is replaced below.
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        return _hypot(np.abs(x), np.abs(y))
-
-
-def _hypot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    largest = np.maximum(x, y)
-    _, exponent = np.frexp(largest)
-    # Where the scale 2^-exponent would overflow, first lift subnormals by 1/DBL_MIN.
-    subnormal = exponent < -1023
-    any_subnormal = bool(subnormal.any())
-    if any_subnormal:
-        x = np.where(subnormal, x / _DBL_MIN, x)
-        y = np.where(subnormal, y / _DBL_MIN, y)
-        _, exponent = np.frexp(np.where(subnormal, largest / _DBL_MIN, largest))
-    scale = np.ldexp(1.0, -exponent)
-    x = x * scale
-    y = y * scale
-    # csum + frac1 + frac2 = 1 + x^2 + y^2 with csum, frac2 from compensated sums, frac1 the
-    # squares' rounding errors: CPython's order of operations, term by term.
-    x_squared = x * x
-    y_squared = y * y
-    csum1 = 1.0 + x_squared
-    frac2 = (1.0 - csum1) + x_squared
-    csum2 = csum1 + y_squared
-    frac2 = frac2 + ((csum1 - csum2) + y_squared)
-    frac1 = _square_error(x, x_squared) + _square_error(y, y_squared)
-    h = np.sqrt(csum2 - 1.0 + (frac1 + frac2))
-    # One Newton correction on the residual 1 + x^2 + y^2 - h^2, again without rounding error.
-    h_squared = h * h
-    csum3 = csum2 - h_squared
-    frac1 = frac1 - _square_error(h, h_squared)
-    frac2 = frac2 + ((csum2 - csum3) - h_squared)
-    h = h + (csum3 - 1.0 + (frac1 + frac2)) / (2.0 * h)
-    out = h / scale
-    if any_subnormal:
-        out = np.where(subnormal, out * _DBL_MIN, out)
-    out[largest == 0.0] = 0.0
-    return out
+#: :func:`orbit_env.dynamics.thrust_magnitude` element-wise: its code with NumPy's sqrt, which is
+#: IEEE's correctly rounded one like ``math.sqrt``, so the bits equal the scalar path's.
+thrust_magnitude = rebind_globals(dynamics.thrust_magnitude, math=np)
 
 
 def limit_thrust(u_r: np.ndarray, u_theta: np.ndarray, thrust_limit: float) -> tuple[np.ndarray, np.ndarray]:
     """Array form of :func:`orbit_env.dynamics.limit_thrust`: scale vectors longer than the limit."""
-    magnitude = hypot(u_r, u_theta)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        magnitude = thrust_magnitude(u_r, u_theta)
+        overflowed = magnitude == np.inf
+        if overflowed.any():  # requests beyond ~1e154: into range first, as the scalar code does
+            largest = np.maximum(np.abs(u_r), np.abs(u_theta))
+            u_r = np.where(overflowed, u_r / largest, u_r)
+            u_theta = np.where(overflowed, u_theta / largest, u_theta)
+            magnitude = np.where(overflowed, thrust_magnitude(u_r, u_theta), magnitude)
     over = magnitude > thrust_limit
     divisor = np.where(over, magnitude, 1.0)
     return (np.where(over, (u_r / divisor) * thrust_limit, u_r),
@@ -186,7 +142,7 @@ def _physics_step_numpy(state, actions, duration, thrust_limit, max_step, mu):
         else:
             rows = [row[index] for row in state]
             state[:, index] = rk4_zoh(*rows, u_r[index], u_theta[index], duration[index], count, mu)
-    spent = hypot(u_r, u_theta) * duration
+    spent = thrust_magnitude(u_r, u_theta) * duration
     return u_r, u_theta, spent
 
 

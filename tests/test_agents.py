@@ -211,7 +211,8 @@ def test_coast_potential_is_the_terminal_error_of_the_coasted_state():
     assert info["reward_shaping"] > 0.0
     # Flown to t_f with the engine off, the potential one step before the end predicts the
     # environment's terminal penalty (one idle step is what is left to coast).
-    while base._step_index < len(base._times) - 1:
+    steps_in_episode = len(base.scenario.step_end_times())
+    for _ in range(steps_in_episode - 1 - 21):  # 21 steps flown above
         env.step(np.zeros(2))
     predicted = env.potential
     _, reward, terminated, _, info = env.step(np.zeros(2))

@@ -249,9 +249,9 @@ def test_human_render_draws_in_a_window(monkeypatch):
 
     env = gym.make("orbit_env/PaperGEO-v0", render_mode="human")
     monkeypatch.setattr(plt, "pause", lambda interval: None)
+    before = set(plt.get_fignums())
     env.reset(seed=0)
     env.step(np.array([0.0, 1.0]))
-    renderer = env.unwrapped._renderer
-    assert renderer is not None and renderer._figure is not None
+    assert len(set(plt.get_fignums()) - before) == 1  # one window, drawn at each step
     env.close()
-    assert env.unwrapped._renderer is None
+    assert set(plt.get_fignums()) - before == set()  # close() closes it

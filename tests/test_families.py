@@ -13,10 +13,9 @@ from baselines import fuel_optimal
 from baselines.fuel_optimal import (
     NECESSARY_CONDITION_TOLERANCE,
     TEST_SPLIT_SIZE,
-    _family_cache,
-    family_cache_path,
     fuel_optimal_solution,
     load_family_solution,
+    save_family_solutions,
     solve_fuel_optimal,
 )
 from orbit_env import ENV_IDS, MU_EARTH, SCENARIOS, Scenario, ScenarioFamily, circular_state
@@ -32,9 +31,13 @@ FLOOR_RELATIVE = 1e-6
 
 
 def _cached_count(family: ScenarioFamily) -> int:
-    path = family_cache_path(family)
-    cache = _family_cache(path, path.stat().st_mtime) if path.is_file() else None
-    return 0 if cache is None else len(cache["keys"])
+    """How many of the test split's first members have a cached floor (the file keeps them in order)."""
+    count = 0
+    for member in family.members("test", TEST_SPLIT_SIZE):
+        if load_family_solution(member) is None:
+            break
+        count += 1
+    return count
 
 
 def test_three_families_each_with_a_gymnasium_id():
@@ -223,9 +226,14 @@ def test_inward_mirror_of_example_1_has_example_1s_floor():
     assert solution.delta_v == pytest.approx(fuel_optimal_solution(leo).delta_v, rel=FLOOR_RELATIVE)
 
 
-def test_a_resumed_regeneration_keeps_the_cached_statistics():
+def test_a_resumed_regeneration_keeps_the_cached_statistics(tmp_path, monkeypatch):
     """Members kept by a resumed run are saved again with the statistics they were cached with."""
-    member = FAMILIES["random-leo"].member("test", 3)
-    cached = load_family_solution(member)
-    assert fuel_optimal._compact_stats(cached.stats) == cached.stats
-    assert "starts_relative_difference" in cached.stats and "first_start_failed" in cached.stats
+    family = FAMILIES["random-leo"]
+    members = family.members("test", 4)
+    cached = [load_family_solution(member) for member in members]
+    monkeypatch.setattr(fuel_optimal, "DATA_DIR", tmp_path)  # the copy goes to a scratch file
+    save_family_solutions(family, "test", cached)  # what a resumed run does with the members it keeps
+    again = [load_family_solution(member) for member in members]
+    assert [s.stats for s in again] == [s.stats for s in cached]
+    assert [s.delta_v for s in again] == [s.delta_v for s in cached]
+    assert "starts_relative_difference" in again[3].stats and "first_start_failed" in again[3].stats

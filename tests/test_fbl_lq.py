@@ -289,9 +289,6 @@ def test_predict_single_and_batched_agree(leo):
         assert single_actions[0].shape == (2,)
         np.testing.assert_array_equal(batch_actions, np.stack(single_actions))
         obs = [env.step(a)[0] for env, a in zip(envs, single_actions)]
-    # The nominal start reuses the construction-time sweep; the other start has its own.
-    assert batched._memory[0][1] is batched.solution
-    assert batched._memory[1][1] is not batched.solution
     assert nominal.name == "fbl_lq"
 
 

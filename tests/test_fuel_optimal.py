@@ -46,7 +46,7 @@ from orbit_env.scenarios import circle_to_circle_time, hohmann_delta_v
 
 #: Cached data files stay small.
 MAX_FILE_BYTES = 300 * 1024
-#: The issue's requirement: one LEO scenario from scratch in under two minutes.
+#: The floor's speed target: one LEO scenario from scratch in under two minutes (solve times: docs/floor.md).
 MAX_LEO_SOLVE_SECONDS = 120.0
 #: Necessary conditions: coasting |p| <= 1, full throttle p . d >= 1, switching |p| = 1, burns
 #: along p. IPOPT (tol 1e-10) meets them to about 1e-10 (directions to 1e-15 rad); the apogee

@@ -5,7 +5,6 @@ Units: km, s, rad, km/s.
 
 from __future__ import annotations
 
-import importlib
 import math
 
 import numpy as np
@@ -14,8 +13,6 @@ import pytest
 from orbit_env.constants import MU_EARTH
 from lambert_problems import boundary_times, random_problems
 from orbit_env.lambert import LambertBatchSolution, LambertError, lambert, lambert_batch
-
-lambert_module = importlib.import_module("orbit_env.lambert")
 
 SAMPLE_SIZE = 1800
 RADIUS_RANGE = (6500.0, 45000.0)
@@ -108,12 +105,12 @@ def test_branch_boundaries_and_the_paper_arc():
 COMPILED_AGREEMENT_RTOL = 1e-12
 
 
-def test_the_compiled_rows_are_the_python_solver(sample, monkeypatch):
+def test_the_compiled_rows_are_the_python_solver(sample):
     r1, r2, tof, prograde, _, scalar = sample
-    assert lambert_module._compiled_rows() is not None, "Numba (the fast extra) is part of the test set-up"
-    compiled = lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300])
-    monkeypatch.setattr(lambert_module, "_compiled_rows", lambda: None)  # as without Numba
-    python = lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300])
+    # Numba (the fast extra) is part of the test set-up: "numba" raises without it.
+    compiled = lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300], backend="numba")
+    python = lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300], backend="python")
+    np.testing.assert_array_equal(lambert_batch(r1[:300], r2[:300], tof[:300], prograde=prograde[:300]).v1, compiled.v1)
     for i in range(300):  # without Numba each row is lambert() of it, bit for bit
         assert np.array_equal(python.v1[i], scalar[i].v1) and python.a[i] == scalar[i].a
     for name in ("v1", "v2", "a", "e", "p", "nu1", "nu2", "transfer_angle"):
@@ -174,11 +171,13 @@ def _with(array: np.ndarray, index: int, value) -> np.ndarray:
         ({"max_iterations": 2.5}, "max_iterations"),
         ({"prograde": np.array([True, False])}, "prograde"),
         ({"prograde": "yes"}, "prograde"),
+        ({"backend": "cuda"}, r"backend must be one of \('auto', 'python', 'numba'\), got 'cuda'"),
+        ({"backend": None}, "backend"),
     ],
 )
 def test_bad_inputs_raise_lambert_errors_naming_the_problems(kwargs, match):
     arguments = {"r1": GOOD_R1, "r2": GOOD_R2, "tof": GOOD_TOF}
-    options = {key: kwargs.pop(key) for key in list(kwargs) if key in ("mu", "rtol", "max_iterations", "prograde")}
+    options = {key: kwargs.pop(key) for key in list(kwargs) if key in ("mu", "rtol", "max_iterations", "prograde", "backend")}
     arguments.update(kwargs)
     with pytest.raises(LambertError, match=match):
         lambert_batch(arguments["r1"], arguments["r2"], arguments["tof"], **options)

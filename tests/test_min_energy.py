@@ -22,7 +22,7 @@ from orbit_env.scenarios import circle_to_circle_time
 PAPER_LEO = SCENARIOS["paper-leo"]
 SEED = 20240611
 
-#: The issue asks for Table 3's NL value within 0.5 %. Ours, from first principles, is
+#: Table 3's NL value is matched within 0.5 %. Ours, from first principles, is
 #: 0.488709 km/s, 0.114 % below the printed 0.489265 km/s and stable to 1e-9 km/s under mesh
 #: refinement; the printed rounding of Table 1 and t_f moves it by under 0.005 %. The paper does
 #: not say how its TPBVP was solved or to what accuracy, which is the likely rest of the gap.

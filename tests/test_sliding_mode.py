@@ -161,11 +161,12 @@ def test_thrust_bound_is_never_exceeded(request, runs, name):
 def test_thrust_request_far_from_the_reference_is_bounded():
     controller = SlidingModeController("paper-leo")
     obs, _ = OrbitTransferEnv("paper-leo").reset(seed=0)
-    controller.predict(obs, episode_start=True)
-    memory = controller._memory[0]
-    state = np.array([7000.0, 1.0, 2.0, 2e-3])  # hundreds of km and km/s off the reference
-    thrust = controller._thrust(state, 100.0, memory)
-    assert math.hypot(*thrust) == pytest.approx(controller.scenario.thrust_limit, rel=1e-12)
+    controller.predict(obs, episode_start=True)  # plans for the nominal start
+    # The same episode seen from a state hundreds of km and km/s off the reference it planned.
+    far = [7000.0, 1.0, 2.0, 2e-3]
+    obs, _ = OrbitTransferEnv("paper-leo").reset(seed=0, options={"initial_state": far})
+    action, _ = controller.predict(obs, episode_start=False)
+    assert math.hypot(*action) == pytest.approx(1.0, rel=1e-6)  # float32 actions
 
 
 # -- the sliding variables (Fig. 11) --------------------------------------------------------------

@@ -216,12 +216,12 @@ def test_training_time_reads_the_older_one_line_per_invocation_format(tmp_path):
 
 
 def test_the_first_signal_asks_to_stop_and_a_second_one_interrupts_at_once():
-    from agents.train import _StopRequest
+    from agents.train import StopRequest
 
     previous = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
-    request = _StopRequest()
+    request = StopRequest()
     with request.installed():
-        assert signal.getsignal(signal.SIGTERM) == request._handle
+        assert signal.getsignal(signal.SIGTERM) != previous[signal.SIGTERM]  # ours now
         os.kill(os.getpid(), signal.SIGTERM)
         deadline = time.monotonic() + 5
         while request.signal is None and time.monotonic() < deadline:

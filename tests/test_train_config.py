@@ -14,7 +14,7 @@ pytest.importorskip("stable_baselines3")
 from agents.config import ConfigError, apply_overrides, load_config, read_run_config  # noqa: E402
 from agents.errors import ModelLoadError  # noqa: E402
 from agents.ppo import MODELS_DIR, PPOPolicy  # noqa: E402
-from agents.train import LinearSchedule, _schedules, main  # noqa: E402
+from agents.train import LinearSchedule, learning_rate_schedules, main  # noqa: E402
 
 GEO_ID = "orbit_env/PaperGEO-v0"
 SHIPPED_GEO = MODELS_DIR / "orbit_env__PaperGEO-v0"
@@ -209,12 +209,12 @@ def test_a_truncated_checkpoint_makes_resume_exit_2(tmp_path, capsys):
 def test_the_linear_schedule_ends_at_its_end_value():
     from stable_baselines3.common.utils import LinearSchedule as SB3LinearSchedule
 
-    schedule = _schedules({"learning_rate": 3e-4, "learning_rate_schedule": "linear"})["learning_rate"]
+    schedule = learning_rate_schedules({"learning_rate": 3e-4, "learning_rate_schedule": "linear"})["learning_rate"]
     assert isinstance(schedule, SB3LinearSchedule)
     assert schedule(1.0) == pytest.approx(3e-4) and schedule(0.5) == pytest.approx(1.5e-4)
     # PPO's last rollout overshoots n_timesteps, so its update runs at progress remaining < 0.
     assert schedule(0.0) == 0.0 and schedule(-0.0099) == 0.0
-    assert _schedules({"learning_rate": 1e-3})["learning_rate"] == 1e-3
+    assert learning_rate_schedules({"learning_rate": 1e-3})["learning_rate"] == 1e-3
     # The schedule pickled in models saved before: clamped the same way.
     assert LinearSchedule(3e-4)(-0.0099) == 0.0 and LinearSchedule(3e-4)(0.5) == pytest.approx(1.5e-4)
     assert not math.isnan(schedule(-1.0))

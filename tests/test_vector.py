@@ -1,5 +1,6 @@
 """The batched environment: agreement with the single one, auto-reset, seeding, bad input, SB3."""
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -10,22 +11,21 @@ import numpy as np
 import pytest
 
 import orbit_env  # noqa: F401  (registers the ids)
-from orbit_env import MU_EARTH as MU
 from orbit_env import ENV_IDS, SCENARIOS, OrbitTransferEnv
 from orbit_env.vector import (
     END_REASONS,
     BatchedOrbitTransferEnv,
-    hypot,
     limit_thrust,
     numba_available,
     step_counts,
     step_end_times,
+    thrust_magnitude,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(not numba_available(), reason="numba not installed"))]
-#: The brief's agreement tolerance, relative; in practice the two agree bit for bit.
-RTOL = 1e-12
+#: Agreement tolerance with the single environment, relative; in practice the two agree bit for bit.
+RTOL = 0.0
 
 #: Start states that end an episode early, one per reason (from paper-leo's 6778 km circle).
 CRASHING = (6500.0, 0.0, -1.0, 1.0e-3)
@@ -39,6 +39,9 @@ CASES = {
     "random-leo": ("random-leo", None, None),
     "overrun": (SCENARIOS["paper-geo"].replace(overrun=25.05, control_step=1.5, max_integration_step=0.5), None, None),
     "early-ends": ("paper-leo", 30.0, [SCENARIOS["paper-leo"].initial_state, CRASHING, ESCAPING, TOO_FAST]),
+    # Each member's last step before t_f is its own fraction of 7.3 s: copies with different RK4
+    # sub-step counts in one call.
+    "mixed-substeps": (dataclasses.replace(SCENARIOS["random-leo"], control_step=7.3, max_integration_step=1.0), None, None),
 }
 
 
@@ -217,39 +220,35 @@ def test_thrust_bound_never_exceeded_and_observations_stay_in_the_box(scenario_i
         assert batched.observation_space.contains(obs)
 
 
-def test_hypot_equals_math_hypot():
+def test_thrust_magnitude_and_limit_give_the_scalar_codes_bits_on_arrays():
+    """One formula: the array forms equal orbit_env.dynamics' scalar code bit for bit, huge and
+    tiny requests included; checked against CPython's math.hypot (a second method) to 1 ulp."""
+    from orbit_env import dynamics
+
     rng = np.random.default_rng(0)
     x = np.concatenate([rng.uniform(-2, 2, 20000), rng.uniform(-1e-3, 1e-3, 5000), np.exp(rng.uniform(-700, 700, 5000)),
-                        [0.0, -0.0, 3.0, 1e308, 1.7e308, 2.2250738585072014e-308]])
+                        [0.0, -0.0, 3.0, 1e308, 1.7e308, 2.2250738585072014e-308, 5e-324]])
     y = np.concatenate([rng.uniform(-2, 2, 20000), rng.uniform(-1e-3, 1e-3, 5000), -np.exp(rng.uniform(-700, 700, 5000)),
-                        [0.0, 1.0, 4.0, -1e308, 1.7e308, 0.0]])
-    ours = hypot(x, y)
-    np.testing.assert_array_equal(ours, [math.hypot(a, b) for a, b in zip(x.tolist(), y.tolist())])
+                        [0.0, 1.0, 4.0, -1e308, 1.7e308, 0.0, 0.0]])
+    pairs = list(zip(x.tolist(), y.tolist()))
+    with np.errstate(over="ignore"):
+        magnitude = thrust_magnitude(x, y)
+    np.testing.assert_array_equal(magnitude, [dynamics.thrust_magnitude(a, b) for a, b in pairs])
+    reference = np.array([math.hypot(a, b) for a, b in pairs])
+    in_range = (reference > 1e-150) & (reference < 1e150)  # where the squares neither underflow nor overflow
+    assert in_range.sum() > 25000
+    np.testing.assert_allclose(magnitude[in_range], reference[in_range], rtol=2.3e-16, atol=0)
+    assert magnitude[-5] == 5.0  # (3, 4)
+
     a_r, a_theta = limit_thrust(x, y, 1.0)
+    scalar = np.array([dynamics.limit_thrust(a, b, 1.0) for a, b in pairs])
+    np.testing.assert_array_equal(a_r, scalar[:, 0])
+    np.testing.assert_array_equal(a_theta, scalar[:, 1])
     assert np.all(np.hypot(a_r, a_theta) <= 1.0 + 1e-15)
-
-
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_physics_step_with_mixed_substep_counts_equals_the_scalar_code(backend):
-    from orbit_env.dynamics import limit_thrust as scalar_limit, rk4_zoh, substeps_for as scalar_substeps
-    from orbit_env.vector import _physics_step_numba, _physics_step_numpy
-
-    step = _physics_step_numba if backend == "numba" else _physics_step_numpy
-    rng = np.random.default_rng(2)
-    n = 7
-    state = np.stack([rng.uniform(6700, 7400, n), rng.uniform(0, 3, n), rng.uniform(-0.1, 0.1, n), rng.uniform(1e-3, 1.2e-3, n)])
-    actions = rng.uniform(-2, 2, (n, 2))
-    duration = np.array([1.0, 0.3, 2.5, 10.0, 0.999999, 1.0000001, 3.0])
-    expected = []
-    for i in range(n):
-        a_r, a_theta = scalar_limit(actions[i, 0], actions[i, 1], 1.0)
-        u = (a_r * 9.8e-4, a_theta * 9.8e-4)
-        x = rk4_zoh(*state[:, i], *u, duration[i], scalar_substeps(duration[i], 1.0), MU)
-        expected.append((x, u, math.hypot(*u) * duration[i]))
-    u_r, u_theta, spent = step(state, actions, duration, 9.8e-4, 1.0, MU)
-    for i, (x, u, dv) in enumerate(expected):
-        np.testing.assert_array_equal(state[:, i], x)
-        assert (u_r[i], u_theta[i], spent[i]) == (*u, dv)
+    # Every request beyond the bound, however large, becomes a unit vector in its own direction.
+    beyond = reference > 1.0
+    np.testing.assert_allclose(np.hypot(a_r, a_theta)[beyond], 1.0, rtol=1e-15)
+    np.testing.assert_allclose(np.arctan2(a_theta, a_r)[beyond], np.arctan2(y, x)[beyond], rtol=0, atol=1e-15)
 
 
 def test_step_end_times_equal_the_scenario_grid():
