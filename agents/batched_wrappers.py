@@ -25,7 +25,7 @@ from agents.features import feature_space, signed_log, tolerance_errors
 from agents.vec_env import OrbitVecEnv
 from agents.wrappers import ACTION_MODES, throttle_steering_to_thrust
 from orbit_env import decode_observation
-from orbit_env.scenarios import Scenario, terminal_penalty
+from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
 
 #: The shaping targets computed here (``"reference"`` needs each copy's reference trajectory).
 BATCHED_SHAPING_TARGETS = ("target", "coast")
@@ -33,24 +33,6 @@ BATCHED_SHAPING_TARGETS = ("target", "coast")
 
 class BatchedAidsError(ValueError):
     """An argument :class:`BatchedLearningAids` cannot take; the message names it, its value and what is allowed."""
-
-
-def state_distance_batch(state: np.ndarray, goal: np.ndarray, enforced: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Array form of :func:`orbit_env.scenarios.state_distance`: rows (n, 4) of states and goals.
-
-    ``enforced`` (n, 4) or (4,) bool: goal components not enforced take the state's own value.
-    Returns the position (km) and velocity (km/s) distances, each (n,).
-    """
-    goal = np.where(enforced, goal, state)
-    r, theta, r_dot, theta_dot = state.T
-    rg, thetag, r_dotg, theta_dotg = goal.T
-    position = np.sqrt((r - rg) ** 2 + 4.0 * r * rg * np.sin(0.5 * (theta - thetag)) ** 2)
-    c, s, cg, sg = np.cos(theta), np.sin(theta), np.cos(thetag), np.sin(thetag)
-    vx = r_dot * c - r * theta_dot * s
-    vy = r_dot * s + r * theta_dot * c
-    vgx = r_dotg * cg - rg * theta_dotg * sg
-    vgy = r_dotg * sg + rg * theta_dotg * cg
-    return position, np.hypot(vx - vgx, vy - vgy)
 
 
 class _CopyParameters:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numba
 
 from orbit_env import dynamics
-from orbit_env.vector import rebind_globals
+from orbit_env.array_forms import rebind_globals
 
 # "numpy" error model: a division by zero gives inf/nan (and then a "crash" end) as in NumPy,
 # instead of raising inside the loop. No cache=True: Numba checks only the caller's own file for

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Union
 
 import numpy as np
 
+from orbit_env.array_forms import rebind_globals
 from orbit_env.constants import G0, MU_EARTH, R_EARTH
 from orbit_env.errors import OrbitEnvInputError
 from orbit_env.kepler import circular_state
@@ -309,16 +310,33 @@ def state_distance(state, goal, enforced=(True, True, True, True)) -> tuple[floa
     """
     x = [float(v) for v in state]
     goal = [float(t) if keep else s for t, s, keep in zip(goal, x, enforced)]
-    r, theta, r_dot, theta_dot = x
-    rg, thetag, r_dotg, theta_dotg = goal
+    return _polar_distance(*x, *goal)
+
+
+def state_distance_batch(state: np.ndarray, goal: np.ndarray, enforced) -> tuple[np.ndarray, np.ndarray]:
+    """Array form of :func:`state_distance`: rows (n, 4) of states and goals, the same formula.
+
+    ``enforced`` (n, 4) or (4,) bool: goal components not enforced take the state's own value.
+    Returns the position (km) and velocity (km/s) distances, each (n,).
+    """
+    goal = np.where(enforced, goal, state)
+    return _polar_distance_on_arrays(*state.T, *goal.T)
+
+
+def _polar_distance(r, theta, r_dot, theta_dot, rg, thetag, r_dotg, theta_dotg):
+    """The two distances of :func:`state_distance`; ``math`` only, so it also runs on arrays."""
     # Law of cosines in the form without cancellation: exact to round-off even at 1e-9 km.
     position = math.sqrt((r - rg) ** 2 + 4.0 * r * rg * math.sin(0.5 * (theta - thetag)) ** 2)
     # Velocities in Cartesian axes: (r_dot, r theta_dot) rotated by each point's polar angle.
-    vx = r_dot * math.cos(theta) - r * theta_dot * math.sin(theta)
-    vy = r_dot * math.sin(theta) + r * theta_dot * math.cos(theta)
-    vgx = r_dotg * math.cos(thetag) - rg * theta_dotg * math.sin(thetag)
-    vgy = r_dotg * math.sin(thetag) + rg * theta_dotg * math.cos(thetag)
+    c, s, cg, sg = math.cos(theta), math.sin(theta), math.cos(thetag), math.sin(thetag)
+    vx = r_dot * c - r * theta_dot * s
+    vy = r_dot * s + r * theta_dot * c
+    vgx = r_dotg * cg - rg * theta_dotg * sg
+    vgy = r_dotg * sg + rg * theta_dotg * cg
     return position, math.hypot(vx - vgx, vy - vgy)
+
+
+_polar_distance_on_arrays = rebind_globals(_polar_distance, math=np)
 
 
 @dataclass(frozen=True)

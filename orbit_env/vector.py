@@ -19,7 +19,6 @@ Units: km, s, rad, km/s, rad/s, km/s^2, as in the single environment.
 from __future__ import annotations
 
 import math
-import types
 from typing import Any
 
 import numpy as np
@@ -28,6 +27,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from orbit_env import dynamics, errors
+from orbit_env.array_forms import rebind_globals
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import rk4_zoh
 from orbit_env.env import OrbitTransferEnv, clip_start_observations, encode_observations, fuel_reference, terminal_reward
@@ -58,17 +58,6 @@ def numba_available() -> bool:
 # Array forms of the single environment's scalar pieces. Each one performs the scalar code's
 # floating-point operations in the same order, so results agree bit for bit.
 # --------------------------------------------------------------------------------------------
-
-
-def rebind_globals(function, **replaced):
-    """A copy of ``function`` running its own code with some of its globals replaced.
-
-    How the single environment's scalar code serves arrays here (``math`` bound to NumPy) and the
-    compiled kernel (globals pointed at compiled helpers), without being written again.
-    """
-    namespace = dict(function.__globals__)
-    namespace.update(replaced)
-    return types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__)
 
 
 #: :func:`orbit_env.dynamics.thrust_magnitude` element-wise: its code with NumPy's sqrt, which is

@@ -122,3 +122,25 @@ def test_unwrapped_target_lands_on_the_reference_revolution():
     assert target[1] == pytest.approx(leo.target_state[1], abs=1e-12)
     assert target[1] == pytest.approx(float(shifted.reference_trajectory.state(shifted.t_f)[1]), abs=1e-6)
     assert np.array_equal(target[[0, 2, 3]], np.array(leo.target_state)[[0, 2, 3]])
+
+
+def test_state_distance_on_arrays_is_the_scalar_formula_and_a_cartesian_second_method():
+    from orbit_env import polar_to_cartesian
+    from orbit_env.scenarios import state_distance, state_distance_batch
+
+    rng = np.random.default_rng(5)
+    n = 200
+    states = np.column_stack([rng.uniform(6500, 45000, n), rng.uniform(-7, 7, n), rng.uniform(-2, 2, n),
+                              rng.uniform(-1e-3, 1e-3, n)])
+    goals = states + np.column_stack([rng.normal(0, 50, n), rng.normal(0, 1e-2, n), rng.normal(0, 1e-2, n),
+                                      rng.normal(0, 1e-6, n)])
+    enforced = rng.random((n, 4)) < 0.8
+    position, velocity = state_distance_batch(states, goals, enforced)
+    for i in range(n):
+        expected = state_distance(states[i], goals[i], tuple(enforced[i]))
+        assert position[i] == pytest.approx(expected[0], rel=1e-14, abs=1e-12)
+        assert velocity[i] == pytest.approx(expected[1], rel=1e-14, abs=1e-15)
+        if enforced[i].all():  # the distances are those of the Cartesian points and velocities
+            (pa, va), (pb, vb) = polar_to_cartesian(states[i]), polar_to_cartesian(goals[i])
+            assert position[i] == pytest.approx(math.dist(pa, pb), rel=1e-9, abs=1e-9)
+            assert velocity[i] == pytest.approx(math.dist(va, vb), rel=1e-9, abs=1e-12)
