@@ -74,10 +74,12 @@ def markdown(rows: list[dict]) -> str:
                      f"{row['velocity_m_s']:.3f} m/s | {'yes' if row['success'] else 'no'} | "
                      f"{row['steps']:,} | {row['seconds']:.0f} s |")
     dv = [row["delta_v_km_s"] for row in rows]
-    spread = statistics.stdev(dv) if len(dv) > 1 else 0.0
     wins = sum(row["success"] for row in rows)
-    lines.append(f"\nΔV over {len(rows)} runs: {statistics.mean(dv):.6f} ± {spread:.6f} km/s (mean ± sample "
-                 f"standard deviation); success {wins}/{len(rows)}.")
+    if len(dv) > 1:
+        lines.append(f"\nΔV over {len(rows)} runs: {statistics.mean(dv):.6f} ± {statistics.stdev(dv):.6f} km/s "
+                     f"(mean ± sample standard deviation); success {wins}/{len(rows)}.")
+    else:  # one run has no spread to report
+        lines.append(f"\nOne run: ΔV {dv[0]:.6f} km/s; success {wins}/1.")
     return "\n".join(lines)
 
 

@@ -62,6 +62,9 @@ def test_tiny_training_run_produces_a_model_that_loads_and_acts(tmp_path):
         assert row["seed"] == 3 and row["steps"] >= 256 and row["delta_v_km_s"] >= 0.0
         assert row["ratio_to_floor"] == pytest.approx(row["delta_v_km_s"] / floor, rel=1e-12)
     assert "| 3 |" in markdown([row]) and "success 0/1" in markdown([dict(row, success=False)])
+    assert "±" not in markdown([row])  # one run: no spread printed
+    two = markdown([row, dict(row, seed=4, delta_v_km_s=row["delta_v_km_s"] + 0.002)])
+    assert "ΔV over 2 runs" in two and "± 0.001414 km/s" in two
 
 
 def test_a_killed_run_resumes_with_its_step_count(tmp_path):
