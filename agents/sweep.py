@@ -38,6 +38,9 @@ from agents.config import ConfigError, apply_overrides, load_config
 SWEEP_FILE = "sweep.yml"
 REPORT_FILE = "report.md"
 LOG_FOLDER = "logs"
+#: The sweep's wall time summed over the invocations that ran trials and ended (a killed one is not counted).
+WALL_TIME_FILE = "wall_time.txt"
+_WALL_TIME_LINE = re.compile(r"(\d+(?:\.\d+)?) s over (\d+) invocations?\n?")
 #: The options a sweep records and ``--resume`` keeps (the trials' own resume rules apply inside).
 RECORDED = ("env", "seeds", "sweep", "hyperparams", "config", "timesteps", "n_envs", "checkpoint_freq",
             "torch_threads", "cpus_per_trial")
@@ -377,6 +380,10 @@ def run_sweep(plan: SweepPlan) -> int:
             )
             tuner.fit()
     wall = time.perf_counter() - started
+    if todo:
+        total, invocations = read_sweep_wall_time(plan.log_dir)
+        _atomic_write_text(plan.log_dir / WALL_TIME_FILE, f"{total + wall:.1f} s over {invocations + 1} "
+                           f"invocation{'s' if invocations else ''}\n")
     unfinished = [t.name for t in todo if trial_status(t, plan.n_timesteps) != "done" and t.name not in failed]
     report = sweep_report(plan, wall)
     _atomic_write_text(plan.log_dir / REPORT_FILE, report)
@@ -392,6 +399,17 @@ def run_sweep(plan: SweepPlan) -> int:
               f"continue with python train.py --log-dir {plan.log_dir} --resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0
+
+
+def read_sweep_wall_time(log_dir: Path) -> tuple[float, int]:
+    """(seconds, invocations) recorded in the sweep folder's wall-time file; (0, 0) without one."""
+    path = Path(log_dir) / WALL_TIME_FILE
+    if not path.is_file():
+        return 0.0, 0
+    match = _WALL_TIME_LINE.fullmatch(path.read_text())
+    if match is None:
+        raise ConfigError(f"{path}: expected one line 'SECONDS s over N invocations', got {path.read_text()!r}")
+    return float(match.group(1)), int(match.group(2))
 
 
 def sweep_report(plan: SweepPlan, wall_seconds: float) -> str:
@@ -416,7 +434,14 @@ def sweep_report(plan: SweepPlan, wall_seconds: float) -> str:
         if all((folder / "best" / "evaluation.json").is_file() for folder in folders):
             lines += ["`best/` models:", "", markdown(summarize(folders, best=True)), ""]
     missing = len(plan.trials) - len(finished)
+    total, invocations = read_sweep_wall_time(plan.log_dir)
+    if invocations == 0:  # nothing recorded (every earlier invocation was killed)
+        wall = f"This invocation's wall time: {wall_seconds:.0f} s"
+    else:
+        wall = f"The sweep's wall time: {total:.0f} s over {invocations} invocation{'s' if invocations > 1 else ''}"
+        if invocations > 1 and wall_seconds >= 1.0:
+            wall += f" (this one {wall_seconds:.0f} s)"
     lines.append(f"{len(finished)} of {len(plan.trials)} trials finished{f' ({missing} not)' if missing else ''}. "
-                 f"This invocation's wall time: {wall_seconds:.0f} s; the finished runs' training times "
-                 f"sum to {training:.0f} s (what running them one after another would take).")
+                 f"{wall}; the finished runs' training times sum to {training:.0f} s (what running them one after "
+                 f"another would take).")
     return "\n".join(lines) + "\n"

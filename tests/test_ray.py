@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from agents.sweep import read_sweep_wall_time
 from baselines.evaluate import evaluate_family, main as evaluate_main
 from baselines.monte_carlo import evaluate_perturbed
 from baselines.parallel import SERIAL, ParallelError, Workers
@@ -74,6 +75,13 @@ def test_a_killed_sweep_resumes_to_two_complete_runs_and_the_table(tmp_path):
     assert [line.split("|")[1].strip() for line in final_table.splitlines() if line.startswith("| ") and
             line.split("|")[1].strip().isdigit()] == ["0", "1"]
     assert "2 of 2 trials finished" in report
+    # The killed invocation left no wall time; the resumed one did, and the report quotes it.
+    seconds, invocations = read_sweep_wall_time(sweep)
+    assert invocations == 1 and seconds > 0
+    assert f"The sweep's wall time: {seconds:.0f} s over 1 invocation;" in report
+    again = _train(["--log-dir", str(sweep), "--resume"])  # nothing left to run: the record stands
+    assert again.returncode == 0 and read_sweep_wall_time(sweep) == (seconds, invocations)
+    assert f"The sweep's wall time: {seconds:.0f} s over 1 invocation;" in (sweep / "report.md").read_text()
 
     # A trial is the plain run of its seed: seed 0 (never interrupted) equals train.py --seed 0.
     single = tmp_path / "single0"
