@@ -22,9 +22,11 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn, VecE
 
 from orbit_env.kepler import coast_batch
 from agents.features import feature_space, signed_log, tolerance_errors
+from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
 from agents.wrappers import ACTION_MODES, throttle_steering_to_thrust
-from orbit_env import decode_observation
+from orbit_env import ScenarioFamily, decode_observation, get_scenario
+from orbit_env.vector import BatchedOrbitTransferEnv
 from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
 
 #: The shaping targets computed here (``"reference"`` needs each copy's reference trajectory).
@@ -243,9 +245,16 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
                          backend: str = "auto") -> VecEnvWrapper | OrbitVecEnv:
     """An OrbitVecEnv of ``n_envs`` copies with the config's learning aids (no normalization)."""
     env_kwargs = dict(config.get("env_kwargs", {}))
-    venv = OrbitVecEnv(scenario, n_envs, control_step=env_kwargs.get("control_step"),
-                       terminal_weight=float(env_kwargs.get("terminal_weight", 0.1)), backend=backend,
-                       render_mode=render_mode)
+    fraction = float(config.get("start_part_way", 0.0))
+    along = str(config.get("start_along", "floor"))
+    if fraction and along == "floor" and isinstance(get_scenario(scenario), ScenarioFamily):
+        raise BatchedAidsError("start_along 'floor' needs a single scenario (a family's training members have no "
+                               "cached floor, and solving one per episode start is too slow); use 'reference'")
+    starts = PartWayStarts(fraction, along) if fraction else None
+    batched = BatchedOrbitTransferEnv(scenario, n_envs, control_step=env_kwargs.get("control_step"),
+                                      terminal_weight=float(env_kwargs.get("terminal_weight", 0.1)), backend=backend,
+                                      episode_starts=starts)
+    venv = OrbitVecEnv(env=batched, render_mode=render_mode)
     shaping = float(config.get("shaping_weight", 0.0))
     features = bool(config.get("error_features", False))
     action_mode = str(config.get("action_mode", "cartesian"))

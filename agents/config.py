@@ -88,6 +88,8 @@ def _env_kwargs_ok(value: Any) -> bool:
 #: per-copy wrappers (agents/wrappers.py, agents/features.py); ``batched``, one
 #: agents.vec_env.OrbitVecEnv with the same aids on arrays (agents/batched_wrappers.py).
 VEC_ENVS = ("dummy", "batched")
+#: Where the part-way starts of ``start_part_way`` lie (agents.curriculum.PartWayStarts).
+START_ALONG = ("floor", "reference")
 
 
 def _rules() -> dict[str, Rule]:
@@ -126,6 +128,8 @@ def _rules() -> dict[str, Rule]:
         "sde_sample_freq": _int_at_least(-1),
         "action_mode": _choice(*ACTION_MODES),
         "vec_env": _choice(*VEC_ENVS),
+        "start_part_way": _in_range(0.0, 1.0),
+        "start_along": _choice(*START_ALONG),
     }
 
 
@@ -138,7 +142,7 @@ DEFAULTS: dict[str, Any] = {
     "normalize_observations": False, "normalize_rewards": False, "checkpoint_freq": 100_000, "env_kwargs": {},
     "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
     "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
-    "vec_env": "dummy",
+    "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
 }
 
 
@@ -203,6 +207,9 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
     if out.get("vec_env") == "batched" and dict(out.get("env_kwargs") or {}).get("perturbations", "none") != "none":
         raise ConfigError(f"{where}: env_kwargs perturbations is not available with vec_env 'batched' (the batched "
                           "environment flies the nominal model); use vec_env: dummy")
+    if out.get("start_part_way") and out.get("vec_env", "dummy") != "batched":
+        raise ConfigError(f"{where}: start_part_way needs vec_env: batched (the batched environment draws each "
+                          f"episode's start), got vec_env {out.get('vec_env', 'dummy')!r}")
     if out.get("n_steps", 2) * out.get("n_envs", 1) < 2:
         raise ConfigError(f"{where}: n_steps * n_envs must be at least 2 (PPO normalizes advantages over the "
                           f"rollout), got n_steps={out.get('n_steps')} and n_envs={out.get('n_envs', 1)}")

@@ -12,7 +12,8 @@ in :func:`zoo_command`. Train with the zoo (``pip install -e ".[zoo]"``)::
         --conf-file agents/hyperparams/zoo/ppo.yml --env-kwargs control_step:1.0 terminal_weight:0.1
 
 Keys of ``ppo.yml`` the zoo has no counterpart for are left out and listed in the file's header:
-``checkpoint_freq`` (the zoo's ``--save-freq``) and ``vec_env`` (the zoo builds its own copies).
+``checkpoint_freq`` (the zoo's ``--save-freq``), ``vec_env`` (the zoo builds its own copies) and
+the start curriculum ``start_part_way`` / ``start_along`` (drawn by the batched environment).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ ZOO_FILE = DEFAULT_HYPERPARAMS.parent / "zoo" / "ppo.yml"
 PPO_KEYS = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
             "max_grad_norm", "use_sde", "sde_sample_freq")
 #: ppo.yml keys the zoo file does not carry (the zoo's own options do their work).
-NOT_CARRIED = ("checkpoint_freq", "vec_env")
+NOT_CARRIED = ("checkpoint_freq", "vec_env", "start_part_way", "start_along")
 
 
 def zoo_entry(config: dict[str, Any]) -> dict[str, Any]:

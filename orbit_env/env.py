@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -220,10 +221,16 @@ class OrbitTransferEnv(gym.Env):
     The scenario's ``initial_state`` (a family draws a new scenario each reset from the seeded
     ``np_random``); ``reset(options={"initial_state": [r, theta, r_dot, theta_dot]})`` starts from
     another state, with the reference trajectory solved anew (an invalid state raises
-    :class:`~orbit_env.errors.OrbitEnvInputError`). The observation space is built once, from the
-    scenario given to the constructor: a start state beyond its bounds (past the escape radius,
-    faster than the speed bound, outside the angle bounds) is accepted, its observation clipped
-    into the space, and the first step ends the episode ("escape" or "out_of_bounds").
+    :class:`~orbit_env.errors.OrbitEnvInputError`). ``options={"initial_time": t0}`` (s, 0 <= t0 <
+    t_f) enters the same problem part-way instead: the episode starts at t0 on the scenario's
+    time grid (the first step ends at the next grid time), from ``initial_state`` if given, else
+    from the reference trajectory's state x_d(t0); the scenario, its reference, target and ``dv_ref``
+    stay those of the full problem, so the steps from t0 on are the full episode's steps from the
+    same state (a start curriculum, e.g. along the minimum-fuel trajectory). The observation space
+    is built once, from the scenario given to the constructor: a start state beyond its bounds
+    (past the escape radius, faster than the speed bound, outside the angle bounds) is accepted,
+    its observation clipped into the space, and the first step ends the episode ("escape" or
+    "out_of_bounds").
 
     ## Episode End
     Termination: at the scenario's end time ``t_f + overrun`` (the observation holds the time to
@@ -286,7 +293,7 @@ class OrbitTransferEnv(gym.Env):
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         seed = errors.seed(seed)
-        options = errors.options_mapping(options, ("initial_state",))
+        options = errors.options_mapping(options, ("initial_state", "initial_time"))
         initial_state = None
         if "initial_state" in options:
             initial_state = _polar_state("options['initial_state']", options["initial_state"])
@@ -297,7 +304,12 @@ class OrbitTransferEnv(gym.Env):
             scenario = self.base_scenario.sample(self.np_random)
         else:
             scenario = self.base_scenario
-        if initial_state is not None:
+        initial_time = 0.0
+        if "initial_time" in options:
+            # A start part-way: the same problem (reference, target, t_f), entered at initial_time.
+            initial_time = errors.real_number(options["initial_time"], "options['initial_time']", "s", low=0.0,
+                                              high=scenario.t_f, high_inclusive=False)
+        elif initial_state is not None:
             scenario = scenario.with_initial_state(initial_state)
         self.scenario = scenario
         self._escape_radius = min(scenario.escape_radius, self._bounds.escape_radius)
@@ -308,12 +320,18 @@ class OrbitTransferEnv(gym.Env):
         self._max_step = scenario.max_integration_step
         self._dv_ref = fuel_reference(scenario)
         self._times = scenario.step_end_times()
-        self._step_index = 0
-        self._x = scenario.initial_state
-        self._t = 0.0
+        # The first step ends at the first grid time after the start (a start between two grid
+        # times flies a shorter first step, as the last step before t_f may be).
+        self._step_index = bisect.bisect_right(self._times, initial_time)
+        if "initial_time" not in options:
+            initial_state = scenario.initial_state
+        elif initial_state is None:  # on the reference trajectory x_d(t)
+            initial_state = tuple(float(v) for v in self.reference.state(initial_time))
+        self._x = initial_state
+        self._t = initial_time
         self._delta_v = 0.0
         self._last_thrust = (0.0, 0.0)
-        self._path = [scenario.initial_state]
+        self._path = [initial_state]
         observation = clip_start_observations(self._observation(), self.observation_space)
         self._ended = False
         if self.render_mode == "human":

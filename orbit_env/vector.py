@@ -18,7 +18,9 @@ Units: km, s, rad, km/s, rad/s, km/s^2, as in the single environment.
 
 from __future__ import annotations
 
+import bisect
 import math
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -34,7 +36,11 @@ from orbit_env.env import OrbitTransferEnv, clip_start_observations, encode_obse
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
 from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike, _polar_state
 
-__all__ = ["BACKENDS", "END_REASONS", "BatchedOrbitTransferEnv", "numba_available"]
+__all__ = ["BACKENDS", "END_REASONS", "BatchedOrbitTransferEnv", "EpisodeStarts", "numba_available"]
+
+#: Where a copy's next episode begins: ``episode_starts(scenario, rng)`` returns ``(t0, state)``
+#: (s; a polar state, or None for the reference's x_d(t0)) or None for the scenario's own start.
+EpisodeStarts = Callable[[Scenario, np.random.Generator], "tuple[float, Sequence[float] | None] | None"]
 
 #: ``info["end_reason"]`` values, in code order; "" for a copy still running.
 END_REASONS = ("", "final_time", "crash", "escape", "out_of_bounds")
@@ -192,7 +198,13 @@ class BatchedOrbitTransferEnv(VectorEnv):
     ``reset(seed=s)`` seeds copy i with ``s + i`` (or ``seed`` may be a list of num_envs seeds):
     copy i then draws the same scenarios as ``OrbitTransferEnv(...).reset(seed=s + i)`` followed
     by plain resets. Options: ``initial_state`` ([r, theta, r_dot, theta_dot] for every copy, or
-    shape (num_envs, 4)) and ``reset_mask`` (bool (num_envs,): reset only those copies).
+    shape (num_envs, 4)), ``initial_time`` (s, one number or shape (num_envs,): enter the problem
+    part-way, as the single environment's option of that name does) and ``reset_mask`` (bool
+    (num_envs,): reset only those copies). Automatic resets start at t = 0, unless
+    ``episode_starts`` is given: then every episode a copy starts without those options (plain and
+    automatic resets) asks ``episode_starts(scenario, rng)`` (the copy's scenario and seeded
+    generator) for ``(t0, state)``, entering part-way at t0 from ``state`` (None: x_d(t0)), or
+    ``None`` for the usual start: a start curriculum for training.
 
     ``step(actions)`` takes actions of shape (num_envs, 2) (NaN, infinite or misshapen raise
     ``ValueError``) and returns ``(observations, rewards, terminated, truncated, info)`` with
@@ -216,8 +228,13 @@ class BatchedOrbitTransferEnv(VectorEnv):
         control_step: float | None = None,
         terminal_weight: float = 0.1,
         backend: str = "auto",
+        episode_starts: EpisodeStarts | None = None,
     ) -> None:
         num_envs = errors.integer(num_envs, "num_envs", low=1, high=errors.MAX_NUM_ENVS)
+        if episode_starts is not None and not callable(episode_starts):
+            raise OrbitEnvInputError(f"episode_starts must be callable (scenario, rng) -> (t0, state) or None, "
+                                     f"got {errors.describe(episode_starts)}")
+        self._episode_starts = episode_starts
         # The single environment validates the arguments and owns the scale, bounds and spaces.
         template = OrbitTransferEnv(scenario, control_step=control_step, terminal_weight=terminal_weight)
         self.base_scenario: ScenarioLike = template.base_scenario
@@ -259,7 +276,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
     # -- episodes ------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset every copy (or those in ``options["reset_mask"]``); returns (observations, info)."""
-        options = errors.options_mapping(options, ("initial_state", "reset_mask"))
+        options = errors.options_mapping(options, ("initial_state", "initial_time", "reset_mask"))
         n = self.num_envs
         if "reset_mask" in options:
             mask = np.asarray(options["reset_mask"])
@@ -279,10 +296,19 @@ class BatchedOrbitTransferEnv(VectorEnv):
             initial_states = np.broadcast_to(given, (n, 4))
             for i in [0] if given.shape == (4,) else indices.tolist():
                 _polar_state("options['initial_state']" + ("" if given.shape == (4,) else f"[{i}]"), initial_states[i])
+        initial_times = None
+        if "initial_time" in options:
+            given = errors.real_array(options["initial_time"], "options['initial_time']", "s")
+            if given.shape not in ((), (n,)):
+                raise OrbitEnvInputError(f"initial_time must be one number or have shape ({n},), got {given.shape}")
+            initial_times = np.broadcast_to(given, (n,))
         self._seed(seeds, indices)
         # A failed start leaves copies half reset: step() then asks for a full reset.
         self._started = False
-        self._start_episodes(indices, initial_states)
+        if initial_times is None:
+            self._start_episodes(indices, initial_states)
+        else:
+            self._enter_episodes(indices, initial_times, initial_states)
         self._started = True
         observations = self._observations()
         if initial_states is not None:  # a start beyond the bounds: clipped, ends at the first step
@@ -372,7 +398,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
         return errors.seed(seed)
 
     def _seed(self, seed, indices: np.ndarray) -> None:
-        """Per-copy generators, for the scenario draws of a family (copy i: seed + i)."""
+        """Per-copy generators, for the scenario draws of a family and ``episode_starts`` (copy i: seed + i)."""
         if isinstance(seed, list):
             seeds = list(seed)
         elif seed is None:
@@ -380,7 +406,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
         else:
             seeds = [seed + i for i in range(self.num_envs)]
             self._np_random, self._np_random_seed = seeding.np_random(seed)
-        if not isinstance(self.base_scenario, ScenarioFamily):
+        if not isinstance(self.base_scenario, ScenarioFamily) and self._episode_starts is None:
             return  # a single scenario draws nothing
         if self._copy_rngs is None:
             self._copy_rngs = [seeding.np_random(s)[0] for s in seeds]
@@ -389,19 +415,48 @@ class BatchedOrbitTransferEnv(VectorEnv):
                 if seeds[i] is not None:
                     self._copy_rngs[i] = seeding.np_random(seeds[i])[0]
 
-    def _start_episodes(self, indices: np.ndarray, initial_states: np.ndarray | None) -> None:
-        """Begin a new episode on copies ``indices`` (the single environment's reset, per copy)."""
+    def _start_episodes(self, indices: np.ndarray, initial_states: np.ndarray | None, draw_starts: bool = True) -> None:
+        """Begin a new episode on copies ``indices`` (the single environment's reset, per copy);
+        with ``episode_starts`` (and ``draw_starts``), each copy then draws where it enters."""
         base = self.base_scenario
         if isinstance(base, Scenario) and initial_states is None:
             self._set_episodes(indices, [base])  # every copy flies the one scenario
+        else:
+            scenarios = []
+            for i in indices.tolist():
+                scenario = base.sample(self._copy_rngs[i]) if isinstance(base, ScenarioFamily) else base
+                if initial_states is not None:
+                    scenario = scenario.with_initial_state(initial_states[i])
+                scenarios.append(scenario)
+            self._set_episodes(indices, scenarios)
+        if self._episode_starts is None or initial_states is not None or not draw_starts:
             return
-        scenarios = []
         for i in indices.tolist():
-            scenario = base.sample(self._copy_rngs[i]) if isinstance(base, ScenarioFamily) else base
-            if initial_states is not None:
-                scenario = scenario.with_initial_state(initial_states[i])
-            scenarios.append(scenario)
-        self._set_episodes(indices, scenarios)
+            drawn = self._episode_starts(self.scenarios[i], self._copy_rngs[i])
+            if drawn is not None:
+                t0, state = drawn
+                self._enter_copy(i, t0, state, "episode_starts' start time")
+
+    def _enter_episodes(self, indices: np.ndarray, initial_times: np.ndarray, initial_states: np.ndarray | None) -> None:
+        """Copies ``indices`` enter their problem part-way (the single environment's ``initial_time``
+        reset): at ``initial_times[i]`` on the scenario's grid, from ``initial_states[i]`` or x_d(t)."""
+        self._start_episodes(indices, None, draw_starts=False)
+        for i in indices.tolist():
+            self._enter_copy(i, initial_times[i], None if initial_states is None else initial_states[i],
+                             f"options['initial_time'][{i}]")
+
+    def _enter_copy(self, i: int, t0, state, name: str) -> None:
+        """Copy ``i``, its episode just started, enters it at t0 (s) from ``state`` (None: x_d(t0))."""
+        scenario = self.scenarios[i]
+        t0 = errors.real_number(t0, name, "s", low=0.0, high=scenario.t_f, high_inclusive=False)
+        if state is None:
+            state = scenario.reference_trajectory.state(t0)
+        else:
+            state = _polar_state(f"the state entered with {name}", state)
+        self._x[:, i] = state
+        self._t[i] = t0
+        # The grid's end times as the single environment lists them: the first after t0.
+        self._step_index[i] = bisect.bisect_right(scenario.step_end_times(), t0)
 
     def _set_episodes(self, indices: np.ndarray, scenarios: list[Scenario]) -> None:
         """Copies ``indices`` start flying ``scenarios``: one per copy, or one for all of them."""

@@ -135,3 +135,43 @@ def test_train_py_trains_on_the_batched_stack(tmp_path):
                  "n_epochs=1"]) == 0
     assert (run / "model.zip").is_file() and (run / "vecnormalize.pkl").is_file()
     assert "vec_env: batched" in (run / "config.yml").read_text()
+
+
+def test_part_way_starts_lie_on_the_floor_or_the_reference():
+    from agents.curriculum import PartWayStarts
+    from baselines.fuel_optimal import fuel_optimal_solution
+
+    scenario = SCENARIOS["paper-leo"]
+    floor = fuel_optimal_solution(scenario)  # cached
+    rng = np.random.default_rng(0)
+    assert all(PartWayStarts(0.0)(scenario, rng) is None for _ in range(50))
+    on_floor = [PartWayStarts(1.0, "floor")(scenario, rng) for _ in range(50)]
+    for t0, state in on_floor:
+        k = int(np.flatnonzero(floor.times == t0)[0])  # one of the floor's grid times before t_f
+        assert k < len(floor.times) - 1
+        np.testing.assert_array_equal(state, floor.states[k])
+    half = [PartWayStarts(0.5, "reference")(scenario, rng) for _ in range(400)]
+    entered = [start for start in half if start is not None]
+    assert 150 < len(entered) < 250
+    assert all(0.0 <= t0 < scenario.t_f and state is None for t0, state in entered)
+    for bad in ({"fraction": 1.5}, {"fraction": 0.5, "along": "lambert"}):
+        with pytest.raises(ValueError, match=next(iter(bad)) if len(bad) == 1 else "along"):
+            PartWayStarts(**bad)
+
+
+def test_start_part_way_trains_on_batched_copies_that_enter_part_way():
+    config = load_config("orbit_env/PaperLEO-v0")
+    config = check_config({**config, "vec_env": "batched", "start_part_way": 1.0, "start_along": "reference"}, "test")
+    venv = make_vec_env("orbit_env/PaperLEO-v0", config, 4, seed=0)
+    venv.reset()
+    from orbit_env import decode_observation
+
+    # The environment's 12 entries lead the observation (the features follow), before normalization.
+    decoded = decode_observation(venv.get_original_obs()[:, :12], venv.unwrapped.env.observation_scale)
+    assert np.all(decoded.t > 1.0)  # every copy entered part-way
+    with pytest.raises(ConfigError, match="start_part_way needs vec_env: batched"):
+        check_config({**config, "vec_env": "dummy"}, "test")
+    with pytest.raises(ConfigError, match="start_part_way must be"):
+        check_config({**config, "start_part_way": 2.0}, "test")
+    with pytest.raises(BatchedAidsError, match="start_along 'floor' needs a single scenario"):
+        make_vec_env("orbit_env/RandomLEO-v0", {**config, "start_along": "floor"}, 2, seed=0)

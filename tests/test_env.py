@@ -177,6 +177,49 @@ def test_reset_option_sets_the_initial_state():
     np.testing.assert_array_equal(info["state"], SCENARIOS["paper-leo"].initial_state)
 
 
+@pytest.mark.parametrize("scenario_id, control_step", [("paper-leo", 10.0), ("paper-geo", 1.5), ("random-leo", None)])
+def test_a_start_part_way_continues_the_full_episode_bit_for_bit(scenario_id, control_step):
+    """reset(options={"initial_time": t, "initial_state": x}) with the (t, x) a full episode passed
+    through flies that episode's remaining steps exactly: observations, rewards, end."""
+    env = OrbitTransferEnv(scenario_id, control_step=control_step)
+    env.reset(seed=2)
+    actions = np.random.default_rng(0).uniform(-1, 1, (5000, 2)).astype(np.float32)
+    history = []
+    for action in actions:
+        obs, reward, terminated, _, info = env.step(action)
+        history.append((obs, reward, info))
+        if terminated:
+            break
+    assert terminated
+    for k in (1, len(history) // 3, len(history) - 1):  # enter after step k
+        _, _, at = history[k - 1]
+        entered = OrbitTransferEnv(scenario_id, control_step=control_step)
+        obs, info = entered.reset(seed=2, options={"initial_time": at["t"], "initial_state": at["state"]})
+        np.testing.assert_array_equal(obs, history[k - 1][0])
+        assert info["t"] == at["t"] and entered.scenario == env.scenario
+        for j in range(k, len(history)):
+            obs, reward, terminated, _, info = entered.step(actions[j])
+            np.testing.assert_array_equal(obs, history[j][0])
+            assert reward == history[j][1] and terminated == (j == len(history) - 1)
+        assert info["terminal_error"] == history[-1][2]["terminal_error"]
+        # The episode's own delta-V counts from the start it was given.
+        assert info["delta_v"] == pytest.approx(history[-1][2]["delta_v"] - at["delta_v"], rel=1e-9, abs=1e-12)
+
+
+def test_a_start_part_way_defaults_to_the_reference_and_checks_the_time():
+    env = OrbitTransferEnv("paper-leo", control_step=10.0)
+    _, info = env.reset(options={"initial_time": 1234.5})
+    np.testing.assert_array_equal(info["state"], env.reference.state(1234.5))
+    assert info["t"] == 1234.5
+    # Off the grid: the first step ends at the next grid time.
+    _, _, _, _, info = env.step(np.zeros(2))
+    assert info["t"] == 1240.0
+    t_f = env.scenario.t_f
+    for bad in (-1.0, t_f, t_f + 5.0, math.nan, "soon", None):
+        with pytest.raises(ValueError, match=r"initial_time"):
+            env.reset(options={"initial_time": bad})
+
+
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_observation_decodes_to_the_physical_state(env_id):
     env = gym.make(env_id)

@@ -157,6 +157,65 @@ def test_family_draws_are_seeded_per_copy():
     assert batched.scenarios == first
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("scenario_id, control_step, times", [
+    ("paper-leo", 10.0, [0.0, 333.3, 2700.0]), ("random-leo", None, [5.0, 1000.0, 0.0]), ("paper-geo", 1.5, [199.0, 0.5, 60.0])])
+def test_initial_time_enters_each_copy_as_the_single_env_does(scenario_id, control_step, times, backend):
+    n = len(times)
+    batched = BatchedOrbitTransferEnv(scenario_id, n, control_step=control_step, backend=backend)
+    obs, info = batched.reset(seed=4, options={"initial_time": np.array(times)})
+    singles = [OrbitTransferEnv(scenario_id, control_step=control_step) for _ in range(n)]
+    single_obs = [env.reset(seed=4 + i, options={"initial_time": times[i]})[0] for i, env in enumerate(singles)]
+    np.testing.assert_array_equal(obs, np.array(single_obs))
+    np.testing.assert_array_equal(info["t"], times)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(300):  # past the first ends: the automatic resets start at t = 0
+        actions = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+        obs, rewards, terminated, _, info = batched.step(actions)
+        for i, env in enumerate(singles):
+            s_obs, s_reward, s_terminated, _, _ = env.step(actions[i])
+            if s_terminated:
+                ended += 1
+                s_obs = env.reset()[0]
+            np.testing.assert_array_equal(obs[i], s_obs)
+            assert rewards[i] == s_reward and terminated[i] == s_terminated
+    assert ended >= 1
+    with pytest.raises(ValueError, match=r"options\['initial_time'\]\[1\] must be in \[0.0, "):
+        batched.reset(options={"initial_time": np.array([0.0, 1e9, 0.0])})
+    with pytest.raises(ValueError, match="initial_time must be one number or have shape"):
+        batched.reset(options={"initial_time": np.zeros(n + 1)})
+
+
+def test_episode_starts_decide_where_every_episode_begins():
+    def half_way_on_even_draws(scenario, rng):
+        return (0.5 * scenario.t_f, None) if rng.random() < 0.5 else None
+
+    def run():
+        batched = BatchedOrbitTransferEnv("random-leo", 4, episode_starts=half_way_on_even_draws)
+        obs, info = batched.reset(seed=7)
+        starts = [info["t"].copy()]
+        for _ in range(600):
+            obs, _, terminated, _, info = batched.step(np.full((4, 2), 0.1))
+            if terminated.any():  # the observations of the reset copies begin their next episodes
+                decoded = orbit_env.decode_observation(obs[terminated], batched.observation_scale)
+                starts.append(decoded.t)
+        return batched, np.concatenate(starts)
+
+    batched, starts = run()
+    assert np.any(starts == 0.0) and np.any(starts > 100.0)  # both kinds of start occurred
+    assert np.array_equal(starts, run()[1])  # seeded: the same starts again
+    # Explicit start options take precedence over the sampler.
+    _, info = batched.reset(options={"initial_time": 10.0})
+    np.testing.assert_array_equal(info["t"], 10.0)
+
+    late = BatchedOrbitTransferEnv("paper-leo", 2, episode_starts=lambda scenario, rng: (scenario.t_f + 1.0, None))
+    with pytest.raises(ValueError, match="episode_starts' start time must be in"):
+        late.reset(seed=0)
+    with pytest.raises(ValueError, match="episode_starts must be callable"):
+        BatchedOrbitTransferEnv("paper-leo", 2, episode_starts=3.0)
+
+
 def test_reset_mask_resets_only_those_copies():
     batched = BatchedOrbitTransferEnv("paper-geo", 3, control_step=1.0)
     batched.reset(seed=0)

@@ -1,5 +1,5 @@
 # Written by `python -m agents.zoo` from ppo.yml; do not edit (edit ppo.yml, then rerun).
-# rl-baselines3-zoo's format. Not carried: checkpoint_freq, vec_env (the zoo's own options).
+# rl-baselines3-zoo's format. Not carried: checkpoint_freq, vec_env, start_part_way, start_along (the zoo's own options).
 # Train: python -m rl_zoo3.train --algo ppo --env ID --gym-packages orbit_env --conf-file agents/hyperparams/zoo/ppo.yml --env-kwargs (the entry's line below)
 
 # --env-kwargs control_step:10.0 terminal_weight:0.1
