@@ -204,9 +204,6 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
     if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
         raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
                           "allowed with it: 'target', 'coast' (or use vec_env: dummy)")
-    if out.get("vec_env") == "batched" and dict(out.get("env_kwargs") or {}).get("perturbations", "none") != "none":
-        raise ConfigError(f"{where}: env_kwargs perturbations is not available with vec_env 'batched' (the batched "
-                          "environment flies the nominal model); use vec_env: dummy")
     if out.get("start_part_way") and out.get("vec_env", "dummy") != "batched":
         raise ConfigError(f"{where}: start_part_way needs vec_env: batched (the batched environment draws each "
                           f"episode's start), got vec_env {out.get('vec_env', 'dummy')!r}")

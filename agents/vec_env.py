@@ -37,6 +37,8 @@ class OrbitVecEnv(VecEnv):
         control_step: overrides the scenario's control step, s.
         terminal_weight: weight of the terminal reward term.
         backend: the batched environment's backend ("auto", "numpy" or "numba").
+        perturbations: model error for every copy (a preset name or a PerturbationConfig; None:
+            the nominal model), as for :class:`orbit_env.vector.BatchedOrbitTransferEnv`.
         full_info: give every copy's info dict the step entries (``state``, ``t``, ``delta_v``,
             ``thrust``, ``reward_fuel``, ``reward_terminal``), as the single environment does.
             Off by default: building N dicts of arrays per step costs more than the step itself
@@ -66,6 +68,7 @@ class OrbitVecEnv(VecEnv):
         control_step: float | None = None,
         terminal_weight: float = 0.1,
         backend: str = "auto",
+        perturbations=None,
         full_info: bool = False,
         env: BatchedOrbitTransferEnv | None = None,
         render_mode: str | None = None,
@@ -75,7 +78,8 @@ class OrbitVecEnv(VecEnv):
                              "use OrbitTransferEnv(render_mode='human'))")
         if env is None:
             env = BatchedOrbitTransferEnv(scenario, num_envs, control_step=control_step,
-                                          terminal_weight=terminal_weight, backend=backend)
+                                          terminal_weight=terminal_weight, backend=backend,
+                                          perturbations=perturbations)
         self.env = env
         self.full_info = bool(full_info)
         self._actions: np.ndarray | None = None

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orbit_env import errors
+from orbit_env.array_forms import rebind_globals
 from orbit_env.constants import MU_EARTH
 
 #: Newton iterations on Kepler's equation stop once the correction is below this (rad).
@@ -57,23 +58,35 @@ def cartesian_to_polar(position, velocity, theta_near: float | None = None) -> n
     """
     px, py = _finite_vector(position, 2, "position", "km")
     vx, vy = _finite_vector(velocity, 2, "velocity", "km/s")
-    if theta_near is not None:
-        theta_near = errors.real_number(theta_near, "theta_near", "rad")
-    r = math.hypot(px, py)
-    if not r > 0.0:
+    if px == 0.0 and py == 0.0:
         raise errors.OrbitEnvInputError("cartesian_to_polar: position must be non-zero")
-    theta = math.atan2(py, px)
-    if theta_near is not None:
-        theta += 2.0 * math.pi * round((theta_near - theta) / (2.0 * math.pi))
-    r_dot = (px * vx + py * vy) / r
-    theta_dot = (px * vy - py * vx) / (r * r)
-    polar = np.array([r, theta, r_dot, theta_dot])
+    if theta_near is None:
+        theta_near = math.atan2(py, px)  # the principal branch
+    else:
+        theta_near = errors.real_number(theta_near, "theta_near", "rad")
+    polar = np.array(_polar_of_cartesian(px, py, vx, vy, theta_near))
     if not np.isfinite(polar).all():
         raise errors.OrbitEnvInputError(
             f"cartesian_to_polar: position {position!r} km, velocity {velocity!r} km/s are out of range "
             f"(the polar state {polar.tolist()} overflows)"
         )
     return polar
+
+
+def _polar_of_cartesian(px, py, vx, vy, theta_near):
+    """[r, theta, r_dot, theta_dot] of position (px, py) km and velocity (vx, vy) km/s, theta on
+    the branch nearest ``theta_near`` (rad); unchecked, plain floats (the array form:
+    :data:`polar_of_cartesian_arrays`)."""
+    r = math.hypot(px, py)
+    theta = math.atan2(py, px)
+    theta = theta + 2.0 * math.pi * round((theta_near - theta) / (2.0 * math.pi))
+    r_dot = (px * vx + py * vy) / r
+    theta_dot = (px * vy - py * vx) / (r * r)
+    return r, theta, r_dot, theta_dot
+
+
+#: :func:`_polar_of_cartesian` element-wise on arrays (NumPy's hypot and atan2), unchecked.
+polar_of_cartesian_arrays = rebind_globals(_polar_of_cartesian, math=np, round=np.round)
 
 
 def _finite_vector(values, size: int, name: str, unit: str) -> tuple[float, ...]:

@@ -72,12 +72,12 @@ from orbit_env.env import (
     fuel_reference,
 )
 from orbit_env.errors import OrbitEnvInputError
-from orbit_env.kepler import cartesian_to_polar, polar_to_cartesian
+from orbit_env.kepler import polar_of_cartesian_arrays, polar_to_cartesian
 from orbit_env.scenarios import ScenarioLike
 
 __all__ = [
-    "J2_EARTH", "PRESETS", "EpisodeDraws", "PerturbationConfig", "PerturbedOrbitTransferEnv",
-    "j2_radial_acceleration", "perturbation_config", "perturbed_state_derivative", "rk4_zoh_j2",
+    "J2_EARTH", "PRESETS", "EpisodeDraws", "PerturbationConfig", "PerturbationModel", "PerturbedOrbitTransferEnv",
+    "j2_radial_acceleration", "navigation_solutions", "perturbation_config", "perturbed_state_derivative", "rk4_zoh_j2",
 ]
 
 #: Earth's second zonal harmonic J2 (dimensionless). Source: Curtis, *Orbital Mechanics for
@@ -322,6 +322,123 @@ _ACTUATOR, _MISSED, _NAVIGATION = 0, 1, 2
 _N_STREAMS = 3
 
 
+class PerturbationModel:
+    """One spacecraft's perturbations: its seeded draws and what a step carries to the next.
+
+    The models of the module docstring, for one copy of the environment, on plain floats:
+    :class:`PerturbedOrbitTransferEnv` holds one, :class:`orbit_env.vector.BatchedOrbitTransferEnv`
+    one per copy, so both fly the same perturbations bit for bit.
+
+    Args:
+        config: the perturbations (an active :class:`PerturbationConfig`).
+
+    Attributes (after :meth:`start_episode`): ``draws`` (:class:`EpisodeDraws`), ``mass_ratio``
+    (m / m_0 now), and of the last step (or the reset): ``commanded`` (command times u_max(t_k),
+    km/s^2), ``thrust_limit`` (u_max(t_k), km/s^2), ``missed`` (whether it fell in the window).
+    """
+
+    def __init__(self, config: PerturbationConfig) -> None:
+        self.config = config
+        self._streams: list[np.random.Generator] | None = None
+        self.draws: EpisodeDraws | None = None
+        # The step's constants, once (it runs per copy and step).
+        self._actuator_errors = config.actuator_errors
+        self._magnitude_noise = 0.01 * config.thrust_magnitude_noise_pct  # fraction of command
+        self._pointing_noise = math.radians(config.pointing_noise_deg)  # rad
+        self._exhaust_velocity = None if config.specific_impulse_s is None else config.specific_impulse_s * G0  # km/s
+
+    def reseed(self, seed: int | None) -> None:
+        """Restart every stream from ``seed`` (None: fresh entropy)."""
+        self._streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(_N_STREAMS)]
+
+    def start_episode(self, scenario, thrust_limit: float) -> EpisodeDraws:
+        """Draw the episode's constants for ``scenario`` (thrust bound ``thrust_limit``, km/s^2)."""
+        if self._streams is None:
+            self.reseed(None)
+        config = self.config
+        actuator, missed = self._streams[_ACTUATOR], self._streams[_MISSED]
+        # Both biases are drawn even when one sigma is zero, so the other's draw does not move.
+        magnitude_bias = 0.01 * config.thrust_magnitude_bias_pct * float(actuator.standard_normal())
+        pointing_bias = math.radians(config.pointing_bias_deg) * float(actuator.standard_normal())
+        window = None
+        hit, length_unit, start_unit = (float(v) for v in missed.random(3))
+        if hit < config.missed_thrust_probability:
+            low, high = config.missed_thrust_duration
+            t_f = scenario.t_f
+            length = (low + (high - low) * length_unit) * t_f
+            start = start_unit * (t_f - length)
+            window = (start, start + length)
+        dry = 1.0
+        if config.specific_impulse_s is not None:
+            dry = math.exp(-config.propellant_budget * fuel_reference(scenario)
+                           / (config.specific_impulse_s * G0))
+        self.draws = EpisodeDraws(magnitude_bias, pointing_bias, window, dry)
+        self.mass_ratio = 1.0
+        self._pending = deque([(0.0, 0.0)] * config.control_delay_steps)
+        self.thrust_limit = thrust_limit
+        self.commanded = (0.0, 0.0)
+        self.missed = False
+        return self.draws
+
+    def thrust(self, a_r: float, a_theta: float, t: float, t_next: float, thrust_limit: float) -> tuple[float, float]:
+        """The thrust (km/s^2) applied over [t, t_next] s for the normalized command (a_r, a_theta)
+        (|a| <= 1) under the bound ``thrust_limit`` km/s^2: models 1-5 of the module docstring,
+        the mass spent booked."""
+        draws = self.draws
+        duration = t_next - t
+        # u_max(t_k) = F / m_k with F = m_0 * thrust_limit: the bound rises as mass is spent.
+        u_max = thrust_limit / self.mass_ratio
+        self.commanded = (a_r * u_max, a_theta * u_max)
+        self.thrust_limit = u_max
+        if self._pending:  # a control delay of len(self._pending) steps
+            self._pending.append((a_r, a_theta))
+            a_r, a_theta = self._pending.popleft()
+        window = draws.missed_thrust_window
+        midpoint = 0.5 * (t + t_next)
+        self.missed = window is not None and window[0] <= midpoint < window[1]
+        if self.missed:
+            a_r = a_theta = 0.0
+        u_r, u_theta = a_r * u_max, a_theta * u_max
+        if self._actuator_errors:
+            # Per-step noises drawn every step (also when the command is zero) so the stream's
+            # position depends only on the step count.
+            noise_m, noise_p = self._streams[_ACTUATOR].standard_normal(2).tolist()
+            factor = max(0.0, 1.0 + draws.magnitude_bias + self._magnitude_noise * noise_m)
+            angle = draws.pointing_bias_rad + self._pointing_noise * noise_p
+            c, s = math.cos(angle), math.sin(angle)
+            u_r, u_theta = factor * (c * u_r - s * u_theta), factor * (s * u_r + c * u_theta)
+        ve = self._exhaust_velocity
+        if ve is not None:
+            magnitude = thrust_magnitude(u_r, u_theta)
+            left = self.mass_ratio / draws.dry_mass_ratio
+            available = ve * math.log(left) if left > 1.0 else 0.0  # delta-V left, km/s
+            if magnitude * duration > available:
+                # Out of propellant within this step: burn what is left, spread over the step.
+                scale = available / (magnitude * duration) if magnitude > 0.0 else 0.0
+                u_r, u_theta = u_r * scale, u_theta * scale
+                self.mass_ratio = draws.dry_mass_ratio
+            else:
+                self.mass_ratio *= math.exp(-magnitude * duration / ve)
+        return u_r, u_theta
+
+    def navigation_noise(self) -> np.ndarray:
+        """The next four standard normal draws of the navigation stream (x, y, v_x, v_y)."""
+        return self._streams[_NAVIGATION].standard_normal(4)
+
+
+def navigation_solutions(states: np.ndarray, noises: np.ndarray, config: PerturbationConfig) -> np.ndarray:
+    """The true polar ``states`` (n, 4) as a navigation solution sees them, shape (n, 4).
+
+    Each inertial Cartesian component gets its standard normal draw of ``noises`` (n, 4: x, y,
+    v_x, v_y) times the config's 1-sigma (m, mm/s); the angle stays on its true state's branch.
+    """
+    position, velocity = polar_to_cartesian(states)
+    position = position + noises[:, :2] * (config.position_noise_m * 1e-3)  # m -> km
+    velocity = velocity + noises[:, 2:] * (config.velocity_noise_mm_s * 1e-6)  # mm/s -> km/s
+    return np.stack(polar_of_cartesian_arrays(position[:, 0], position[:, 1], velocity[:, 0], velocity[:, 1],
+                                              states[:, 1]), axis=-1)
+
+
 class PerturbedOrbitTransferEnv(OrbitTransferEnv):
     """:class:`~orbit_env.env.OrbitTransferEnv` flown under model error and disturbances.
 
@@ -352,9 +469,13 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
         self.perturbations = perturbation_config(perturbations)
         super().__init__(scenario, control_step=control_step, terminal_weight=terminal_weight,
                          render_mode=render_mode)
-        self._streams: list[np.random.Generator] | None = None
+        self._model = PerturbationModel(self.perturbations)
         self._perturbed_episode = False
-        self.episode_draws: EpisodeDraws | None = None
+
+    @property
+    def episode_draws(self) -> EpisodeDraws | None:
+        """The episode's constants (None before the first perturbed reset)."""
+        return self._model.draws
 
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -365,35 +486,12 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
         config = self.perturbations
         if not config.active:
             return observation, info
-        if seed is not None or self._streams is None:
-            # seed is validated by the parent's reset; None on the first reset draws entropy.
-            self._streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(_N_STREAMS)]
-        actuator, missed = self._streams[_ACTUATOR], self._streams[_MISSED]
-        # Both biases are drawn even when one sigma is zero, so the other's draw does not move.
-        magnitude_bias = 0.01 * config.thrust_magnitude_bias_pct * float(actuator.standard_normal())
-        pointing_bias = math.radians(config.pointing_bias_deg) * float(actuator.standard_normal())
-        window = None
-        hit, length_unit, start_unit = (float(v) for v in missed.random(3))
-        if hit < config.missed_thrust_probability:
-            low, high = config.missed_thrust_duration
-            t_f = self.scenario.t_f
-            length = (low + (high - low) * length_unit) * t_f
-            start = start_unit * (t_f - length)
-            window = (start, start + length)
-        dry = 1.0
-        if config.specific_impulse_s is not None:
-            dry = math.exp(-config.propellant_budget * fuel_reference(self.scenario)
-                           / (config.specific_impulse_s * G0))
-        self.episode_draws = EpisodeDraws(magnitude_bias, pointing_bias, window, dry)
-        self._mass_ratio = 1.0
-        self._pending = deque([(0.0, 0.0)] * config.control_delay_steps)
-        self._last_thrust_limit = self._thrust_limit
-        self._last_command = (0.0, 0.0)
-        self._last_missed = False
-        self._navigation_state = self._x
+        if seed is not None:  # seed is validated by the parent's reset
+            self._model.reseed(seed)
+        self._model.start_episode(self.scenario, self._thrust_limit)
         self._perturbed_episode = True
+        self._navigation_state = self._navigated()
         if config.navigation_errors:
-            self._navigation_state = self._navigated(self._x)
             observation = clip_start_observations(
                 encode_observation(self._navigation_state, self._target, self._t, self.scenario.t_f,
                                    self.observation_scale), self.observation_space)
@@ -404,51 +502,15 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
         if not config.active:
             return super().step(action)
         a_r, a_theta = self._command(action)
-        draws = self.episode_draws
-        ve = None if config.specific_impulse_s is None else config.specific_impulse_s * G0
-        # u_max(t_k) = F / m_k with F = m_0 * thrust_limit: the bound rises as mass is spent.
-        u_max = self._thrust_limit / self._mass_ratio
-        commanded = (a_r * u_max, a_theta * u_max)
-        if config.control_delay_steps:
-            self._pending.append((a_r, a_theta))
-            a_r, a_theta = self._pending.popleft()
         t_next = self._times[self._step_index]
         duration = t_next - self._t
-        window = draws.missed_thrust_window
-        midpoint = 0.5 * (self._t + t_next)
-        missed = window is not None and window[0] <= midpoint < window[1]
-        if missed:
-            a_r = a_theta = 0.0
-        u_r, u_theta = a_r * u_max, a_theta * u_max
-        if config.actuator_errors:
-            # Per-step noises drawn every step (also when the command is zero) so the stream's
-            # position depends only on the step count.
-            noise_m, noise_p = (float(v) for v in self._streams[_ACTUATOR].standard_normal(2))
-            factor = max(0.0, 1.0 + draws.magnitude_bias + 0.01 * config.thrust_magnitude_noise_pct * noise_m)
-            angle = draws.pointing_bias_rad + math.radians(config.pointing_noise_deg) * noise_p
-            c, s = math.cos(angle), math.sin(angle)
-            u_r, u_theta = factor * (c * u_r - s * u_theta), factor * (s * u_r + c * u_theta)
-        magnitude = thrust_magnitude(u_r, u_theta)
-        if ve is not None:
-            left = self._mass_ratio / draws.dry_mass_ratio
-            available = ve * math.log(left) if left > 1.0 else 0.0  # delta-V left, km/s
-            if magnitude * duration > available:
-                # Out of propellant within this step: burn what is left, spread over the step.
-                scale = available / (magnitude * duration) if magnitude > 0.0 else 0.0
-                u_r, u_theta = u_r * scale, u_theta * scale
-                magnitude = thrust_magnitude(u_r, u_theta)
-                self._mass_ratio = draws.dry_mass_ratio
-            else:
-                self._mass_ratio *= math.exp(-magnitude * duration / ve)
+        u_r, u_theta = self._model.thrust(a_r, a_theta, self._t, t_next, self._thrust_limit)
         start = self._x
         substeps = substeps_for(duration, self._max_step)
         if config.j2:
             x = rk4_zoh_j2(*start, u_r, u_theta, duration, substeps, self._mu)
         else:
             x = rk4_zoh(*start, u_r, u_theta, duration, substeps, self._mu)
-        self._last_command = commanded
-        self._last_thrust_limit = u_max
-        self._last_missed = missed
         return self._conclude_step(start, u_r, u_theta, duration, x)
 
     def _step_observation(self, ended_early: bool) -> np.ndarray:
@@ -456,7 +518,7 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
         config = self.perturbations
         if not config.active:
             return super()._step_observation(ended_early)
-        self._navigation_state = self._navigated(self._x) if config.navigation_errors else self._x
+        self._navigation_state = self._navigated()
         observation = encode_observation(self._navigation_state, self._target, self._t, self.scenario.t_f,
                                          self.observation_scale)
         if config.navigation_errors or ended_early:
@@ -466,24 +528,22 @@ class PerturbedOrbitTransferEnv(OrbitTransferEnv):
     def _info(self, reward_fuel: float, reward_terminal: float) -> dict[str, Any]:
         info = super()._info(reward_fuel, reward_terminal)
         if self._perturbed_episode:
+            model = self._model
             info.update(
-                commanded_thrust=np.array(self._last_command),
-                thrust_limit=self._last_thrust_limit,
-                mass_ratio=self._mass_ratio,
+                commanded_thrust=np.array(model.commanded),
+                thrust_limit=model.thrust_limit,
+                mass_ratio=model.mass_ratio,
                 navigation_state=np.array(self._navigation_state),
-                missed_thrust=self._last_missed,
+                missed_thrust=model.missed,
             )
         return info
 
-    def _navigated(self, state) -> tuple[float, float, float, float]:
-        """The true polar ``state`` as a navigation solution sees it (inertial Cartesian noise)."""
-        config = self.perturbations
-        position, velocity = polar_to_cartesian(np.asarray(state, dtype=np.float64))
-        noise = self._streams[_NAVIGATION].standard_normal(4)
-        position = position + noise[:2] * (config.position_noise_m * 1e-3)  # m -> km
-        velocity = velocity + noise[2:] * (config.velocity_noise_mm_s * 1e-6)  # mm/s -> km/s
-        # The unwrapped angle stays on the true state's branch.
-        return tuple(float(v) for v in cartesian_to_polar(position, velocity, theta_near=state[1]))
+    def _navigated(self) -> tuple[float, float, float, float]:
+        """The navigation solution of the true state now (the state itself when navigation is exact)."""
+        if not self.perturbations.navigation_errors:
+            return self._x
+        solution = navigation_solutions(np.array([self._x]), self._model.navigation_noise()[None], self.perturbations)
+        return tuple(solution[0].tolist())
 
 
 def orbit_transfer_env(scenario: ScenarioLike | str = "paper-leo", *, perturbations: PerturbationConfig | str | None = None,

@@ -34,6 +34,9 @@ from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import rk4_zoh
 from orbit_env.env import OrbitTransferEnv, clip_start_observations, encode_observations, fuel_reference, terminal_reward
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
+from orbit_env.perturbations import (
+    PerturbationConfig, PerturbationModel, navigation_solutions, perturbation_config, rk4_zoh_j2,
+)
 from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike, _polar_state
 
 __all__ = ["BACKENDS", "END_REASONS", "BatchedOrbitTransferEnv", "EpisodeStarts", "numba_available"]
@@ -123,6 +126,12 @@ def _physics_step_numpy(state, actions, duration, thrust_limit, max_step, mu):
     """
     a_r, a_theta = limit_thrust(actions[:, 0], actions[:, 1], 1.0)
     u_r, u_theta = a_r * thrust_limit, a_theta * thrust_limit
+    return u_r, u_theta, _integrate(state, u_r, u_theta, duration, max_step, mu, rk4_zoh)
+
+
+def _integrate(state, u_r, u_theta, duration, max_step, mu, rk4) -> np.ndarray:
+    """Fly every copy over ``duration`` (s) under its held thrust (km/s^2), in place on ``state``
+    (4, n), with ``rk4`` (``rk4_zoh`` or ``rk4_zoh_j2``, on arrays); returns the delta-V spent, km/s."""
     substeps = substeps_for(duration, max_step)
     first = int(substeps[0])
     if np.all(substeps == first):
@@ -133,12 +142,11 @@ def _physics_step_numpy(state, actions, duration, thrust_limit, max_step, mu):
         if index is None:
             # Copies of the rows: rk4_zoh updates its arguments with +=, in place for arrays.
             rows = [row.copy() for row in state]
-            state[:] = rk4_zoh(*rows, u_r, u_theta, duration, count, mu)
+            state[:] = rk4(*rows, u_r, u_theta, duration, count, mu)
         else:
             rows = [row[index] for row in state]
-            state[:, index] = rk4_zoh(*rows, u_r[index], u_theta[index], duration[index], count, mu)
-    spent = thrust_magnitude(u_r, u_theta) * duration
-    return u_r, u_theta, spent
+            state[:, index] = rk4(*rows, u_r[index], u_theta[index], duration[index], count, mu)
+    return thrust_magnitude(u_r, u_theta) * duration
 
 
 def _physics_step_numba(state, actions, duration, thrust_limit, max_step, mu):
@@ -186,6 +194,12 @@ class BatchedOrbitTransferEnv(VectorEnv):
         control_step: overrides the scenario's control step, s.
         terminal_weight: weight of the terminal reward term (as the single environment).
         backend: "auto" (Numba when installed, else NumPy), "numpy" or "numba".
+        episode_starts: where each episode enters its problem (below), or None.
+        perturbations: a :class:`~orbit_env.perturbations.PerturbationConfig`, a preset name
+            ("none", "realistic", "harsh") or None: every copy flies the model error of
+            :class:`~orbit_env.perturbations.PerturbedOrbitTransferEnv`, with its own draws (copy i
+            reseeded with the seed it is reset with, as that environment is); the thrust model
+            runs per copy on plain floats, the integration on arrays (NumPy whatever the backend).
 
     Spaces: ``single_observation_space`` and ``single_action_space`` are the single
     environment's; ``observation_space`` is (num_envs, 12) float32, ``action_space``
@@ -216,6 +230,11 @@ class BatchedOrbitTransferEnv(VectorEnv):
     copies), ``terminal_error`` (dict of arrays, NaN for running copies), ``success``,
     ``final_obs`` (num_envs, 12: the observation each copy reached before any reset), each with
     the boolean mask ``_<key>`` of the copies it applies to (Gymnasium's vector-info convention).
+    With perturbations on, ``info`` adds the single perturbed environment's entries as arrays
+    (``commanded_thrust`` (num_envs, 2), ``thrust_limit``, ``mass_ratio``, ``navigation_state``
+    (num_envs, 4), ``missed_thrust``), ``state`` is the true state and the observations are
+    encoded from the navigation solution; copy i then reproduces
+    ``PerturbedOrbitTransferEnv(...).reset(seed=s + i)`` and its steps bit for bit.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
@@ -229,8 +248,10 @@ class BatchedOrbitTransferEnv(VectorEnv):
         terminal_weight: float = 0.1,
         backend: str = "auto",
         episode_starts: EpisodeStarts | None = None,
+        perturbations: PerturbationConfig | str | None = None,
     ) -> None:
         num_envs = errors.integer(num_envs, "num_envs", low=1, high=errors.MAX_NUM_ENVS)
+        self.perturbations = perturbation_config(perturbations)
         if episode_starts is not None and not callable(episode_starts):
             raise OrbitEnvInputError(f"episode_starts must be callable (scenario, rng) -> (t0, state) or None, "
                                      f"got {errors.describe(episode_starts)}")
@@ -272,6 +293,11 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._delta_v = np.zeros(n)
         self._thrust = np.zeros((2, n))
         self._started = False
+        config = self.perturbations
+        #: One perturbation model per copy (None: the unperturbed environment's own step).
+        self._models = [PerturbationModel(config) for _ in range(n)] if config.active else None
+        #: The states the observations are encoded from, when navigation has errors.
+        self._navigation_x = np.zeros((4, n)) if config.navigation_errors else None
 
     # -- episodes ------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
@@ -309,12 +335,14 @@ class BatchedOrbitTransferEnv(VectorEnv):
             self._start_episodes(indices, initial_states)
         else:
             self._enter_episodes(indices, initial_times, initial_states)
+        self._start_perturbations(indices)
         self._started = True
         observations = self._observations()
-        if initial_states is not None:  # a start beyond the bounds: clipped, ends at the first step
+        if initial_states is not None or self._navigation_x is not None:
+            # A start beyond the bounds (or seen so by navigation): clipped, ends at the first step.
             observations = clip_start_observations(observations, self.single_observation_space)
         zeros = np.zeros(n)
-        return observations, self._info(self._x, self._t, self._delta_v, self._thrust, zeros, zeros)
+        return observations, self._info(zeros, zeros)
 
     def step(self, actions):
         """Advance every copy one control step; see the class docstring for what comes back."""
@@ -327,7 +355,11 @@ class BatchedOrbitTransferEnv(VectorEnv):
                                 self._n_before, self._n_after)
         duration = t_next - self._t
         with np.errstate(all="ignore"):  # a diverging copy ends (see _end_codes) and is reported below
-            u_r, u_theta, spent = self._physics_step(self._x, a, duration, self._thrust_limit, self._max_step, self._mu)
+            if self._models is None:
+                u_r, u_theta, spent = self._physics_step(self._x, a, duration, self._thrust_limit, self._max_step,
+                                                         self._mu)
+            else:
+                u_r, u_theta, spent = self._perturbed_physics_step(a, t_next, duration)
         self._t = t_next
         self._step_index += 1
         self._delta_v = self._delta_v + spent
@@ -336,17 +368,22 @@ class BatchedOrbitTransferEnv(VectorEnv):
 
         codes = self._end_codes()
         terminated = codes != _RUNNING
+        done = np.flatnonzero(terminated)
+        if done.size:
+            # Every non-finite state ends its episode (_end_codes), so checking the ended copies is enough.
+            finite = np.isfinite(self._x[:, done]).all(axis=0)
+            if not finite.all():
+                self._diverged(done[~finite])
+        if self._navigation_x is not None:
+            self._navigate(np.arange(n))
         observations = self._observations()
+        if self._navigation_x is not None:  # a noisy solution may leave the box: clipped, as there
+            observations = np.clip(observations, self.single_observation_space.low, self.single_observation_space.high)
         reward_terminal = np.zeros(n)
-        if not terminated.any():
-            info = self._info(self._x, self._t, self._delta_v, self._thrust, reward_fuel, reward_terminal)
+        if not done.size:
+            info = self._info(reward_fuel, reward_terminal)
             return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
 
-        done = np.flatnonzero(terminated)
-        # Every non-finite state ends its episode (_end_codes), so checking the ended copies is enough.
-        finite = np.isfinite(self._x[:, done]).all(axis=0)
-        if not finite.all():
-            self._diverged(done[~finite])
         terminal_errors = np.full((len(_TERMINAL_ERROR_KEYS), n), np.nan)
         success = np.zeros(n, dtype=bool)
         for i in done.tolist():
@@ -362,10 +399,10 @@ class BatchedOrbitTransferEnv(VectorEnv):
             success[i] = error.success
         # As in the single environment: an early end may leave the box, so clip its observation.
         early = np.flatnonzero(terminated & (codes != _FINAL_TIME))
-        if early.size:
+        if early.size and self._navigation_x is None:  # (with navigation every observation is clipped)
             observations[early] = np.clip(observations[early], self.single_observation_space.low,
                                           self.single_observation_space.high)
-        info = self._info(self._x, self._t, self._delta_v, self._thrust, reward_fuel, reward_terminal)
+        info = self._info(reward_fuel, reward_terminal)
         info["end_reason"] = _END_REASON_ARRAY[codes]
         info["terminal_error"] = {key: terminal_errors[k] for k, key in enumerate(_TERMINAL_ERROR_KEYS)}
         info["success"] = success
@@ -373,7 +410,11 @@ class BatchedOrbitTransferEnv(VectorEnv):
         for key in ("end_reason", "terminal_error", "success", "final_obs"):
             info[f"_{key}"] = terminated
         self._start_episodes(done, None)
+        self._start_perturbations(done)
         observations[done] = self._observations(done)
+        if self._navigation_x is not None:
+            observations[done] = np.clip(observations[done], self.single_observation_space.low,
+                                         self.single_observation_space.high)
         return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -406,6 +447,10 @@ class BatchedOrbitTransferEnv(VectorEnv):
         else:
             seeds = [seed + i for i in range(self.num_envs)]
             self._np_random, self._np_random_seed = seeding.np_random(seed)
+        if self._models is not None:  # as the single environment: a seeded reset restarts the streams
+            for i in indices.tolist():
+                if seeds[i] is not None:
+                    self._models[i].reseed(seeds[i])
         if not isinstance(self.base_scenario, ScenarioFamily) and self._episode_starts is None:
             return  # a single scenario draws nothing
         if self._copy_rngs is None:
@@ -499,20 +544,56 @@ class BatchedOrbitTransferEnv(VectorEnv):
             codes = np.where(~(r > R_EARTH), _CRASH, codes)  # also catches a NaN radius
         return codes
 
+    def _start_perturbations(self, indices: np.ndarray) -> None:
+        """Copies ``indices``, their episodes just begun, draw their perturbations (and are navigated)."""
+        if self._models is None:
+            return
+        for i in indices.tolist():
+            self._models[i].start_episode(self.scenarios[i], self._thrust_limit)
+        if self._navigation_x is not None:
+            self._navigate(indices)
+
+    def _perturbed_physics_step(self, actions: np.ndarray, t_next: np.ndarray, duration: np.ndarray):
+        """The perturbed step for every copy, in place on the state: (u_r, u_theta, spent) as the backends'."""
+        a_r, a_theta = limit_thrust(actions[:, 0], actions[:, 1], 1.0)
+        thrust = np.empty((2, self.num_envs))
+        t = self._t.tolist()
+        ends = t_next.tolist()
+        for i, (model, command_r, command_theta) in enumerate(zip(self._models, a_r.tolist(), a_theta.tolist())):
+            thrust[:, i] = model.thrust(command_r, command_theta, t[i], ends[i], self._thrust_limit)
+        rk4 = rk4_zoh_j2 if self.perturbations.j2 else rk4_zoh
+        spent = _integrate(self._x, thrust[0], thrust[1], duration, self._max_step, self._mu, rk4)
+        return thrust[0], thrust[1], spent
+
+    def _navigate(self, indices: np.ndarray) -> None:
+        """The navigation solutions of copies ``indices`` (their observations' states)."""
+        if not indices.size:
+            return
+        noises = np.array([self._models[i].navigation_noise() for i in indices.tolist()])
+        self._navigation_x[:, indices] = navigation_solutions(self._x[:, indices].T, noises, self.perturbations).T
+
     def _observations(self, index: np.ndarray | None = None) -> np.ndarray:
+        x = self._x if self._navigation_x is None else self._navigation_x
         if index is None:
-            return encode_observations(self._x, self._target, self._t, self._t_f, self.observation_scale)
-        return encode_observations(self._x[:, index], self._target[:, index], self._t[index], self._t_f[index],
+            return encode_observations(x, self._target, self._t, self._t_f, self.observation_scale)
+        return encode_observations(x[:, index], self._target[:, index], self._t[index], self._t_f[index],
                                    self.observation_scale)
 
-    @staticmethod
-    def _info(state, t, delta_v, thrust, reward_fuel, reward_terminal) -> dict[str, Any]:
+    def _info(self, reward_fuel, reward_terminal) -> dict[str, Any]:
         # Copies: the internal arrays change in place at the next step or reset.
-        return {
-            "state": state.T.copy(),
-            "t": t.copy(),
-            "delta_v": delta_v.copy(),
-            "thrust": thrust.T.copy(),
+        info = {
+            "state": self._x.T.copy(),
+            "t": self._t.copy(),
+            "delta_v": self._delta_v.copy(),
+            "thrust": self._thrust.T.copy(),
             "reward_fuel": reward_fuel,
             "reward_terminal": reward_terminal,
         }
+        if self._models is not None:
+            models = self._models
+            info["commanded_thrust"] = np.array([model.commanded for model in models])
+            info["thrust_limit"] = np.array([model.thrust_limit for model in models])
+            info["mass_ratio"] = np.array([model.mass_ratio for model in models])
+            info["navigation_state"] = (self._x if self._navigation_x is None else self._navigation_x).T.copy()
+            info["missed_thrust"] = np.array([model.missed for model in models])
+        return info

@@ -391,3 +391,73 @@ def test_the_registered_ids_fly_a_preset_when_asked():
     assert perturbed.unwrapped.perturbations == PRESETS["realistic"]
     with pytest.raises(OrbitEnvInputError, match="perturbations must be"):
         gym.make("orbit_env/PaperGEO-v0", perturbations="stormy")
+
+
+# -- the batched environment flies the same perturbations ------------------------------------------
+#: Perturbed entries of the single environment's info, compared copy by copy.
+_PERTURBED_INFO = ("state", "thrust", "delta_v", "commanded_thrust", "thrust_limit", "mass_ratio",
+                   "navigation_state", "missed_thrust")
+
+
+@pytest.mark.parametrize("scenario", ["paper-geo", "random-leo"])
+@pytest.mark.parametrize("preset", ["realistic", "harsh", PRESETS["harsh"].replace(j2=False, position_noise_m=0.0)])
+def test_batched_copies_fly_the_single_perturbed_env_bit_for_bit(scenario, preset):
+    from orbit_env.vector import BatchedOrbitTransferEnv
+
+    n, seed = 3, 11
+    batched = BatchedOrbitTransferEnv(scenario, n, perturbations=preset)
+    singles = [PerturbedOrbitTransferEnv(scenario, perturbations=preset) for _ in range(n)]
+    observations, info = batched.reset(seed=seed)
+    for i, env in enumerate(singles):
+        obs, single_info = env.reset(seed=seed + i)
+        assert np.array_equal(observations[i], obs)
+        assert single_info["mass_ratio"] == info["mass_ratio"][i] == 1.0
+    # Past every copy's first episode (autoreset in the batch, a plain reset for the single one);
+    # the actions overshoot the unit disc so the bound's scaling is in the path.
+    steps = max(len(env.scenario.step_end_times()) for env in singles) + 20
+    actions = 1.2 * np.random.default_rng(ACTION_SEED).uniform(-1.0, 1.0, size=(steps, n, 2)).astype(np.float32)
+    ended = 0
+    for action in actions:
+        observations, rewards, terminated, _, info = batched.step(action)
+        for i, env in enumerate(singles):
+            obs, reward, single_terminated, _, single_info = env.step(action[i])
+            assert reward == rewards[i] and single_terminated == terminated[i]
+            for key in _PERTURBED_INFO:
+                assert np.array_equal(np.asarray(single_info[key]), np.asarray(info[key][i])), key
+            if single_terminated:
+                ended += 1
+                assert np.array_equal(info["final_obs"][i], obs)
+                obs, _ = env.reset()
+            assert np.array_equal(observations[i], obs)
+    assert ended >= n  # every copy went through an automatic reset
+    assert info["mass_ratio"].min() < 1.0  # propellant was spent
+
+
+def test_batched_without_perturbation_is_the_plain_batched_env():
+    from orbit_env.vector import BatchedOrbitTransferEnv
+
+    plain = BatchedOrbitTransferEnv("paper-leo", 4)
+    none = BatchedOrbitTransferEnv("paper-leo", 4, perturbations="none")
+    first = [plain.reset(seed=2), none.reset(seed=2)]
+    assert np.array_equal(first[0][0], first[1][0]) and set(first[0][1]) == set(first[1][1])
+    for action in _actions(50).reshape(25, 2, 2).repeat(2, axis=1):
+        a, b = plain.step(action), none.step(action)
+        assert all(np.array_equal(x, y) for x, y in zip(a[:4], b[:4]))
+        assert set(a[4]) == set(b[4])
+
+
+def test_batched_perturbations_train_through_the_batched_stack():
+    pytest.importorskip("stable_baselines3")
+    from agents.batched_wrappers import batched_training_env
+    from agents.config import apply_overrides, load_config
+
+    config = apply_overrides(load_config("orbit_env/PaperGEO-v0"), [
+        "vec_env=batched", "env_kwargs={control_step: 1.0, terminal_weight: 0.1, perturbations: realistic}"])
+    venv = batched_training_env("paper-geo", config, 4)
+    assert venv.get_attr("perturbations") == [PRESETS["realistic"]] * 4
+    venv.seed(0)
+    venv.reset()
+    for _ in range(3):
+        venv.step_async(np.zeros((4, 2), dtype=np.float32))
+        _, rewards, _, _ = venv.step_wait()
+        assert np.isfinite(rewards).all()

@@ -63,8 +63,9 @@ def test_training_under_a_perturbation_preset_is_a_checked_env_kwarg():
     assert config["env_kwargs"]["perturbations"] == "realistic"
     with pytest.raises(ConfigError, match="perturbation preset"):
         apply_overrides(base, ["env_kwargs={perturbations: stormy}"])
-    with pytest.raises(ConfigError, match="not available with vec_env 'batched'"):
-        apply_overrides(base, ["vec_env=batched", "env_kwargs={perturbations: harsh}"])
+    # The batched environment flies the presets too (tests/test_perturbations.py).
+    batched = apply_overrides(base, ["vec_env=batched", "env_kwargs={perturbations: harsh}"])
+    assert batched["env_kwargs"]["perturbations"] == "harsh"
 
 
 def test_checkpoint_evaluations_fly_the_preset_a_run_trains_under():
