@@ -38,6 +38,30 @@ def run_folder(run: str | Path) -> Path:
                          f"(ids: {sorted(ENV_IDS)})")
 
 
+def model_files(path: str | Path) -> tuple[Path, Path, Path | None]:
+    """``(run folder, model .zip, VecNormalize pickle or None)`` of a model ``path`` names: a
+    ``train.py`` run folder (its final model), its ``best/`` folder, or a checkpoint
+    ``RUN/checkpoints/step_N.zip`` (statistics ``step_N_vecnormalize.pkl`` beside it)."""
+    path = Path(path)
+    if path.is_file() and path.suffix == ".zip":
+        folder = path.parent.parent if path.parent.name == "checkpoints" else path.parent
+        statistics = path.with_name(path.stem + "_vecnormalize.pkl")
+        if not statistics.is_file():
+            statistics = path.with_name("vecnormalize.pkl")
+        model = path
+    elif path.is_dir():
+        folder = path.parent if path.name == "best" and not (path / "config.yml").is_file() else path
+        model, statistics = path / "model.zip", path / "vecnormalize.pkl"
+    else:
+        raise ModelLoadError(f"{str(path)!r} is not a run folder, a best/ folder or a model .zip "
+                             "(e.g. runs/leo-seed0, runs/leo-seed0/best, runs/leo-seed0/checkpoints/step_100000.zip)")
+    if not (folder / "config.yml").is_file():
+        raise ModelLoadError(f"{str(path)!r}: no config.yml in {str(folder)!r}, so not from a train.py run folder")
+    if not model.is_file():
+        raise ModelLoadError(f"{str(path)!r}: no model at {str(model)!r} (has the run saved one yet?)")
+    return folder, model, statistics if statistics.is_file() else None
+
+
 def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
          render_mode: str | None = None) -> tuple[Any, Any]:
     """``(model, vec_env)``: the PPO model of ``run`` and ``n_envs`` copies of its environment.

@@ -228,14 +228,21 @@ class PPOPolicy:
         and control step; for a family-trained run, any member of the family), or a registry id,
         taken at the run's control step. Anything else raises :class:`ScenarioMismatchError`.
         """
-        folder = Path(folder)
+        return cls.from_path(Path(folder) / "best" if best else folder, scenario, label=label)
+
+    @classmethod
+    def from_path(cls, path: str | Path, scenario: Scenario | str, *, label: str | None = None) -> "PPOPolicy":
+        """The model ``path`` names (a run folder, its ``best/`` folder or a checkpoint ``.zip``,
+        :func:`agents.loading.model_files`), set up as its run was trained, for ``scenario``
+        (as for :meth:`from_run_folder`)."""
+        from agents.loading import model_files
+
+        folder, model, statistics = model_files(path)
         config, trained_on = read_run(folder)
-        models = folder / "best" if best else folder
-        label = label or f"the PPO model in {models}"
+        label = label or f"the PPO model {model}"
         flown = _scenario_to_fly(scenario, trained_on, label)
         trained_on.check(flown, what=label)
-        norm = models / "vecnormalize.pkl"
-        return cls(models / "model.zip", norm if norm.is_file() else None, **policy_options(config, trained_on, flown))
+        return cls(model, statistics, **policy_options(config, trained_on, flown))
 
     def check_scenario(self, scenario: Scenario | ScenarioFamily) -> None:
         """Raise :class:`ScenarioMismatchError` unless the model was trained on ``scenario``
@@ -350,6 +357,34 @@ class ShippedPolicies:
         folder = _shipped_folder(name, self.variant)
         kind = f"PPO model ({self.variant})" if self.variant else "PPO model"
         policy = PPOPolicy.from_run_folder(folder, scenario, label=f"the shipped {kind} for {name!r}")
+        policy.name = self.name
+        return policy
+
+
+class RunPolicies:
+    """A user's model as a method (``orbit-env evaluate --model PATH``, method name ``model:PATH``):
+    ``RunPolicies(path)(scenario)`` is the :class:`PPOPolicy` of the model ``path`` names (a run
+    folder, its ``best/`` folder or a checkpoint ``.zip``), flown on its run's control grid."""
+
+    #: Method names of this kind start with it.
+    PREFIX = "model:"
+
+    def __init__(self, path: str | Path):
+        from agents.loading import model_files
+
+        self.path = str(path)
+        self.name = self.PREFIX + self.path
+        self._folder = model_files(path)[0]
+
+    def scenario_for_protocol(self, scenario: Scenario, protocol: str) -> Scenario:
+        """``scenario`` on the run's control grid (as :meth:`ShippedPolicies.scenario_for_protocol`)."""
+        step = read_run(self._folder)[1].control_step
+        if isinstance(scenario, Scenario) and scenario.control_step != step:
+            return scenario.replace(control_step=step)
+        return scenario
+
+    def __call__(self, scenario: Scenario | str) -> PPOPolicy:
+        policy = PPOPolicy.from_path(self.path, scenario)
         policy.name = self.name
         return policy
 

@@ -45,6 +45,10 @@ METHODS: dict[str, str] = {
 PAPER_SCENARIOS = [name for name, s in SCENARIOS.items() if isinstance(s, Scenario)]
 FAMILIES = [name for name, s in SCENARIOS.items() if isinstance(s, ScenarioFamily)]
 ENTRY_POINT_GROUP = "orbit_env.methods"
+#: Methods named ``model:PATH`` (``--model PATH``) fly a trained model's file: this factory, imported
+#: only when one is asked for (the learning stack stays out of the baselines).
+MODEL_METHOD_PREFIX = "model:"
+MODEL_METHOD = "agents.ppo:RunPolicies"
 
 
 def available_methods() -> dict[str, str]:
@@ -56,7 +60,10 @@ def available_methods() -> dict[str, str]:
 
 
 def load_method(name: str):
-    """The class or factory registered as ``name``."""
+    """The class or factory registered as ``name`` (``model:PATH``: the model file's, see MODEL_METHOD)."""
+    if isinstance(name, str) and name.startswith(MODEL_METHOD_PREFIX):
+        module_name, attribute = MODEL_METHOD.split(":")
+        return getattr(importlib.import_module(module_name), attribute)(name[len(MODEL_METHOD_PREFIX):])
     methods = available_methods()
     if name not in methods:
         raise ValueError(f"unknown method {name!r}; known: {list(methods)}")
@@ -452,6 +459,10 @@ def main(argv: list[str] | None = None) -> int:
                              "families: strict)")
     parser.add_argument("--method", action="append", metavar="NAME",
                         help=f"method, repeatable (default: all of {list(available_methods())})")
+    parser.add_argument("--model", action="append", metavar="PATH",
+                        help="also fly a model trained by train.py, repeatable: a run folder (its final model), "
+                             "its best/ folder or a checkpoint RUN/checkpoints/step_N.zip; reported as the "
+                             "method 'model:PATH', beside the methods (needs the rl extra)"),
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
     parser.add_argument("--plots", metavar="DIR", help="also write figures as PNGs into DIR")
     parser.add_argument("--workers", type=_whole_number(1), default=1, metavar="N",
@@ -466,6 +477,15 @@ def main(argv: list[str] | None = None) -> int:
     for name in methods:
         if name not in available_methods():
             parser.error(f"--method: unknown method {name!r}; known: {list(available_methods())}")
+    for path in args.model or []:
+        try:
+            load_method(MODEL_METHOD_PREFIX + path)
+        except ImportError as exc:
+            parser.error(f"--model {path!r}: the learning stack is not installed ({exc}); "
+                         "pip install -e '.[rl]' (scripts/setup.sh does)")
+        except ValueError as exc:  # agents' ModelLoadError is a ValueError
+            parser.error(f"--model: {exc}")
+        methods.append(MODEL_METHOD_PREFIX + path)
     if args.family and (args.scenario or args.scenario_file):
         parser.error("--family evaluates a family's members: give it without --scenario / --scenario-file")
     given = argv if argv is not None else sys.argv[1:]

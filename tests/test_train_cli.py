@@ -231,3 +231,35 @@ def test_the_first_signal_asks_to_stop_and_a_second_one_interrupts_at_once():
         # The previous handlers are back: a second Ctrl-C is not deferred.
         assert {signum: signal.getsignal(signum) for signum in previous} == previous
     assert {signum: signal.getsignal(signum) for signum in previous} == previous
+
+
+def test_evaluate_scores_a_users_run_folder_checkpoint_and_best_beside_the_methods(tiny_run, capsys):
+    from baselines.evaluate import main as evaluate_main
+    from baselines.harness import run_episode
+    from orbit_env import get_scenario
+
+    checkpoint = tiny_run / "checkpoints" / "step_128.zip"
+    assert evaluate_main(["--scenario", "paper-geo", "--protocol", "strict", "--method", "fbl_lq",
+                          "--model", str(tiny_run), "--model", str(checkpoint)]) == 0
+    table = capsys.readouterr().out
+    rows = {line.split()[0]: line.split() for line in table.splitlines() if line.startswith(("fbl_lq", "model:"))}
+    assert set(rows) == {"fbl_lq", f"model:{tiny_run}", f"model:{checkpoint}"}
+    # The row is the run's own policy flown by the harness (a second path: PPOPolicy.from_path).
+    scenario = get_scenario("paper-geo").replace(control_step=1.0)
+    episode = run_episode(PPOPolicy.from_path(tiny_run, scenario), scenario)
+    assert float(rows[f"model:{tiny_run}"][1]) == pytest.approx(episode.delta_v_km_s, abs=5e-7)
+    # The two models differ (128 vs 256 steps of training), so do their rows.
+    assert rows[f"model:{tiny_run}"][1:] != rows[f"model:{checkpoint}"][1:]
+
+
+@pytest.mark.parametrize("bad, message", [
+    ("no/such/run", "is not a run folder"),
+    ("README.md", "is not a run folder"),
+])
+def test_evaluate_refuses_a_model_path_that_is_not_a_run(bad, message, capsys):
+    from baselines.evaluate import main as evaluate_main
+
+    with pytest.raises(SystemExit) as exit_info:
+        evaluate_main(["--scenario", "paper-geo", "--model", str(ROOT / bad)])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
