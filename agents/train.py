@@ -52,6 +52,12 @@ from agents.errors import ModelLoadError
 
 CHECKPOINT_MANIFEST = "latest.json"
 TRAINING_TIME = "training_time.txt"
+#: Where a run started from a trained agent records which (``--trained-agent``).
+TRAINED_AGENT = "trained_agent.json"
+#: Hyperparameters a trained agent's run and the new run must share: they fix the policy's inputs,
+#: outputs and network (the other hyperparameters may change, e.g. the environment's perturbations).
+TRAINED_AGENT_SHARED = ("policy", "net_arch", "error_features", "predicted_miss_features", "action_mode",
+                        "normalize_observations")
 #: What ``--resume`` may change: how long to train, how fast to learn and how often to save.
 #: Everything else shapes the saved model, its rollouts, normalization or reward.
 RESUME_CHANGEABLE = ("n_timesteps", "learning_rate", "checkpoint_freq")
@@ -531,6 +537,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--torch-threads", type=_int_at_least(1), default=1,
                         help="torch CPU threads (default 1: small MLPs train faster with one on 2 cores)")
     parser.add_argument("--no-progress-bar", action="store_true", help="do not show the progress bar")
+    parser.add_argument("--trained-agent", metavar="PATH",
+                        help="start a new run from a trained model's weights and observation statistics "
+                             "(rl-baselines3-zoo's option): a run folder, its best/ folder or a checkpoint .zip; "
+                             "its run must share " + ", ".join(TRAINED_AGENT_SHARED) + "; the rest (learning "
+                             "rate, steps, env_kwargs such as perturbations) comes from this run's config")
     sweep = parser.add_argument_group(
         "sweeps on Ray Tune (the scale extra)",
         "--seeds and/or --sweep train one run folder per (grid point, seed) under --log-dir as Ray Tune "
@@ -573,6 +584,7 @@ class RunPlan:
     config: dict[str, Any]
     trained_on: Any  # agents.provenance.TrainedOn
     manifest: dict | None = None
+    trained_agent: tuple | None = None  # (path given, model .zip, statistics or None) of --trained-agent
     changes: list[str] = field(default_factory=list)
     torch_threads: int = 1
     progress_bar: bool = True
@@ -614,7 +626,30 @@ def _plan_fresh(args: argparse.Namespace, run_dir: Path) -> RunPlan:
                           "--resume continues the run in it, or pick another --log-dir for a new run")
     config = apply_overrides(load_config(args.env, args.config), args.hyperparams)
     config = _with_flags(config, args, "the run's hyperparameters")
-    return RunPlan(run_dir, args.env, 0 if args.seed is None else args.seed, config, _trained_on(args.env, config))
+    agent = _trained_agent(args.trained_agent, config) if getattr(args, "trained_agent", None) else None
+    return RunPlan(run_dir, args.env, 0 if args.seed is None else args.seed, config, _trained_on(args.env, config),
+                   trained_agent=agent)
+
+
+def _trained_agent(path: str, config: dict[str, Any]) -> tuple:
+    """``--trained-agent PATH`` checked against the new run's config: (path, model, statistics)."""
+    from agents.loading import model_files
+
+    try:
+        folder, model, statistics = model_files(path)
+    except ModelLoadError as exc:
+        raise ConfigError(f"--trained-agent: {exc}") from None
+    source = hyperparameters(read_run_config(folder))
+    differ = [f"{key} {source.get(key, DEFAULTS.get(key))!r} there, {config.get(key, DEFAULTS.get(key))!r} here"
+              for key in TRAINED_AGENT_SHARED
+              if source.get(key, DEFAULTS.get(key)) != config.get(key, DEFAULTS.get(key))]
+    if differ:
+        raise ConfigError(f"--trained-agent {path!r}: its run must share {', '.join(TRAINED_AGENT_SHARED)} with this "
+                          f"one (the policy's inputs, outputs and network); {'; '.join(differ)}")
+    if config.get("normalize_observations") and statistics is None:
+        raise ConfigError(f"--trained-agent {path!r}: no observation statistics beside {model}, but the run "
+                          "normalizes observations")
+    return path, model, statistics
 
 
 def _plan_resume(args: argparse.Namespace, run_dir: Path) -> RunPlan:
@@ -664,6 +699,8 @@ def _plan_resume(args: argparse.Namespace, run_dir: Path) -> RunPlan:
 def plan_run(args: argparse.Namespace) -> RunPlan:
     """Check the command line, the hyperparameters and the run folder; no torch or SB3 import."""
     run_dir = Path(args.log_dir)
+    if args.resume and getattr(args, "trained_agent", None):
+        raise ConfigError("--trained-agent starts a new run; --resume continues one from its own checkpoint")
     plan = _plan_resume(args, run_dir) if args.resume else _plan_fresh(args, run_dir)
     plan.torch_threads = args.torch_threads
     plan.progress_bar = not args.no_progress_bar
@@ -729,7 +766,35 @@ def _new_model(plan: RunPlan, n_envs: int):
         **{k: config[k] for k in ppo_keys if k in config},
         learning_rate=learning_rate_schedules(config)["learning_rate"],
     )
+    if plan.trained_agent is not None:
+        _start_from_trained_agent(plan, model, venv)
     return model, venv
+
+
+def _start_from_trained_agent(plan: RunPlan, model, venv) -> None:
+    """Load ``--trained-agent``'s weights (and observation statistics) into the new model."""
+    import copy
+
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.ppo import load_normalization, load_sb3_model
+
+    path, model_path, statistics_path = plan.trained_agent
+    source = load_sb3_model(model_path, device="cpu", custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
+    try:
+        model.policy.load_state_dict(source.policy.state_dict())
+    except RuntimeError as exc:  # shapes that differ although the config keys agree
+        raise ModelLoadError(f"--trained-agent {path!r}: its policy does not fit this run's: {exc}") from None
+    if isinstance(venv, VecNormalize) and statistics_path is not None:
+        statistics = load_normalization(statistics_path)
+        if statistics.obs_rms.mean.shape != venv.obs_rms.mean.shape:
+            raise ModelLoadError(f"--trained-agent {path!r}: its observation statistics are for shape "
+                                 f"{statistics.obs_rms.mean.shape}, this run observes {venv.obs_rms.mean.shape}")
+        venv.obs_rms = copy.deepcopy(statistics.obs_rms)  # and they keep adapting in training
+    _atomic_write_text(plan.run_dir / TRAINED_AGENT, json.dumps(
+        {"path": str(path), "model": str(model_path), "statistics": None if statistics_path is None else str(statistics_path),
+         "num_timesteps": int(source.num_timesteps)}, indent=1) + "\n")
+    print(f"starting from the trained agent {model_path} ({source.num_timesteps} steps)")
 
 
 def run_training(plan: RunPlan) -> Path:

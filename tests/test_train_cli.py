@@ -263,3 +263,37 @@ def test_evaluate_refuses_a_model_path_that_is_not_a_run(bad, message, capsys):
         evaluate_main(["--scenario", "paper-geo", "--model", str(ROOT / bad)])
     assert exit_info.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_new_run_starts_from_a_trained_agents_weights_and_statistics(tiny_run, tmp_path):
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.ppo import load_normalization
+
+    run = tmp_path / "fine-tuned"
+    # A learning rate of 1e-12: one update moves each weight by <= ~1e-11, so the weights stay the
+    # trained agent's to 1e-8, where a fresh initialization differs by O(0.1); the environment
+    # changes (perturbations), which a trained agent's run may.
+    assert main(["--env", GEO_ID, "--log-dir", str(run), "--timesteps", "100", "--no-progress-bar",
+                 "--trained-agent", str(tiny_run), *TINY[:-1], "n_epochs=1", "learning_rate=1e-12",
+                 "env_kwargs={control_step: 1.0, terminal_weight: 0.1, perturbations: realistic}"]) == 0
+    source, tuned = (PPO.load(path / "model.zip", device="cpu") for path in (tiny_run, run))
+    for (name, a), b in zip(source.policy.state_dict().items(), tuned.policy.state_dict().values()):
+        assert torch.allclose(a, b, rtol=0.0, atol=1e-8), name
+    before, after = (load_normalization(path / "vecnormalize.pkl").obs_rms for path in (tiny_run, run))
+    # Continued from the agent's statistics: + 128 steps' and the 2 copies' first observations.
+    assert after.count == pytest.approx(before.count + 128 + 2)
+    recorded = json.loads((run / "trained_agent.json").read_text())
+    assert recorded["num_timesteps"] == 256 and recorded["path"] == str(tiny_run)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--hyperparams", "error_features=false"], "must share"),
+    (["--resume"], "starts a new run"),
+])
+def test_trained_agent_refuses_a_policy_that_cannot_fit(tiny_run, tmp_path, extra, message, capsys):
+    args = ["--env", GEO_ID, "--log-dir", str(tmp_path / "x"), "--trained-agent", str(tiny_run), *extra]
+    with pytest.raises(SystemExit) as exit_info:
+        main(args)
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
