@@ -868,6 +868,8 @@ def _main_sweep(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
 
     if args.seed is not None:
         parser.error("--seed trains one run; a sweep takes --seeds (e.g. --seeds 0-4)")
+    if getattr(args, "trained_agent", None):
+        parser.error("--trained-agent starts one run; sweeps do not take it (run each seed with --seed)")
     try:
         plan = plan_sweep(args)
         import_ray()

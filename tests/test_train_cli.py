@@ -291,6 +291,7 @@ def test_a_new_run_starts_from_a_trained_agents_weights_and_statistics(tiny_run,
 @pytest.mark.parametrize("extra, message", [
     (["--hyperparams", "error_features=false"], "must share"),
     (["--resume"], "starts a new run"),
+    (["--seeds", "0-1"], "sweeps do not take it"),
 ])
 def test_trained_agent_refuses_a_policy_that_cannot_fit(tiny_run, tmp_path, extra, message, capsys):
     args = ["--env", GEO_ID, "--log-dir", str(tmp_path / "x"), "--trained-agent", str(tiny_run), *extra]
