@@ -40,18 +40,26 @@ def run_folder(run: str | Path) -> Path:
 
 def model_files(path: str | Path) -> tuple[Path, Path, Path | None]:
     """``(run folder, model .zip, VecNormalize pickle or None)`` of a model ``path`` names: a
-    ``train.py`` run folder (its final model), its ``best/`` folder, or a checkpoint
-    ``RUN/checkpoints/step_N.zip`` (statistics ``step_N_vecnormalize.pkl`` beside it)."""
+    ``train.py`` run folder (its final model), its ``best/`` folder, a checkpoint
+    ``RUN/checkpoints/step_N.zip`` (statistics ``step_N_vecnormalize.pkl`` beside it) or a
+    ``model.zip`` of those. The statistics are None when there are none: a run that normalized its
+    observations needs them (:func:`check_statistics`)."""
     path = Path(path)
     if path.is_file() and path.suffix == ".zip":
-        folder = path.parent.parent if path.parent.name == "checkpoints" else path.parent
-        statistics = path.with_name(path.stem + "_vecnormalize.pkl")
-        if not statistics.is_file():
-            statistics = path.with_name("vecnormalize.pkl")
+        folder = path.parent
+        if folder.name in ("checkpoints", "best") and not (folder / "config.yml").is_file():
+            folder = folder.parent
+        # A checkpoint's statistics are saved beside it under its name; a final or best/ model's
+        # as vecnormalize.pkl.
+        statistics = path.with_name(path.stem + "_vecnormalize.pkl") if path.parent.name == "checkpoints" \
+            else path.with_name("vecnormalize.pkl")
         model = path
     elif path.is_dir():
         folder = path.parent if path.name == "best" and not (path / "config.yml").is_file() else path
         model, statistics = path / "model.zip", path / "vecnormalize.pkl"
+    elif path.name == "best" and (path.parent / "config.yml").is_file():
+        raise ModelLoadError(f"the run {str(path.parent)!r} has no best/ model yet (it is written at the first "
+                             "checkpoint evaluation)")
     else:
         raise ModelLoadError(f"{str(path)!r} is not a run folder, a best/ folder or a model .zip "
                              "(e.g. runs/leo-seed0, runs/leo-seed0/best, runs/leo-seed0/checkpoints/step_100000.zip)")
@@ -60,6 +68,16 @@ def model_files(path: str | Path) -> tuple[Path, Path, Path | None]:
     if not model.is_file():
         raise ModelLoadError(f"{str(path)!r}: no model at {str(model)!r} (has the run saved one yet?)")
     return folder, model, statistics if statistics.is_file() else None
+
+
+def check_statistics(config: dict, model: Path, statistics: Path | None) -> None:
+    """Raise :class:`ModelLoadError` when a run that normalized its observations has no statistics
+    for ``model`` (the model would see raw observations it never saw in training)."""
+    if config.get("normalize_observations") and statistics is None:
+        expected = (model.with_name(model.stem + "_vecnormalize.pkl") if model.parent.name == "checkpoints"
+                    else model.with_name("vecnormalize.pkl"))
+        raise ModelLoadError(f"{str(model)!r}: its run normalized the observations, but {str(expected)!r} "
+                             "(the statistics the model was trained with) is missing")
 
 
 def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,

@@ -235,10 +235,11 @@ class PPOPolicy:
         """The model ``path`` names (a run folder, its ``best/`` folder or a checkpoint ``.zip``,
         :func:`agents.loading.model_files`), set up as its run was trained, for ``scenario``
         (as for :meth:`from_run_folder`)."""
-        from agents.loading import model_files
+        from agents.loading import check_statistics, model_files
 
         folder, model, statistics = model_files(path)
         config, trained_on = read_run(folder)
+        check_statistics(config, model, statistics)
         label = label or f"the PPO model {model}"
         flown = _scenario_to_fly(scenario, trained_on, label)
         trained_on.check(flown, what=label)
@@ -370,11 +371,16 @@ class RunPolicies:
     PREFIX = "model:"
 
     def __init__(self, path: str | Path):
-        from agents.loading import model_files
+        import importlib.util
 
+        from agents.loading import check_statistics, model_files
+
+        if importlib.util.find_spec("stable_baselines3") is None:
+            raise ImportError("stable-baselines3 is not installed")
         self.path = str(path)
         self.name = self.PREFIX + self.path
-        self._folder = model_files(path)[0]
+        self._folder, model, statistics = model_files(path)
+        check_statistics(read_run(self._folder)[0], model, statistics)
 
     def scenario_for_protocol(self, scenario: Scenario, protocol: str) -> Scenario:
         """``scenario`` on the run's control grid (as :meth:`ShippedPolicies.scenario_for_protocol`)."""

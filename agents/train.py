@@ -1,6 +1,6 @@
 """Train PPO (stable-baselines3) on an orbit-env scenario, with atomic checkpoints and resume.
 
-``python train.py --env ID --timesteps N --seed S --n-envs K --log-dir DIR [--resume]``.
+``python train.py --env ID --timesteps N --seed S --n-envs K --log-dir DIR [--resume | --trained-agent PATH]``.
 
 A run folder (``--log-dir``) holds everything needed to understand and continue the run:
 
@@ -20,11 +20,14 @@ A run folder (``--log-dir``) holds everything needed to understand and continue 
 * ``model.zip`` and ``vecnormalize.pkl``: the final model and its normalization statistics;
 * ``training_time.txt``: the step count and the wall time spent training, summed over every
   invocation (an interrupted or killed one counts up to its last checkpoint);
-* ``tb/``: TensorBoard logs.
+* ``tb/``: TensorBoard logs;
+* ``trained_agent.json``: with ``--trained-agent``, the model (and its steps) the run started from.
 
 A fresh run needs an empty (or new) folder. ``--resume`` continues the newest checkpoint with the
 run's own environment, seed and hyperparameters; it may change only :data:`RESUME_CHANGEABLE`
-(and says what it changed). Ctrl-C (SIGINT) or SIGTERM stops at the next environment step
+(and says what it changed). ``--trained-agent PATH`` starts a fresh run from another run's model
+(weights and VecNormalize statistics; a fresh optimizer), for fine-tuning, e.g. under model
+error; the policy's inputs, outputs and network (:data:`TRAINED_AGENT_SHARED`) must match. Ctrl-C (SIGINT) or SIGTERM stops at the next environment step
 (after the PPO update in progress, if any), saves a checkpoint and exits with status 130 and a
 one-line message; the steps of the unfinished rollout are counted but not learned from. A second
 Ctrl-C interrupts at once, saving nothing more.
@@ -56,7 +59,7 @@ TRAINING_TIME = "training_time.txt"
 TRAINED_AGENT = "trained_agent.json"
 #: Hyperparameters a trained agent's run and the new run must share: they fix the policy's inputs,
 #: outputs and network (the other hyperparameters may change, e.g. the environment's perturbations).
-TRAINED_AGENT_SHARED = ("policy", "net_arch", "error_features", "predicted_miss_features", "action_mode",
+TRAINED_AGENT_SHARED = ("policy", "net_arch", "use_sde", "error_features", "predicted_miss_features", "action_mode",
                         "normalize_observations")
 #: What ``--resume`` may change: how long to train, how fast to learn and how often to save.
 #: Everything else shapes the saved model, its rollouts, normalization or reward.
@@ -584,7 +587,8 @@ class RunPlan:
     config: dict[str, Any]
     trained_on: Any  # agents.provenance.TrainedOn
     manifest: dict | None = None
-    trained_agent: tuple | None = None  # (path given, model .zip, statistics or None) of --trained-agent
+    trained_agent: tuple | None = None  # (path, model .zip, statistics or None) of --trained-agent, resolved
+    trained_agent_record: dict | None = None  # what trained_agent.json records, once loaded
     changes: list[str] = field(default_factory=list)
     torch_threads: int = 1
     progress_bar: bool = True
@@ -634,9 +638,11 @@ def _plan_fresh(args: argparse.Namespace, run_dir: Path) -> RunPlan:
 def _trained_agent(path: str, config: dict[str, Any]) -> tuple:
     """``--trained-agent PATH`` checked against the new run's config: (path, model, statistics)."""
     from agents.loading import model_files
+    from agents.ppo import check_model_archive
 
     try:
         folder, model, statistics = model_files(path)
+        check_model_archive(model)
     except ModelLoadError as exc:
         raise ConfigError(f"--trained-agent: {exc}") from None
     source = hyperparameters(read_run_config(folder))
@@ -649,7 +655,7 @@ def _trained_agent(path: str, config: dict[str, Any]) -> tuple:
     if config.get("normalize_observations") and statistics is None:
         raise ConfigError(f"--trained-agent {path!r}: no observation statistics beside {model}, but the run "
                           "normalizes observations")
-    return path, model, statistics
+    return str(Path(path).resolve()), model.resolve(), None if statistics is None else statistics.resolve()
 
 
 def _plan_resume(args: argparse.Namespace, run_dir: Path) -> RunPlan:
@@ -772,7 +778,8 @@ def _new_model(plan: RunPlan, n_envs: int):
 
 
 def _start_from_trained_agent(plan: RunPlan, model, venv) -> None:
-    """Load ``--trained-agent``'s weights (and observation statistics) into the new model."""
+    """Load ``--trained-agent``'s weights and VecNormalize statistics (observations and returns)
+    into the new model; the optimizer's state starts afresh, as the new learning rate does."""
     import copy
 
     from stable_baselines3.common.vec_env import VecNormalize
@@ -790,10 +797,12 @@ def _start_from_trained_agent(plan: RunPlan, model, venv) -> None:
         if statistics.obs_rms.mean.shape != venv.obs_rms.mean.shape:
             raise ModelLoadError(f"--trained-agent {path!r}: its observation statistics are for shape "
                                  f"{statistics.obs_rms.mean.shape}, this run observes {venv.obs_rms.mean.shape}")
-        venv.obs_rms = copy.deepcopy(statistics.obs_rms)  # and they keep adapting in training
-    _atomic_write_text(plan.run_dir / TRAINED_AGENT, json.dumps(
-        {"path": str(path), "model": str(model_path), "statistics": None if statistics_path is None else str(statistics_path),
-         "num_timesteps": int(source.num_timesteps)}, indent=1) + "\n")
+        # Both keep adapting in training.
+        venv.obs_rms = copy.deepcopy(statistics.obs_rms)
+        venv.ret_rms = copy.deepcopy(statistics.ret_rms)
+    plan.trained_agent_record = {
+        "path": str(path), "model": str(model_path), "statistics": None if statistics_path is None else str(statistics_path),
+        "num_timesteps": int(source.num_timesteps)}
     print(f"starting from the trained agent {model_path} ({source.num_timesteps} steps)")
 
 
@@ -811,14 +820,16 @@ def run_training(plan: RunPlan) -> Path:
     torch.set_num_threads(plan.torch_threads)
     run_dir, config = plan.run_dir, plan.config
     total, n_envs = int(config["n_timesteps"]), int(config.get("n_envs", DEFAULTS["n_envs"]))
+    clock = WallClock()
+    # The model first: a trained agent that does not fit fails before the run folder holds anything.
+    model, venv = _resumed_model(plan, n_envs, clock) if plan.resume else _new_model(plan, n_envs)
     run_dir.mkdir(parents=True, exist_ok=True)
     _atomic_write_text(run_dir / "config.yml", yaml.safe_dump(
         {"env_id": plan.env_id, "seed": plan.seed, **config, "trained_on": plan.trained_on.as_dict()}, sort_keys=False))
     with open(run_dir / "command.txt", "a") as fh:
         fh.write((plan.command or shlex.join([sys.executable, *sys.argv])) + "\n")
-
-    clock = WallClock()
-    model, venv = _resumed_model(plan, n_envs, clock) if plan.resume else _new_model(plan, n_envs)
+    if plan.trained_agent_record is not None:
+        _atomic_write_text(run_dir / TRAINED_AGENT, json.dumps(plan.trained_agent_record, indent=1) + "\n")
     task = EvaluationTask.for_run(plan.env_id, config, plan.trained_on)
     vec_normalize = venv if isinstance(venv, VecNormalize) else None
     if plan.resume:

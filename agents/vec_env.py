@@ -20,11 +20,12 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from orbit_env.vector import BatchedOrbitTransferEnv
+from orbit_env.vector import PERTURBED_INFO_KEYS, BatchedOrbitTransferEnv
 
 #: What ``render_mode`` may be: frames come from ``get_images`` (SB3 tiles them for "human").
 RENDER_MODES = (None, "rgb_array")
-#: Per-step entries of the batched info copied into each copy's dict when ``full_info`` is set.
+#: Per-step entries of the batched info copied into each copy's dict when ``full_info`` is set
+#: (with perturbations on, also orbit_env.vector.PERTURBED_INFO_KEYS).
 STEP_INFO_KEYS = ("state", "t", "delta_v", "thrust", "reward_fuel", "reward_terminal")
 
 
@@ -218,8 +219,8 @@ class OrbitVecEnv(VecEnv):
     @staticmethod
     def _copy_infos(info: dict[str, Any], indices) -> list[dict[str, Any]]:
         """The step entries of the batched info, one dict per copy in ``indices``."""
-        columns = [(key, info[key]) for key in STEP_INFO_KEYS]
+        columns = [(key, info[key]) for key in (*STEP_INFO_KEYS, *PERTURBED_INFO_KEYS) if key in info]
         out = []
         for i in indices:
-            out.append({key: (values[i].copy() if values.ndim > 1 else float(values[i])) for key, values in columns})
+            out.append({key: (values[i].copy() if values.ndim > 1 else values[i].item()) for key, values in columns})
         return out

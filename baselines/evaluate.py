@@ -462,7 +462,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", action="append", metavar="PATH",
                         help="also fly a model trained by train.py, repeatable: a run folder (its final model), "
                              "its best/ folder or a checkpoint RUN/checkpoints/step_N.zip; reported as the "
-                             "method 'model:PATH', beside the methods (needs the rl extra)"),
+                             "method 'model:PATH', beside the methods (all of them unless --method is given; "
+                             "needs the rl extra)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
     parser.add_argument("--plots", metavar="DIR", help="also write figures as PNGs into DIR")
     parser.add_argument("--workers", type=_whole_number(1), default=1, metavar="N",
@@ -475,17 +476,21 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     methods = args.method or list(available_methods())
     for name in methods:
+        if name.startswith(MODEL_METHOD_PREFIX):
+            parser.error(f"--method {name!r}: a trained model is given as --model PATH")
         if name not in available_methods():
             parser.error(f"--method: unknown method {name!r}; known: {list(available_methods())}")
     for path in args.model or []:
+        # Absolute, so a worker (a Ray task, another node's process) finds the same files.
+        name = MODEL_METHOD_PREFIX + str(Path(path).resolve())
         try:
-            load_method(MODEL_METHOD_PREFIX + path)
+            load_method(name)
         except ImportError as exc:
             parser.error(f"--model {path!r}: the learning stack is not installed ({exc}); "
                          "pip install -e '.[rl]' (scripts/setup.sh does)")
         except ValueError as exc:  # agents' ModelLoadError is a ValueError
             parser.error(f"--model: {exc}")
-        methods.append(MODEL_METHOD_PREFIX + path)
+        methods.append(name)
     if args.family and (args.scenario or args.scenario_file):
         parser.error("--family evaluates a family's members: give it without --scenario / --scenario-file")
     given = argv if argv is not None else sys.argv[1:]

@@ -138,7 +138,8 @@ def rk4_zoh_j2(r, theta, r_dot, theta_dot, u_r, u_theta, duration, n_substeps, m
 
     The same classical RK4 over ``n_substeps`` equal sub-steps with the polar thrust (km/s^2)
     held; with ``j2 = 0`` the result equals ``rk4_zoh`` bit for bit (the J2 term is then -0.0).
-    Plain floats in and out, unchecked (the environment's hot path).
+    Plain floats, or arrays of copies (arithmetic only: the batched environment's form), unchecked
+    (the environment's hot path).
     """
     h = duration / n_substeps
     half = 0.5 * h

@@ -39,7 +39,7 @@ from orbit_env.perturbations import (
 )
 from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike, _polar_state
 
-__all__ = ["BACKENDS", "END_REASONS", "BatchedOrbitTransferEnv", "EpisodeStarts", "numba_available"]
+__all__ = ["BACKENDS", "END_REASONS", "PERTURBED_INFO_KEYS", "BatchedOrbitTransferEnv", "EpisodeStarts", "numba_available"]
 
 #: Where a copy's next episode begins: ``episode_starts(scenario, rng)`` returns ``(t0, state)``
 #: (s; a polar state, or None for the reference's x_d(t0)) or None for the scenario's own start.
@@ -51,6 +51,8 @@ _RUNNING, _FINAL_TIME, _CRASH, _ESCAPE, _OUT_OF_BOUNDS = range(len(END_REASONS))
 _END_REASON_ARRAY = np.array(END_REASONS)
 #: Entries of ``info["terminal_error"]``, as in :meth:`orbit_env.scenarios.TerminalError.as_dict`.
 _TERMINAL_ERROR_KEYS = ("position_km", "velocity_km_s", "r_km", "theta_rad", "r_dot_km_s", "theta_dot_rad_s")
+#: Entries ``info`` adds when perturbations are on (the single perturbed environment's).
+PERTURBED_INFO_KEYS = ("commanded_thrust", "thrust_limit", "mass_ratio", "navigation_state", "missed_thrust")
 #: Names accepted for ``backend``.
 BACKENDS = ("auto", "numpy", "numba")
 
@@ -339,7 +341,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._started = True
         observations = self._observations()
         if initial_states is not None or self._navigation_x is not None:
-            # A start beyond the bounds (or seen so by navigation): clipped, ends at the first step.
+            # A start beyond the bounds (it ends at the first step) or seen beyond them by the
+            # navigation solution: clipped into the space.
             observations = clip_start_observations(observations, self.single_observation_space)
         zeros = np.zeros(n)
         return observations, self._info(zeros, zeros)
@@ -589,7 +592,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
             "reward_fuel": reward_fuel,
             "reward_terminal": reward_terminal,
         }
-        if self._models is not None:
+        if self._models is not None:  # PERTURBED_INFO_KEYS
             models = self._models
             info["commanded_thrust"] = np.array([model.commanded for model in models])
             info["thrust_limit"] = np.array([model.thrust_limit for model in models])

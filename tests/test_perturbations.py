@@ -450,6 +450,7 @@ def test_batched_perturbations_train_through_the_batched_stack():
     pytest.importorskip("stable_baselines3")
     from agents.batched_wrappers import batched_training_env
     from agents.config import apply_overrides, load_config
+    from agents.vec_env import OrbitVecEnv
 
     config = apply_overrides(load_config("orbit_env/PaperGEO-v0"), [
         "vec_env=batched", "env_kwargs={control_step: 1.0, terminal_weight: 0.1, perturbations: realistic}"])
@@ -461,3 +462,13 @@ def test_batched_perturbations_train_through_the_batched_stack():
         venv.step_async(np.zeros((4, 2), dtype=np.float32))
         _, rewards, _, _ = venv.step_wait()
         assert np.isfinite(rewards).all()
+    # SB3's face passes the perturbed entries on: propellant spent, a navigation solution that is
+    # not the true state.
+    plain = OrbitVecEnv("paper-geo", 2, perturbations="realistic", full_info=True)
+    plain.seed(0)
+    plain.reset()
+    plain.step_async(np.array([[0.0, 1.0], [0.0, 1.0]], dtype=np.float32))
+    _, _, _, infos = plain.step_wait()
+    for info in infos:
+        assert info["mass_ratio"] < 1.0 and isinstance(info["missed_thrust"], bool)
+        assert not np.array_equal(info["navigation_state"], info["state"])

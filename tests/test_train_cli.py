@@ -239,22 +239,36 @@ def test_evaluate_scores_a_users_run_folder_checkpoint_and_best_beside_the_metho
     from orbit_env import get_scenario
 
     checkpoint = tiny_run / "checkpoints" / "step_128.zip"
+    given = [tiny_run, checkpoint, tiny_run / "best", tiny_run / "best" / "model.zip"]
     assert evaluate_main(["--scenario", "paper-geo", "--protocol", "strict", "--method", "fbl_lq",
-                          "--model", str(tiny_run), "--model", str(checkpoint)]) == 0
+                          *(arg for path in given for arg in ("--model", str(path)))]) == 0
     table = capsys.readouterr().out
     rows = {line.split()[0]: line.split() for line in table.splitlines() if line.startswith(("fbl_lq", "model:"))}
-    assert set(rows) == {"fbl_lq", f"model:{tiny_run}", f"model:{checkpoint}"}
-    # The row is the run's own policy flown by the harness (a second path: PPOPolicy.from_path).
+    assert set(rows) == {"fbl_lq", *(f"model:{path}" for path in given)}
+    # The row is the run's own policy flown by the harness (a second path: PPOPolicy.from_path);
+    # the strict protocol's delta-V is the one spent by t_f.
     scenario = get_scenario("paper-geo").replace(control_step=1.0)
     episode = run_episode(PPOPolicy.from_path(tiny_run, scenario), scenario)
-    assert float(rows[f"model:{tiny_run}"][1]) == pytest.approx(episode.delta_v_km_s, abs=5e-7)
-    # The two models differ (128 vs 256 steps of training), so do their rows.
+    assert float(rows[f"model:{tiny_run}"][1]) == pytest.approx(episode.delta_v_t_f_km_s, abs=5e-7)
+    # The two models differ (128 vs 256 steps of training), so do their rows; best/ is one model.
     assert rows[f"model:{tiny_run}"][1:] != rows[f"model:{checkpoint}"][1:]
+    assert rows[f"model:{tiny_run / 'best'}"][1:-1] == rows[f"model:{tiny_run / 'best' / 'model.zip'}"][1:-1]
+
+
+def test_evaluate_refuses_a_checkpoint_without_its_statistics(run_copy, capsys):
+    from baselines.evaluate import main as evaluate_main
+
+    (run_copy / "checkpoints" / "step_128_vecnormalize.pkl").unlink()
+    with pytest.raises(SystemExit) as exit_info:
+        evaluate_main(["--scenario", "paper-geo", "--model", str(run_copy / "checkpoints" / "step_128.zip")])
+    assert exit_info.value.code == 2
+    assert "step_128_vecnormalize.pkl' (the statistics the model was trained with) is missing" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("bad, message", [
     ("no/such/run", "is not a run folder"),
     ("README.md", "is not a run folder"),
+    ("agents/models/orbit_env__PaperGEO-v0/best", "has no best/ model yet"),
 ])
 def test_evaluate_refuses_a_model_path_that_is_not_a_run(bad, message, capsys):
     from baselines.evaluate import main as evaluate_main
