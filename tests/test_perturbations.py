@@ -472,3 +472,16 @@ def test_batched_perturbations_train_through_the_batched_stack():
     for info in infos:
         assert info["mass_ratio"] < 1.0 and isinstance(info["missed_thrust"], bool)
         assert not np.array_equal(info["navigation_state"], info["state"])
+
+
+def test_make_vec_builds_the_batched_env_under_a_preset():
+    import gymnasium as gym
+
+    import orbit_env  # noqa: F401  (registers the ids)
+
+    envs = gym.make_vec("orbit_env/PaperGEO-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                        perturbations="realistic")
+    assert envs.unwrapped.perturbations == PRESETS["realistic"]
+    envs.reset(seed=0)
+    info = envs.step(np.zeros((2, 2), dtype=np.float32))[4]
+    assert info["mass_ratio"].shape == (2,) and info["navigation_state"].shape == (2, 4)
