@@ -5,8 +5,9 @@ One run measures, on the machine it runs on:
 * the baseline: a naive environment that integrates each control step with
   ``scipy.integrate.solve_ivp`` (env-steps/s);
 * the single environment through ``gym.make``, for every registered id (env-steps/s);
-* the batched environment (``orbit_env.vector``) at several N, per backend, and its SB3 VecEnv
-  adapter (env-steps/s, counting every copy's step);
+* the batched environment (``orbit_env.vector``) at several N, per backend (and, NumPy, under
+  the ``realistic`` perturbations), and its SB3 VecEnv adapter (env-steps/s, counting every
+  copy's step);
 * Lambert solves/s, scalar and batched;
 * one episode of each reference controller that loads (env-steps/s and seconds);
 * SB3 PPO (MlpPolicy 64x64) during ``learn()``, on the batched adapter and on a DummyVecEnv of
@@ -208,17 +209,20 @@ def bench_single(seconds: float, repeats: int, baseline: float) -> list[dict[str
     ]
 
 
-def bench_batched(scenario_ids, sizes, seconds, repeats, baseline) -> list[dict[str, Any]]:
+def bench_batched(scenario_ids, sizes, seconds, repeats, baseline, perturbations: str | None = None) -> list[dict[str, Any]]:
+    """Rows per scenario, backend and size; with ``perturbations`` (a preset) the perturbed step,
+    which integrates with NumPy whatever the backend, so only that backend is measured."""
     from orbit_env.vector import BatchedOrbitTransferEnv, numba_available
 
-    backends = ["numpy"] + (["numba"] if numba_available() else [])
+    backends = ["numpy"] + (["numba"] if numba_available() and perturbations is None else [])
     rows = []
     for scenario_id in scenario_ids:
         for backend in backends:
             for n in sizes:
-                env = BatchedOrbitTransferEnv(scenario_id, n, backend=backend)
+                env = BatchedOrbitTransferEnv(scenario_id, n, backend=backend, perturbations=perturbations)
                 env.reset(seed=0)
                 rows.append(_with_ratio({"scenario": scenario_id, "backend": backend, "num_envs": n,
+                                         "perturbations": perturbations or "none",
                                          "env_steps_per_s": batched_rate(env, seconds, repeats)},
                                         "env_steps_per_s", baseline))
     return rows
@@ -520,8 +524,10 @@ def main(argv: list[str] | None = None) -> int:
     family = [k for k, v in SCENARIOS.items() if not isinstance(v, Scenario)]
     report["batched"] = bench_batched([args.scenario], sizes, seconds, repeats, baseline)
     report["batched"] += bench_batched(family[:1], sizes[-1:], seconds, repeats, baseline)
+    report["batched"] += bench_batched([args.scenario], sizes, seconds, repeats, baseline, perturbations="realistic")
     _print_rows("batched environment (env-steps/s, all copies)", report["batched"], "env_steps_per_s",
-                lambda r: f"{r['scenario']} {r['backend']} N={r['num_envs']}")
+                lambda r: f"{r['scenario']} {r['backend']} N={r['num_envs']}"
+                          + ("" if r["perturbations"] == "none" else f" under {r['perturbations']}"))
 
     report["sb3_vec_env"] = bench_sb3_vec_env(args.scenario, sizes, seconds, repeats, baseline)
     _print_rows("SB3 adapter agents.vec_env.OrbitVecEnv (env-steps/s)", report["sb3_vec_env"], "env_steps_per_s",

@@ -28,6 +28,7 @@ def test_quick_benchmark_writes_a_complete_report(tmp_path):
         rate = row.get("env_steps_per_s", row.get("solves_per_s"))
         assert rate > 0 and row["x_baseline"] == rate / baseline
     assert {row["num_envs"] for row in report["batched"]} >= {1, 16}
+    assert {row["perturbations"] for row in report["batched"]} == {"none", "realistic"}
     # Methods that fail to load are reported as skipped with a note, not dropped.
     assert all(("skipped" in row) or row["env_steps"] > 0 for row in report["controllers"])
     if "torch" in machine and machine["torch"]:
