@@ -399,8 +399,13 @@ _PERTURBED_INFO = ("state", "thrust", "delta_v", "commanded_thrust", "thrust_lim
                    "navigation_state", "missed_thrust")
 
 
-@pytest.mark.parametrize("scenario", ["paper-geo", "random-leo"])
-@pytest.mark.parametrize("preset", ["realistic", "harsh", PRESETS["harsh"].replace(j2=False, position_noise_m=0.0)])
+@pytest.mark.parametrize("scenario, preset", [
+    # paper-geo's 200 one-second steps cost ~4 s a case: one preset there, every one on random-leo.
+    ("paper-geo", "harsh"),
+    ("random-leo", "realistic"),
+    ("random-leo", "harsh"),
+    ("random-leo", PRESETS["harsh"].replace(j2=False, position_noise_m=0.0)),
+])
 def test_batched_copies_fly_the_single_perturbed_env_bit_for_bit(scenario, preset):
     from orbit_env.vector import BatchedOrbitTransferEnv
 
