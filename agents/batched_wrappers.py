@@ -24,7 +24,8 @@ from orbit_env.kepler import coast_batch
 from agents.features import feature_space, signed_log, tolerance_errors
 from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
-from agents.wrappers import ACTION_MODES, throttle_steering_to_thrust
+from agents.floor_plan import floor_plan
+from agents.wrappers import ACTION_MODES, floor_residual_to_thrust, throttle_steering_to_thrust
 from orbit_env import ScenarioFamily, decode_observation, get_scenario
 from orbit_env.vector import BatchedOrbitTransferEnv
 from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
@@ -84,6 +85,9 @@ class BatchedLearningAids(VecEnvWrapper):
         error_features: append :func:`agents.features.error_features` to the observations.
         predicted: with ``error_features``, also the errors of the state coasted to t_f.
         action_mode: one of :data:`agents.wrappers.ACTION_MODES`.
+        residual_scale: with ``action_mode="floor_residual"``, the correction's authority in
+            thrust bounds (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the floor
+            of each copy's scenario (:func:`agents.floor_plan.floor_plan`).
 
     Rewards are the environment's (float64, from ``venv.last_rewards``) plus the shaping term,
     returned as float32, as a DummyVecEnv stores them. ``infos[i]["episode"]`` keeps the
@@ -93,7 +97,7 @@ class BatchedLearningAids(VecEnvWrapper):
 
     def __init__(self, venv: OrbitVecEnv, *, shaping_weight: float = 0.0, gamma: float = 0.99,
                  towards: str = "target", error_features: bool = False, predicted: bool = False,
-                 action_mode: str = "cartesian"):
+                 action_mode: str = "cartesian", residual_scale: float = 1.0):
         if not isinstance(venv, OrbitVecEnv):
             raise BatchedAidsError(f"venv must be an agents.vec_env.OrbitVecEnv, got {type(venv).__name__}")
         if towards not in BATCHED_SHAPING_TARGETS:
@@ -109,6 +113,7 @@ class BatchedLearningAids(VecEnvWrapper):
         self.error_features = bool(error_features)
         self.predicted = bool(predicted)
         self.action_mode = action_mode
+        self.residual_scale = float(residual_scale)
         observation_space = venv.observation_space
         if self.error_features:
             observation_space = feature_space(observation_space, self.predicted)
@@ -133,6 +138,8 @@ class BatchedLearningAids(VecEnvWrapper):
     def step_async(self, actions: np.ndarray) -> None:
         if self.action_mode == "throttle_steering":
             actions = throttle_steering_to_thrust(actions)
+        elif self.action_mode == "floor_residual":
+            actions = floor_residual_to_thrust(actions, self._planned_thrust(), self.residual_scale)
         # Finished copies are reset inside the step: their terminal observations belong to the
         # scenarios they are flying now.
         self._before = self._parameters() if self.error_features else None
@@ -154,6 +161,17 @@ class BatchedLearningAids(VecEnvWrapper):
         return observations, rewards.astype(np.float32), dones, infos
 
     # -- the aids ------------------------------------------------------------------------------
+    def _planned_thrust(self) -> np.ndarray:
+        """Each copy's floor thrust / thrust_limit at its current time, shape (n, 2)."""
+        env = self.batched
+        base = env.base_scenario
+        if isinstance(base, Scenario) and all(s is base for s in env.scenarios):
+            return floor_plan(base).thrust_at(env._t)
+        planned = np.zeros((self.num_envs, 2))
+        for i, scenario in enumerate(env.scenarios):
+            planned[i] = floor_plan(scenario).thrust_at(env._t[i])
+        return planned
+
     def _parameters(self) -> _CopyParameters:
         # One scenario for every copy (reset with no per-copy initial state): nothing changes
         # between steps, since an automatic reset flies the base scenario again.
@@ -247,9 +265,15 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
     env_kwargs = dict(config.get("env_kwargs", {}))
     fraction = float(config.get("start_part_way", 0.0))
     along = str(config.get("start_along", "floor"))
-    if fraction and along == "floor" and isinstance(get_scenario(scenario), ScenarioFamily):
-        raise BatchedAidsError("start_along 'floor' needs a single scenario (a family's training members have no "
-                               "cached floor, and solving one per episode start is too slow); use 'reference'")
+    action_mode = str(config.get("action_mode", "cartesian"))
+    if isinstance(get_scenario(scenario), ScenarioFamily):
+        # A family's training members have no cached floor, and solving one per episode (~5 s) is too slow.
+        if fraction and along == "floor":
+            raise BatchedAidsError("start_along 'floor' needs a single scenario (a family's training members have "
+                                   "no cached floor, and solving one per episode start is too slow); use 'reference'")
+        if action_mode == "floor_residual":
+            raise BatchedAidsError("action_mode 'floor_residual' needs a single scenario (a family's training "
+                                   "members have no cached floor, and solving one per episode is too slow)")
     starts = PartWayStarts(fraction, along) if fraction else None
     batched = BatchedOrbitTransferEnv(scenario, n_envs, control_step=env_kwargs.get("control_step"),
                                       terminal_weight=float(env_kwargs.get("terminal_weight", 0.1)), backend=backend,
@@ -257,9 +281,9 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
     venv = OrbitVecEnv(env=batched, render_mode=render_mode)
     shaping = float(config.get("shaping_weight", 0.0))
     features = bool(config.get("error_features", False))
-    action_mode = str(config.get("action_mode", "cartesian"))
     if not (shaping or features or action_mode != "cartesian"):
         return venv
     return BatchedLearningAids(venv, shaping_weight=shaping, gamma=float(config.get("gamma", 0.99)),
                                towards=str(config.get("shaping_towards", "target")), error_features=features,
-                               predicted=bool(config.get("predicted_miss_features", False)), action_mode=action_mode)
+                               predicted=bool(config.get("predicted_miss_features", False)), action_mode=action_mode,
+                               residual_scale=float(config.get("residual_scale", 1.0)))

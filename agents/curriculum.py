@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.floor_plan import floor_plan
 from orbit_env import Scenario
 
 #: Where the starts lie; agents.config.START_ALONG lists the same names.
@@ -35,22 +36,12 @@ class PartWayStarts:
             raise ValueError(f"along must be one of {ALONG}, got {along!r}")
         self.fraction = float(fraction)
         self.along = along
-        self._floors: dict[Scenario, tuple[np.ndarray, np.ndarray]] = {}
 
     def __call__(self, scenario: Scenario, rng: np.random.Generator):
         if rng.random() >= self.fraction:
             return None
         if self.along == "reference":
             return float(rng.uniform(0.0, scenario.t_f)), None
-        times, states = self._floor(scenario)
-        k = int(rng.integers(len(times)))
-        return float(times[k]), states[k]
-
-    def _floor(self, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
-        """The floor's grid times before t_f and its states there (solved once per scenario)."""
-        if scenario not in self._floors:
-            from baselines.fuel_optimal import fuel_optimal_solution
-
-            solution = fuel_optimal_solution(scenario)
-            self._floors[scenario] = (solution.times[:-1], solution.states[:-1])
-        return self._floors[scenario]
+        plan = floor_plan(scenario)
+        k = int(rng.integers(len(plan.times) - 1))  # a grid time before t_f
+        return float(plan.times[k]), plan.states[k]

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from orbit_env import ENV_IDS, OBSERVATION_NAMES, ObservationScale, Scenario, ScenarioFamily, get_scenario
+from orbit_env import (ENV_IDS, OBSERVATION_NAMES, ObservationScale, Scenario, ScenarioFamily, decode_observation,
+                       get_scenario)
 
 from agents.errors import ModelLoadError, ScenarioMismatchError
 from agents.provenance import TrainedOn, trained_on_from_run_config
@@ -136,6 +137,9 @@ class PPOPolicy:
             (``error_features(..., predicted=True)``).
         action_mode: how the model's outputs map to the environment's action
             (``agents.wrappers.ACTION_MODES``); ``predict`` returns environment actions.
+        residual_scale: with ``action_mode="floor_residual"``, the correction's authority
+            (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the floor of the
+            scenario flown, on its control grid (solved when the policy is built, unless cached).
         trained_on: what the model was trained on; :meth:`check_scenario` tests against it.
         scenario: the scenario flown (default ``feature_scenario``).
         observation_scale: the observation scale the model was trained with, when it is not the
@@ -156,6 +160,7 @@ class PPOPolicy:
         feature_scenario: Scenario | None = None,
         predicted_miss: bool = False,
         action_mode: str = "cartesian",
+        residual_scale: float = 1.0,
         trained_on: TrainedOn | None = None,
         scenario: Scenario | None = None,
         observation_scale: ObservationScale | None = None,
@@ -170,7 +175,7 @@ class PPOPolicy:
         self._configure(model, normalization, f"the PPO model {model_path}",
                         f"the normalization statistics {vecnormalize_path}", control_step=control_step,
                         feature_scenario=feature_scenario, predicted_miss=predicted_miss, action_mode=action_mode,
-                        trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
+                        residual_scale=residual_scale, trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
 
     @classmethod
     def from_model(cls, model, normalization=None, **options) -> "PPOPolicy":
@@ -185,7 +190,8 @@ class PPOPolicy:
 
     def _configure(self, model, normalization, model_label: str, normalization_label: str, *,
                    control_step: float | None = None, feature_scenario: Scenario | None = None,
-                   predicted_miss: bool = False, action_mode: str = "cartesian", trained_on: TrainedOn | None = None,
+                   predicted_miss: bool = False, action_mode: str = "cartesian", residual_scale: float = 1.0,
+                   trained_on: TrainedOn | None = None,
                    scenario: Scenario | None = None, observation_scale: ObservationScale | None = None) -> None:
         from agents.features import n_features
         from agents.wrappers import ACTION_MODES
@@ -217,6 +223,15 @@ class PPOPolicy:
         self._flown_scale = ObservationScale.for_scenario(self.scenario) if self.scenario is not None else None
         self._training_scale = observation_scale or self._flown_scale
         self._rescale = self._flown_scale is not None and self._training_scale != self._flown_scale
+        self.residual_scale = float(residual_scale)
+        self._plan = None
+        if action_mode == "floor_residual":
+            if self.scenario is None:
+                raise ModelLoadError("action_mode 'floor_residual' needs the scenario flown (scenario=): "
+                                     "the plan is its floor")
+            from agents.floor_plan import floor_plan
+
+            self._plan = floor_plan(self.scenario)
 
     @classmethod
     def from_run_folder(cls, folder: str | Path, scenario: Scenario | str, *, best: bool = False,
@@ -254,6 +269,11 @@ class PPOPolicy:
     def predict(self, observation, state: Any = None, episode_start=None, deterministic: bool = True):
         """Action(s) for raw observation(s) of shape (12,) or (n, 12) of the scenario flown."""
         obs = np.asarray(observation, dtype=np.float32)
+        planned = None
+        if self._plan is not None:
+            # The observed time is float32: good to a few float32 epsilons of the horizon.
+            planned = self._plan.thrust_at(decode_observation(obs, self._flown_scale).t,
+                                           resolution=1e-6 * self._flown_scale.horizon)
         if self._rescale:
             from agents.features import reencode_observation
 
@@ -270,6 +290,10 @@ class PPOPolicy:
             from agents.wrappers import throttle_steering_to_thrust
 
             action = throttle_steering_to_thrust(action)
+        elif planned is not None:
+            from agents.wrappers import floor_residual_to_thrust
+
+            action = floor_residual_to_thrust(action, planned, self.residual_scale)
         return action, state
 
 
@@ -282,6 +306,7 @@ def policy_options(config: dict, trained_on: TrainedOn, flown: Scenario) -> dict
             "feature_scenario": flown if config.get("error_features") else None,
             "predicted_miss": bool(config.get("predicted_miss_features", False)),
             "action_mode": str(config.get("action_mode", "cartesian")),
+            "residual_scale": float(config.get("residual_scale", 1.0)),
             "trained_on": trained_on, "scenario": flown, "observation_scale": training_scale}
 
 

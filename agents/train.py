@@ -60,7 +60,7 @@ TRAINED_AGENT = "trained_agent.json"
 #: Hyperparameters a trained agent's run and the new run must share: they fix the policy's inputs,
 #: outputs and network (the other hyperparameters may change, e.g. the environment's perturbations).
 TRAINED_AGENT_SHARED = ("policy", "net_arch", "use_sde", "error_features", "predicted_miss_features", "action_mode",
-                        "normalize_observations")
+                        "residual_scale", "normalize_observations")
 #: What ``--resume`` may change: how long to train, how fast to learn and how often to save.
 #: Everything else shapes the saved model, its rollouts, normalization or reward.
 RESUME_CHANGEABLE = ("n_timesteps", "learning_rate", "checkpoint_freq")
@@ -141,7 +141,7 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
     """One environment as ``config`` trains on it: ``gym.make(env_id, **env_kwargs)`` in the config's
     wrappers, in this order: a Monitor (``monitor``; inside the shaping, so the episode returns it
     logs are the environment's own), the potential-based shaping (with ``shaping`` and a nonzero
-    ``shaping_weight``), the error features, the throttle-steering action mapping.
+    ``shaping_weight``), the error features, the action mapping (throttle-steering or the floor residual).
 
     The one wrapper stack of the per-copy training envs (:func:`make_vec_env`) and of
     :func:`agents.load`; :class:`agents.ppo.PPOPolicy` applies the same features and action mapping
@@ -151,7 +151,7 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
 
     import orbit_env  # noqa: F401  (registers the ids)
     from agents.features import ErrorFeatures
-    from agents.wrappers import TargetDistanceShaping, ThrottleSteeringActions
+    from agents.wrappers import FloorResidualActions, TargetDistanceShaping, ThrottleSteeringActions
 
     env_kwargs = dict(config.get("env_kwargs", {}))
     if render_mode is not None:
@@ -167,8 +167,11 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
                                     towards=str(config.get("shaping_towards", "target")))
     if config.get("error_features", False):
         env = ErrorFeatures(env, predicted=bool(config.get("predicted_miss_features", False)))
-    if str(config.get("action_mode", "cartesian")) == "throttle_steering":
+    action_mode = str(config.get("action_mode", "cartesian"))
+    if action_mode == "throttle_steering":
         env = ThrottleSteeringActions(env)
+    elif action_mode == "floor_residual":
+        env = FloorResidualActions(env, scale=float(config.get("residual_scale", 1.0)))
     return env
 
 

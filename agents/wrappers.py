@@ -80,8 +80,9 @@ class TargetDistanceShaping(gym.Wrapper):
         return obs, reward + shaping, terminated, truncated, info
 
 
-#: How the policy's two outputs map to the environment's thrust command.
-ACTION_MODES = ("cartesian", "throttle_steering")
+#: How the policy's two outputs map to the environment's thrust command: as it is, as a throttle
+#: and a steering angle, or as a correction added to the minimum-fuel floor's planned thrust.
+ACTION_MODES = ("cartesian", "throttle_steering", "floor_residual")
 
 
 def throttle_steering_to_thrust(action):
@@ -109,3 +110,38 @@ class ThrottleSteeringActions(gym.ActionWrapper):
 
     def action(self, action):
         return throttle_steering_to_thrust(action)
+
+
+def floor_residual_to_thrust(action, planned, scale: float = 1.0):
+    """Environment action for a policy action that corrects the floor's plan.
+
+    ``planned + scale * clip(action, -1, 1)``, with ``planned`` the minimum-fuel floor's thrust
+    of the current step in units of the thrust bound (:meth:`agents.floor_plan.FloorPlan.thrust_at`)
+    and ``scale`` the correction's authority in the same units. The environment then bounds the
+    magnitude at 1, as for any command. A policy whose output is 0 flies the floor open-loop:
+    the residual (Silver et al. 2018, "Residual policy learning") starts at the floor's ΔV and
+    has only the feedback to learn. Shape (..., 2) in, (..., 2) out, float32.
+    """
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return (np.asarray(planned, dtype=np.float64) + scale * a).astype(np.float32)
+
+
+class FloorResidualActions(gym.ActionWrapper):
+    """The policy acts with a correction to the floor's plan (see :func:`floor_residual_to_thrust`).
+
+    Args:
+        env: an ``OrbitTransferEnv`` (or a wrapper of one); the plan is the floor of the
+            scenario it flies, solved on its control grid (:func:`agents.floor_plan.floor_plan`)
+            when first needed.
+        scale: the correction's authority, in units of the thrust bound.
+    """
+
+    def __init__(self, env: gym.Env, scale: float = 1.0):
+        super().__init__(env)
+        self.scale = float(scale)
+
+    def action(self, action):
+        from agents.floor_plan import floor_plan
+
+        base = self.env.unwrapped
+        return floor_residual_to_thrust(action, floor_plan(base.scenario).thrust_at(base._t), self.scale)
