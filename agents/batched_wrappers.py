@@ -21,7 +21,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn, VecEnvWrapper
 
 from orbit_env.kepler import coast_batch
-from agents.features import feature_space, signed_log, tolerance_errors
+from agents.features import OBSERVED_TIME_RESOLUTION, feature_space, signed_log, tolerance_errors
 from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
 from agents.floor_plan import floor_plan
@@ -31,7 +31,7 @@ from orbit_env.vector import BatchedOrbitTransferEnv
 from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
 
 #: The shaping targets computed here (``"reference"`` needs each copy's reference trajectory).
-BATCHED_SHAPING_TARGETS = ("target", "coast")
+BATCHED_SHAPING_TARGETS = ("target", "coast", "plan")
 
 
 class BatchedAidsError(ValueError):
@@ -84,6 +84,8 @@ class BatchedLearningAids(VecEnvWrapper):
         towards: what the potential measures, one of :data:`BATCHED_SHAPING_TARGETS`.
         error_features: append :func:`agents.features.error_features` to the observations.
         predicted: with ``error_features``, also the errors of the state coasted to t_f.
+        plan: with ``error_features``, also the errors at t_f of flying the rest of each copy's
+            floor plan (:func:`agents.features.plan_final_states`).
         action_mode: one of :data:`agents.wrappers.ACTION_MODES`.
         residual_scale: with ``action_mode="floor_residual"``, the correction's authority in
             thrust bounds (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the floor
@@ -97,7 +99,7 @@ class BatchedLearningAids(VecEnvWrapper):
 
     def __init__(self, venv: OrbitVecEnv, *, shaping_weight: float = 0.0, gamma: float = 0.99,
                  towards: str = "target", error_features: bool = False, predicted: bool = False,
-                 action_mode: str = "cartesian", residual_scale: float = 1.0):
+                 plan: bool = False, action_mode: str = "cartesian", residual_scale: float = 1.0):
         if not isinstance(venv, OrbitVecEnv):
             raise BatchedAidsError(f"venv must be an agents.vec_env.OrbitVecEnv, got {type(venv).__name__}")
         if towards not in BATCHED_SHAPING_TARGETS:
@@ -107,16 +109,19 @@ class BatchedLearningAids(VecEnvWrapper):
             raise BatchedAidsError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         if predicted and not error_features:
             raise BatchedAidsError("predicted=True needs error_features=True")
+        if plan and not error_features:
+            raise BatchedAidsError("plan=True needs error_features=True")
         self.shaping_weight = float(shaping_weight)
         self.gamma = float(gamma)
         self.towards = towards
         self.error_features = bool(error_features)
         self.predicted = bool(predicted)
+        self.plan = bool(plan)
         self.action_mode = action_mode
         self.residual_scale = float(residual_scale)
         observation_space = venv.observation_space
         if self.error_features:
-            observation_space = feature_space(observation_space, self.predicted)
+            observation_space = feature_space(observation_space, self.predicted, self.plan)
         action_space = venv.action_space
         if action_mode == "throttle_steering":
             action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -188,6 +193,9 @@ class BatchedLearningAids(VecEnvWrapper):
         """The shaping potential Phi of each copy (TargetDistanceShaping._phi, on arrays)."""
         if self.towards == "coast":
             position, velocity = state_distance_batch(coasted, parameters.target, parameters.enforced)
+        elif self.towards == "plan":
+            final = _plan_final_states(state, self.batched._t, parameters.scenarios)
+            position, velocity = state_distance_batch(final, parameters.target, parameters.enforced)
         else:
             free_angle = parameters.enforced.copy()
             free_angle[..., 1] = False
@@ -221,8 +229,8 @@ class BatchedLearningAids(VecEnvWrapper):
                 batches.append((terminal, self._before.rows(done)))
         decoded = []
         for obs, params in batches:
-            feature_state, to_go = self._decode(obs, params)
-            decoded.append((feature_state, params))
+            feature_state, observed_t, to_go = self._decode(obs, params)
+            decoded.append((feature_state, observed_t, params))
             if self.predicted:
                 rows.append(feature_state)
                 durations.append(to_go)
@@ -239,7 +247,7 @@ class BatchedLearningAids(VecEnvWrapper):
             else:
                 potential = self._potential_of(state, None, parameters)
         out = []
-        for (obs, _), (feature_state, params) in zip(batches, decoded):
+        for (obs, _), (feature_state, observed_t, params) in zip(batches, decoded):
             raw = tolerance_errors(feature_state, params.target, params.position_tolerance,
                                    params.velocity_tolerance, params.along_track)
             if self.predicted:
@@ -248,15 +256,31 @@ class BatchedLearningAids(VecEnvWrapper):
                 offset += count
                 raw = np.concatenate([raw, tolerance_errors(ahead, params.target, params.position_tolerance,
                                                             params.velocity_tolerance, params.along_track)], axis=-1)
+            if self.plan:
+                final = _plan_final_states(feature_state, observed_t, params.scenarios,
+                                           OBSERVED_TIME_RESOLUTION * self.batched.observation_scale.horizon)
+                raw = np.concatenate([raw, tolerance_errors(final, params.target, params.position_tolerance,
+                                                            params.velocity_tolerance, params.along_track)], axis=-1)
             out.append(np.concatenate([obs, signed_log(raw)], axis=-1))
         if not self.error_features:
             return observations, terminal, potential
         return out[0], (out[1] if len(out) > 1 else terminal), potential
 
-    def _decode(self, observations: np.ndarray, parameters: _CopyParameters) -> tuple[np.ndarray, np.ndarray]:
-        """The state the features see (exact target plus the observed errors) and the time to go, s."""
+    def _decode(self, observations: np.ndarray, parameters: _CopyParameters
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The state the features see (exact target plus the observed errors), the observed time
+        and the time to go, s."""
         decoded = decode_observation(observations, self.batched.observation_scale)
-        return decoded.state_from_target(parameters.target), decoded.t_f - decoded.t
+        return decoded.state_from_target(parameters.target), decoded.t, decoded.t_f - decoded.t
+
+
+def _plan_final_states(state: np.ndarray, t: np.ndarray, scenarios: list[Scenario], resolution: float = 0.0
+                       ) -> np.ndarray:
+    """Each row's state at t_f if it flew the rest of its scenario's floor plan, to first order (n, 4)."""
+    first = scenarios[0]
+    if all(s is first for s in scenarios):
+        return floor_plan(first).predicted_final_state(state, t, resolution)
+    return np.array([floor_plan(s).predicted_final_state(x, ti, resolution) for x, ti, s in zip(state, t, scenarios)])
 
 
 def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, render_mode: str | None = None,
@@ -268,12 +292,16 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
     action_mode = str(config.get("action_mode", "cartesian"))
     if isinstance(get_scenario(scenario), ScenarioFamily):
         # A family's training members have no cached floor, and solving one per episode (~5 s) is too slow.
-        if fraction and along == "floor":
-            raise BatchedAidsError("start_along 'floor' needs a single scenario (a family's training members have "
-                                   "no cached floor, and solving one per episode start is too slow); use 'reference'")
-        if action_mode == "floor_residual":
-            raise BatchedAidsError("action_mode 'floor_residual' needs a single scenario (a family's training "
-                                   "members have no cached floor, and solving one per episode is too slow)")
+        needs_floor = [name for name, asked in (
+            ("start_along 'floor'", fraction and along == "floor"),
+            ("action_mode 'floor_residual'", action_mode == "floor_residual"),
+            ("plan_miss_features", bool(config.get("plan_miss_features", False))),
+            ("shaping_towards 'plan'", bool(config.get("shaping_weight", 0.0)) and config.get("shaping_towards") == "plan"),
+        ) if asked]
+        if needs_floor:
+            raise BatchedAidsError(f"{needs_floor[0]} needs a single scenario: it flies along the floor, and a "
+                                   "family's training members have no cached floor (solving one per episode, ~5 s, "
+                                   "is too slow)" + ("; use start_along 'reference'" if "floor'" in needs_floor[0] else ""))
     starts = PartWayStarts(fraction, along) if fraction else None
     batched = BatchedOrbitTransferEnv(scenario, n_envs, control_step=env_kwargs.get("control_step"),
                                       terminal_weight=float(env_kwargs.get("terminal_weight", 0.1)), backend=backend,
@@ -285,5 +313,6 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
         return venv
     return BatchedLearningAids(venv, shaping_weight=shaping, gamma=float(config.get("gamma", 0.99)),
                                towards=str(config.get("shaping_towards", "target")), error_features=features,
-                               predicted=bool(config.get("predicted_miss_features", False)), action_mode=action_mode,
+                               predicted=bool(config.get("predicted_miss_features", False)),
+                               plan=bool(config.get("plan_miss_features", False)), action_mode=action_mode,
                                residual_scale=float(config.get("residual_scale", 1.0)))

@@ -123,6 +123,7 @@ def _rules() -> dict[str, Rule]:
         "shaping_towards": _choice(*SHAPING_TARGETS),
         "error_features": _BOOL,
         "predicted_miss_features": _BOOL,
+        "plan_miss_features": _BOOL,
         "log_std_init": _FINITE,
         "use_sde": _BOOL,
         "sde_sample_freq": _int_at_least(-1),
@@ -143,6 +144,7 @@ DEFAULTS: dict[str, Any] = {
     "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5,
     "normalize_observations": False, "normalize_rewards": False, "checkpoint_freq": 100_000, "env_kwargs": {},
     "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
+    "plan_miss_features": False,
     "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
     "residual_scale": 1.0, "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
 }
@@ -203,9 +205,11 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
         out["n_timesteps"] = int(out["n_timesteps"])
     if out.get("predicted_miss_features") and not out.get("error_features"):
         raise ConfigError(f"{where}: predicted_miss_features needs error_features: true")
+    if out.get("plan_miss_features") and not out.get("error_features"):
+        raise ConfigError(f"{where}: plan_miss_features needs error_features: true")
     if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
         raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
-                          "allowed with it: 'target', 'coast' (or use vec_env: dummy)")
+                          "allowed with it: 'target', 'coast', 'plan' (or use vec_env: dummy)")
     if out.get("start_part_way") and out.get("vec_env", "dummy") != "batched":
         raise ConfigError(f"{where}: start_part_way needs vec_env: batched (the batched environment draws each "
                           f"episode's start), got vec_env {out.get('vec_env', 'dummy')!r}")

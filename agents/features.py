@@ -8,8 +8,11 @@ every scale from thousands of tolerances down to a fraction of one.
 With ``predicted=True`` four more features give the same errors of the state the spacecraft would
 reach at t_f if it coasted from now on (the zero-effort miss of guidance theory): what the
 terminal term will charge unless the policy acts, which the current errors show only after the
-orbit has carried them there. Training and evaluation use the one function
-:func:`error_features`, so a model always sees what it was trained on.
+orbit has carried them there. With ``plan=True`` four more give the errors at t_f if the rest of
+the minimum-fuel floor's plan is flown from here (:meth:`agents.floor_plan.FloorPlan.predicted_final_state`,
+the "plan miss"): what a policy that corrects the plan (``action_mode: floor_residual``) has to undo.
+Training and evaluation use the one function :func:`error_features`, so a model always sees what
+it was trained on.
 """
 
 from __future__ import annotations
@@ -24,9 +27,14 @@ from orbit_env.env import encode_observations
 N_ERRORS = 4
 
 
-def n_features(predicted: bool) -> int:
+def n_features(predicted: bool, plan: bool = False) -> int:
     """How many features :func:`error_features` appends."""
-    return 2 * N_ERRORS if predicted else N_ERRORS
+    return N_ERRORS * (1 + bool(predicted) + bool(plan))
+
+
+#: The resolution of a time read from a float32 observation, relative to the observation scale's
+#: horizon (a few float32 epsilons): the margin by which a decoded time finds its grid step.
+OBSERVED_TIME_RESOLUTION = 1e-6
 
 
 def _tolerance_errors(state: np.ndarray, target: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -65,9 +73,9 @@ def signed_log(raw: np.ndarray) -> np.ndarray:
     return (np.sign(raw) * np.log1p(np.abs(raw))).astype(np.float32)
 
 
-def feature_space(base: gym.spaces.Box, predicted: bool) -> gym.spaces.Box:
+def feature_space(base: gym.spaces.Box, predicted: bool, plan: bool = False) -> gym.spaces.Box:
     """``base`` (the environment's observation space) grown by the :func:`n_features` entries."""
-    count = n_features(predicted)
+    count = n_features(predicted, plan)
     bound = np.float32(50.0)  # log1p of 1e21 tolerances: never reached by a bounded state
     return gym.spaces.Box(
         np.concatenate([base.low, np.full(count, -bound, np.float32)]),
@@ -77,11 +85,12 @@ def feature_space(base: gym.spaces.Box, predicted: bool) -> gym.spaces.Box:
 
 
 def error_features(observation: np.ndarray, scale: ObservationScale, scenario: Scenario,
-                   *, predicted: bool = False) -> np.ndarray:
+                   *, predicted: bool = False, plan: bool = False) -> np.ndarray:
     """Signed-log errors [radial, along-track, r_dot, circumferential speed] in tolerance units.
 
-    ``observation`` has shape (..., 12); the result (..., 4), or (..., 8) with ``predicted``
-    (then the last four are the errors of the coasted state at t_f), float32. Along-track error
+    ``observation`` has shape (..., 12); the result (..., 4), then four more with ``predicted``
+    (the errors of the coasted state at t_f) and four more with ``plan`` (the errors at t_f if
+    the rest of the scenario's floor plan is flown, to first order), float32. Along-track error
     is ``r_f * (theta - theta_f)`` (0 where the polar angle is free).
     """
     from orbit_env.kepler import coast
@@ -95,20 +104,33 @@ def error_features(observation: np.ndarray, scale: ObservationScale, scenario: S
         to_go = (decoded.t_f - decoded.t).reshape(-1)
         coasted = np.array([coast(x, dt, scenario) for x, dt in zip(flat_state, to_go)]).reshape(state.shape)
         raw = np.concatenate([raw, _tolerance_errors(coasted, target, scenario)], axis=-1)
+    if plan:
+        raw = np.concatenate([raw, _tolerance_errors(plan_final_states(state, decoded.t, scale, scenario), target,
+                                                     scenario)], axis=-1)
     return signed_log(raw)
+
+
+def plan_final_states(state: np.ndarray, t: np.ndarray, scale: ObservationScale, scenario: Scenario) -> np.ndarray:
+    """The states at t_f if ``scenario``'s floor plan is flown from ``state`` (..., 4) at the
+    observed time(s) ``t`` (s, read from observations in ``scale``), to first order."""
+    from agents.floor_plan import floor_plan
+
+    return floor_plan(scenario).predicted_final_state(state, t, OBSERVED_TIME_RESOLUTION * scale.horizon)
 
 
 class ErrorFeatures(gym.ObservationWrapper):
     """Appends :func:`error_features` to each observation (the space grows by :func:`n_features`)."""
 
-    def __init__(self, env: gym.Env, *, predicted: bool = False):
+    def __init__(self, env: gym.Env, *, predicted: bool = False, plan: bool = False):
         super().__init__(env)
         self.predicted = bool(predicted)
-        self.observation_space = feature_space(env.observation_space, self.predicted)
+        self.plan = bool(plan)
+        self.observation_space = feature_space(env.observation_space, self.predicted, self.plan)
 
     def observation(self, observation):
         base = self.env.unwrapped
-        features = error_features(observation, base.observation_scale, base.scenario, predicted=self.predicted)
+        features = error_features(observation, base.observation_scale, base.scenario, predicted=self.predicted,
+                                  plan=self.plan)
         return np.concatenate([observation, features])
 
 

@@ -7,6 +7,13 @@ floor's trajectory) and the residual action mode (``action_mode: floor_residual`
 planned thrust of the current step). The floor is solved once per scenario per process (~15 s for
 paper-leo on the 10 s grid, ~5 s for a family member) and kept.
 
+It also carries the floor's sensitivity: how a deviation from its trajectory now moves the state
+at t_f if the rest of the plan is flown (the state-transition matrix of the plan's step map,
+linearized about the floor). :meth:`FloorPlan.predicted_final_state` is that first-order
+prediction, the "plan miss" of the residual's features and shaping: the neighbouring-extremal
+view of guidance (Bryson & Ho, *Applied Optimal Control*, ch. 6), where the feedback to learn is
+what undoes it.
+
 Units: s, km, rad, km/s, rad/s; thrust in units of the scenario's ``thrust_limit``.
 """
 
@@ -29,12 +36,15 @@ class FloorPlan:
         thrust: the planned thrust of each step, [u_r, u_theta] / thrust_limit; shape (n, 2),
             magnitude <= 1.
         delta_v: the floor's sum |u_k| dt_k, km/s.
+        sensitivity: d x(t_f) / d x(t_k) under the plan's thrust, linearized about the floor's
+            trajectory, for each grid time (the last is the identity); shape (n + 1, 4, 4).
     """
 
     times: np.ndarray
     states: np.ndarray
     thrust: np.ndarray
     delta_v: float
+    sensitivity: np.ndarray
 
     def step_of(self, t, resolution: float = 0.0) -> np.ndarray:
         """Index of the control step that time(s) ``t`` (s) lie in, clipped to [0, n - 1].
@@ -46,6 +56,22 @@ class FloorPlan:
         margin = max(1e-6 * float(np.min(np.diff(self.times))), float(resolution))
         index = np.searchsorted(self.times, np.asarray(t, dtype=np.float64) + margin, side="right") - 1
         return np.clip(index, 0, len(self.thrust) - 1)
+
+    def boundary_of(self, t, resolution: float = 0.0) -> np.ndarray:
+        """Index of the grid time at or last before time(s) ``t`` (s), in [0, n] (n at t_f)."""
+        margin = max(1e-6 * float(np.min(np.diff(self.times))), float(resolution))
+        index = np.searchsorted(self.times, np.asarray(t, dtype=np.float64) + margin, side="right") - 1
+        return np.clip(index, 0, len(self.times) - 1)
+
+    def predicted_final_state(self, state, t, resolution: float = 0.0) -> np.ndarray:
+        """The state at t_f if the rest of the plan is flown from ``state`` at time ``t``, to first order.
+
+        ``x_f + S_k (state - x_k)``, with k the grid time :meth:`boundary_of` gives and ``S_k``
+        its :attr:`sensitivity`. ``state`` (..., 4), ``t`` broadcastable to (...,); (..., 4).
+        """
+        k = self.boundary_of(t, resolution)
+        deviation = np.asarray(state, dtype=np.float64) - self.states[k]
+        return self.states[-1] + np.einsum("...ij,...j->...i", self.sensitivity[k], deviation)
 
     def thrust_at(self, t, resolution: float = 0.0) -> np.ndarray:
         """The planned thrust / thrust_limit at time(s) ``t`` (s): shape (2,) or (n, 2); see :meth:`step_of`."""
@@ -67,9 +93,44 @@ def floor_plan(scenario: Scenario) -> FloorPlan:
         from baselines.fuel_optimal import fuel_optimal_solution  # solving needs CasADi: only when asked
 
         solution = fuel_optimal_solution(scenario)
-        plan = FloorPlan(times=np.asarray(solution.times, dtype=np.float64),
-                         states=np.asarray(solution.states, dtype=np.float64),
-                         thrust=np.asarray(solution.controls, dtype=np.float64) / scenario.thrust_limit,
-                         delta_v=float(solution.delta_v))
+        times = np.asarray(solution.times, dtype=np.float64)
+        states = np.asarray(solution.states, dtype=np.float64)
+        controls = np.asarray(solution.controls, dtype=np.float64)
+        plan = FloorPlan(times=times, states=states, thrust=controls / scenario.thrust_limit,
+                         delta_v=float(solution.delta_v), sensitivity=plan_sensitivity(scenario, times, states, controls))
         _PLANS[scenario] = plan
     return plan
+
+
+#: Central-difference steps of the sensitivity, per state component (km, rad, km/s, rad/s): about
+#: 1e-7 of each component's size in low orbit, where the RK4 step's round-off (~1e-16 relative)
+#: leaves 1e-9 of relative error and the truncation error (h^2) is smaller still.
+_DIFFERENCE_STEPS = np.array([1e-3, 1e-7, 1e-6, 1e-10])
+
+
+def plan_sensitivity(scenario: Scenario, times: np.ndarray, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+    """d x(t_f) / d x(t_k) along a ZOH thrust plan, shape (n + 1, 4, 4).
+
+    Each step's Jacobian by central differences of the environment's own step (``rk4_zoh`` with
+    its sub-steps, about the plan's state at the step's start, the step's thrust held), then
+    chained from t_f backwards: S_n = I, S_k = S_{k+1} A_k.
+    """
+    from orbit_env.dynamics import rk4_zoh, substeps_for
+
+    n = len(times) - 1
+    sensitivity = np.empty((n + 1, 4, 4))
+    sensitivity[n] = np.eye(4)
+    for k in range(n - 1, -1, -1):
+        duration = float(times[k + 1] - times[k])
+        substeps = substeps_for(duration, scenario.max_integration_step)
+        u_r, u_theta = float(controls[k, 0]), float(controls[k, 1])
+        jacobian = np.empty((4, 4))
+        for j, h in enumerate(_DIFFERENCE_STEPS):
+            plus, minus = states[k].copy(), states[k].copy()
+            plus[j] += h
+            minus[j] -= h
+            forward = rk4_zoh(*plus, u_r, u_theta, duration, substeps, scenario.mu)
+            backward = rk4_zoh(*minus, u_r, u_theta, duration, substeps, scenario.mu)
+            jacobian[:, j] = (np.array(forward) - np.array(backward)) / (2.0 * h)
+        sensitivity[k] = sensitivity[k + 1] @ jacobian
+    return sensitivity

@@ -135,6 +135,8 @@ class PPOPolicy:
             trained with, or None if it was trained on the plain observation.
         predicted_miss: whether the features include the coasted errors at t_f
             (``error_features(..., predicted=True)``).
+        plan_miss: whether they include the errors at t_f of flying the rest of the floor's plan
+            (``error_features(..., plan=True)``).
         action_mode: how the model's outputs map to the environment's action
             (``agents.wrappers.ACTION_MODES``); ``predict`` returns environment actions.
         residual_scale: with ``action_mode="floor_residual"``, the correction's authority
@@ -159,6 +161,7 @@ class PPOPolicy:
         control_step: float | None = None,
         feature_scenario: Scenario | None = None,
         predicted_miss: bool = False,
+        plan_miss: bool = False,
         action_mode: str = "cartesian",
         residual_scale: float = 1.0,
         trained_on: TrainedOn | None = None,
@@ -174,7 +177,8 @@ class PPOPolicy:
             normalization.training = False
         self._configure(model, normalization, f"the PPO model {model_path}",
                         f"the normalization statistics {vecnormalize_path}", control_step=control_step,
-                        feature_scenario=feature_scenario, predicted_miss=predicted_miss, action_mode=action_mode,
+                        feature_scenario=feature_scenario, predicted_miss=predicted_miss, plan_miss=plan_miss,
+                        action_mode=action_mode,
                         residual_scale=residual_scale, trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
 
     @classmethod
@@ -190,7 +194,8 @@ class PPOPolicy:
 
     def _configure(self, model, normalization, model_label: str, normalization_label: str, *,
                    control_step: float | None = None, feature_scenario: Scenario | None = None,
-                   predicted_miss: bool = False, action_mode: str = "cartesian", residual_scale: float = 1.0,
+                   predicted_miss: bool = False, plan_miss: bool = False, action_mode: str = "cartesian",
+                   residual_scale: float = 1.0,
                    trained_on: TrainedOn | None = None,
                    scenario: Scenario | None = None, observation_scale: ObservationScale | None = None) -> None:
         from agents.features import n_features
@@ -199,12 +204,12 @@ class PPOPolicy:
         if action_mode not in ACTION_MODES:
             raise ModelLoadError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         self.model = model
-        expected = len(OBSERVATION_NAMES) + (n_features(predicted_miss) if feature_scenario is not None else 0)
+        expected = len(OBSERVATION_NAMES) + (n_features(predicted_miss, plan_miss) if feature_scenario is not None else 0)
         shape = getattr(self.model.observation_space, "shape", None)
         if shape != (expected,):
             raise ModelLoadError(f"{model_label} takes observations of shape {shape}, but its "
                                  f"wrappers (error features: {feature_scenario is not None}, predicted miss: "
-                                 f"{bool(predicted_miss)}) give ({expected},): the config does not belong to the model")
+                                 f"{bool(predicted_miss)}, plan miss: {bool(plan_miss)}) give ({expected},): the config does not belong to the model")
         self.normalization = normalization
         if normalization is not None:
             mean = getattr(getattr(normalization, "obs_rms", None), "mean", None)
@@ -215,6 +220,7 @@ class PPOPolicy:
         # A model trained with agents.features.ErrorFeatures needs them at evaluation too.
         self.feature_scenario = feature_scenario
         self.predicted_miss = bool(predicted_miss)
+        self.plan_miss = bool(plan_miss)
         self.action_mode = action_mode
         self.trained_on = trained_on
         self.scenario = scenario if scenario is not None else feature_scenario
@@ -271,9 +277,10 @@ class PPOPolicy:
         obs = np.asarray(observation, dtype=np.float32)
         planned = None
         if self._plan is not None:
-            # The observed time is float32: good to a few float32 epsilons of the horizon.
+            from agents.features import OBSERVED_TIME_RESOLUTION
+
             planned = self._plan.thrust_at(decode_observation(obs, self._flown_scale).t,
-                                           resolution=1e-6 * self._flown_scale.horizon)
+                                           resolution=OBSERVED_TIME_RESOLUTION * self._flown_scale.horizon)
         if self._rescale:
             from agents.features import reencode_observation
 
@@ -282,7 +289,7 @@ class PPOPolicy:
             from agents.features import error_features
 
             obs = np.concatenate([obs, error_features(obs, self._training_scale, self.feature_scenario,
-                                                    predicted=self.predicted_miss)], axis=-1)
+                                                    predicted=self.predicted_miss, plan=self.plan_miss)], axis=-1)
         if self.normalization is not None and self.normalization.norm_obs:
             obs = self.normalization.normalize_obs(obs)
         action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
@@ -305,6 +312,7 @@ def policy_options(config: dict, trained_on: TrainedOn, flown: Scenario) -> dict
     return {"control_step": trained_on.control_step,
             "feature_scenario": flown if config.get("error_features") else None,
             "predicted_miss": bool(config.get("predicted_miss_features", False)),
+            "plan_miss": bool(config.get("plan_miss_features", False)),
             "action_mode": str(config.get("action_mode", "cartesian")),
             "residual_scale": float(config.get("residual_scale", 1.0)),
             "trained_on": trained_on, "scenario": flown, "observation_scale": training_scale}

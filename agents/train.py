@@ -60,7 +60,7 @@ TRAINED_AGENT = "trained_agent.json"
 #: Hyperparameters a trained agent's run and the new run must share: they fix the policy's inputs,
 #: outputs and network (the other hyperparameters may change, e.g. the environment's perturbations).
 TRAINED_AGENT_SHARED = ("policy", "net_arch", "use_sde", "error_features", "predicted_miss_features", "action_mode",
-                        "residual_scale", "normalize_observations")
+                        "plan_miss_features", "residual_scale", "normalize_observations")
 #: What ``--resume`` may change: how long to train, how fast to learn and how often to save.
 #: Everything else shapes the saved model, its rollouts, normalization or reward.
 RESUME_CHANGEABLE = ("n_timesteps", "learning_rate", "checkpoint_freq")
@@ -166,7 +166,8 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
         env = TargetDistanceShaping(env, weight=weight, gamma=float(config.get("gamma", 0.99)),
                                     towards=str(config.get("shaping_towards", "target")))
     if config.get("error_features", False):
-        env = ErrorFeatures(env, predicted=bool(config.get("predicted_miss_features", False)))
+        env = ErrorFeatures(env, predicted=bool(config.get("predicted_miss_features", False)),
+                            plan=bool(config.get("plan_miss_features", False)))
     action_mode = str(config.get("action_mode", "cartesian"))
     if action_mode == "throttle_steering":
         env = ThrottleSteeringActions(env)

@@ -11,9 +11,10 @@ from orbit_env.kepler import coast
 from orbit_env.scenarios import state_distance, terminal_penalty
 
 #: What the shaping potential measures: the distance to the target orbit now (polar angle free),
-#: to the scenario's reference trajectory at the current time (phase included), or the terminal
-#: error the spacecraft would end with if it coasted from here to t_f (the zero-effort miss).
-SHAPING_TARGETS = ("target", "reference", "coast")
+#: to the scenario's reference trajectory at the current time (phase included), the terminal
+#: error the spacecraft would end with if it coasted from here to t_f (the zero-effort miss), or
+#: the one it would end with if it flew the rest of the floor's plan (to first order).
+SHAPING_TARGETS = ("target", "reference", "coast", "plan")
 
 
 class TargetDistanceShaping(gym.Wrapper):
@@ -29,7 +30,11 @@ class TargetDistanceShaping(gym.Wrapper):
     * ``"coast"``: the scenario's own terminal error of the state reached by coasting from here
       to t_f (the zero-effort miss of guidance theory). It does not change while the engine is
       off and at t_f it is the terminal error itself, so each step is credited with what its
-      thrust did to the predicted miss, phase and radius drift included.
+      thrust did to the predicted miss, phase and radius drift included;
+    * ``"plan"``: the terminal error of flying the rest of the minimum-fuel floor's plan from
+      here (:meth:`agents.floor_plan.FloorPlan.predicted_final_state`, first order): the potential
+      for a policy that corrects the plan (``action_mode: floor_residual``), constant along the
+      floor's own trajectory.
 
     Potential-based shaping does not change which policies are optimal; it gives a dense signal
     where the terminal term alone is sparse. The potential of a terminal state is 0, so an
@@ -56,6 +61,11 @@ class TargetDistanceShaping(gym.Wrapper):
         scenario = base.scenario
         if self.towards == "coast":
             error = scenario.terminal_error(coast(state, scenario.t_f - t, scenario))
+            position, velocity = error.position_km, error.velocity_km_s
+        elif self.towards == "plan":
+            from agents.floor_plan import floor_plan
+
+            error = scenario.terminal_error(floor_plan(scenario).predicted_final_state(state, t))
             position, velocity = error.position_km, error.velocity_km_s
         elif self.towards == "reference":
             # Distance to where the reference trajectory x_d(t) is now (phase included).
