@@ -776,9 +776,27 @@ def _new_model(plan: RunPlan, n_envs: int):
         **{k: config[k] for k in ppo_keys if k in config},
         learning_rate=learning_rate_schedules(config)["learning_rate"],
     )
+    if str(config.get("action_mode", "cartesian")) == "floor_residual":
+        zero_residual(model)
     if plan.trained_agent is not None:
         _start_from_trained_agent(plan, model, venv)
     return model, venv
+
+
+def zero_residual(model) -> None:
+    """Set the policy's action mean to exactly 0 for every observation (a zeroed output layer).
+
+    With ``action_mode: floor_residual`` the untrained deterministic policy then flies the floor
+    itself; SB3's own initialization (orthogonal, gain 0.01) leaves a mean of ~0.01-0.05, which
+    held over an episode misses paper-leo by tens of km before learning starts. The layer's
+    weights still get gradients (the hidden activations times the advantage), so learning starts
+    there; the rest of the network follows once they are nonzero (Silver et al. 2018).
+    """
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
 
 
 def _start_from_trained_agent(plan: RunPlan, model, venv) -> None:

@@ -1,0 +1,131 @@
+"""The floor's plan as a learning aid: residual actions, plan-miss features and shaping.
+
+``action_mode: floor_residual`` adds the policy's output to the minimum-fuel floor's planned
+thrust; a zero output must then fly the floor itself, on every path that maps actions (the single
+env's wrapper, the batched aids, ``PPOPolicy``). The plan miss (the first-order terminal error of
+flying the rest of the plan) is checked against a second method: the environment itself flying
+the plan from a perturbed state.
+"""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.batched_wrappers import BatchedAidsError, batched_training_env  # noqa: E402
+from agents.config import ConfigError, apply_overrides, check_config, load_config  # noqa: E402
+from agents.floor_plan import floor_plan  # noqa: E402
+from agents.train import make_env, make_vec_env  # noqa: E402
+from baselines.fuel_optimal import fuel_optimal_solution  # noqa: E402
+from baselines.harness import run_episode  # noqa: E402
+from orbit_env import SCENARIOS, OrbitTransferEnv  # noqa: E402
+
+#: paper-geo at its registered 0.1 s step: its floor is cached (no solve in these tests).
+GEO = SCENARIOS["paper-geo"]
+GEO_KWARGS = {"control_step": GEO.control_step, "terminal_weight": 0.1}
+RESIDUAL = {"action_mode": "floor_residual", "env_kwargs": GEO_KWARGS}
+
+
+def test_plan_miss_is_the_terminal_state_of_flying_the_plan_through_the_environment():
+    # Second method: the environment flies the rest of the plan open-loop from a perturbed state
+    # (reset at a grid time with options); the first-order prediction must match its final state
+    # to second order in the deviation.
+    plan = floor_plan(GEO)
+    assert fuel_optimal_solution(GEO).from_cache
+    np.testing.assert_array_equal(plan.sensitivity[-1], np.eye(4))
+    rng = np.random.default_rng(1)
+    for k in (0, 700, 1990):
+        deviation = np.array([0.3, 0.3 / 42164.0, 1e-4, 1e-4 / 42164.0]) * rng.uniform(-1.0, 1.0, 4)
+        start = plan.states[k] + deviation
+        env = OrbitTransferEnv(GEO)
+        env.reset(options={"initial_state": start.tolist(), "initial_time": float(plan.times[k])})
+        done = False
+        step = k
+        while not done:
+            _, _, done, _, info = env.step(plan.thrust[step].astype(np.float32))
+            step += 1
+        flown = np.asarray(info["state"])
+        predicted = plan.predicted_final_state(start, plan.times[k])
+        miss = np.abs(flown - plan.states[-1])
+        # The plan's float32 rounding in the env moves the end by ~1e-6 km, far below the miss.
+        assert np.all(np.abs(flown - predicted) <= 1e-3 * miss + np.array([1e-5, 1e-9, 1e-8, 1e-12])), (k, flown, predicted)
+        assert miss[0] > 1e-3  # the deviation did move the arrival (by > 1 m): the check is not vacuous
+
+
+def test_step_lookup_puts_a_boundary_time_in_the_next_step_also_when_rounded_down():
+    plan = floor_plan(GEO)
+    times = plan.times
+    assert plan.step_of(0.0) == 0 and plan.step_of(times[5]) == 5
+    assert plan.step_of(times[5] - 1e-9) == 5  # float64 round-off of summed steps
+    assert plan.step_of(np.float32(times[1500]) - 1e-5, resolution=1e-4) == 1500  # a float32 observation's
+    assert plan.step_of(times[5] + 0.5 * (times[6] - times[5])) == 5
+    assert plan.step_of(times[-1]) == len(times) - 2 and plan.boundary_of(times[-1]) == len(times) - 1
+    np.testing.assert_array_equal(plan.step_of(np.array([-1.0, 1e9])), [0, len(times) - 2])
+
+
+def test_zero_residual_flies_the_floor_on_the_single_the_batched_and_the_policy_paths():
+    floor = fuel_optimal_solution(GEO)
+    # The single environment's wrapper, with the plan shaping: constant along the floor's own
+    # trajectory, so every shaping term is ~0.
+    config = {**RESIDUAL, "shaping_weight": 1.0, "shaping_towards": "plan", "gamma": 1.0,
+              "error_features": True, "plan_miss_features": True}
+    env = make_env("orbit_env/PaperGEO-v0", config)
+    obs, _ = env.reset(seed=0)
+    shaping, done = [], False
+    while not done:
+        obs, _, done, _, info = env.step(np.zeros(2, np.float32))
+        shaping.append(info["reward_shaping"])
+    assert info["success"] and info["delta_v"] == pytest.approx(floor.delta_v, rel=1e-6)
+    assert max(np.abs(shaping[:-1])) < 1e-3  # (the last step's potential is 0 by definition)
+    np.testing.assert_allclose(obs[-4:], 0.0, atol=1e-2)  # the plan miss at t_f: the floor's own tiny miss
+    # The batched aids.
+    venv = batched_training_env(GEO, config, 2)
+    venv.reset()
+    for _ in range(len(floor.times) - 1):
+        _, _, dones, infos = venv.step(np.zeros((2, 2), np.float32))
+    assert dones.all() and all(i["success"] and i["delta_v"] == pytest.approx(floor.delta_v, rel=1e-6) for i in infos)
+    # PPOPolicy (the evaluation path): a model whose mean output is exactly 0.
+    from stable_baselines3 import PPO
+
+    from agents.ppo import PPOPolicy
+
+    from agents.train import zero_residual
+
+    model = PPO("MlpPolicy", make_env("orbit_env/PaperGEO-v0", RESIDUAL), seed=0, device="cpu")
+    zero_residual(model)  # as train.py starts a floor_residual run
+    policy = PPOPolicy.from_model(model, action_mode="floor_residual", scenario=GEO, control_step=GEO.control_step)
+    result = run_episode(policy, GEO)
+    assert result.success and result.delta_v_km_s == pytest.approx(floor.delta_v, rel=1e-6)
+
+
+def test_residual_actions_add_the_scaled_clipped_output_to_the_plan():
+    from agents.wrappers import floor_residual_to_thrust
+
+    planned = np.array([[0.6, 0.8], [0.0, 0.0]])
+    out = floor_residual_to_thrust(np.array([[0.5, -3.0], [1.0, 0.2]]), planned, 0.5)
+    np.testing.assert_allclose(out, [[0.85, 0.3], [0.5, 0.1]], rtol=1e-6)
+    assert out.dtype == np.float32
+
+
+def test_batched_and_per_copy_stacks_agree_with_residual_actions_and_plan_aids():
+    from test_batched_training import _compare_stacks
+
+    config = {**load_config("orbit_env/PaperGEO-v0"), "action_mode": "floor_residual", "residual_scale": 0.5,
+              "plan_miss_features": True, "predicted_miss_features": True, "shaping_towards": "plan"}
+    assert _compare_stacks("orbit_env/PaperGEO-v0", config, 2, 250) >= 2  # (the floor at 1 s solved once: ~6 s)
+
+
+def test_the_floor_aids_are_validated():
+    config = load_config("orbit_env/PaperLEO-v0")
+    for bad in ("residual_scale=0", "residual_scale=2.5", "action_mode=floor"):
+        with pytest.raises(ConfigError, match=bad.split("=")[0]):
+            apply_overrides(config, [bad])
+    with pytest.raises(ConfigError, match="plan_miss_features needs error_features: true"):
+        check_config({**config, "error_features": False, "predicted_miss_features": False,
+                      "plan_miss_features": True}, "test")
+    family = {**load_config("orbit_env/RandomLEO-v0"), "vec_env": "batched"}
+    for extra, name in (({"action_mode": "floor_residual"}, "action_mode 'floor_residual'"),
+                        ({"plan_miss_features": True}, "plan_miss_features"),
+                        ({"shaping_towards": "plan"}, "shaping_towards 'plan'")):
+        with pytest.raises(BatchedAidsError, match=f"{name} needs a single scenario"):
+            make_vec_env("orbit_env/RandomLEO-v0", {**family, **extra}, 2, seed=0)
