@@ -51,9 +51,16 @@ def zoo_entry(config: dict[str, Any]) -> dict[str, Any]:
             "weight": float(config["shaping_weight"]), "gamma": float(config.get("gamma", 0.99)),
             "towards": str(config.get("shaping_towards", "target"))}})
     if config.get("error_features"):
-        wrappers.append({"agents.features.ErrorFeatures": {"predicted": bool(config.get("predicted_miss_features"))}})
-    if config.get("action_mode", "cartesian") == "throttle_steering":
+        features = {"predicted": bool(config.get("predicted_miss_features"))}
+        if config.get("plan_miss_features"):
+            features["plan"] = True
+        wrappers.append({"agents.features.ErrorFeatures": features})
+    action_mode = config.get("action_mode", "cartesian")
+    if action_mode == "throttle_steering":
         wrappers.append("agents.wrappers.ThrottleSteeringActions")
+    elif action_mode == "floor_residual":
+        # (The zoo starts from SB3's own initialization, not train.py's zeroed output layer.)
+        wrappers.append({"agents.wrappers.FloorResidualActions": {"scale": float(config.get("residual_scale", 1.0))}})
     if wrappers:
         entry["env_wrapper"] = wrappers
     return entry
