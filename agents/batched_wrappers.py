@@ -87,9 +87,9 @@ class BatchedLearningAids(VecEnvWrapper):
         plan: with ``error_features``, also the errors at t_f of flying the rest of each copy's
             floor plan (:func:`agents.features.plan_final_states`).
         action_mode: one of :data:`agents.wrappers.ACTION_MODES`.
-        residual_scale: with ``action_mode="floor_residual"``, the correction's authority in
-            thrust bounds (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the floor
-            of each copy's scenario (:func:`agents.floor_plan.floor_plan`).
+        residual_scale: with ``action_mode="floor_residual"``, the steering correction's authority,
+            a fraction of pi (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the
+            floor of each copy's scenario (:func:`agents.floor_plan.floor_plan`).
 
     Rewards are the environment's (float64, from ``venv.last_rewards``) plus the shaping term,
     returned as float32, as a DummyVecEnv stores them. ``infos[i]["episode"]`` keeps the
@@ -99,7 +99,7 @@ class BatchedLearningAids(VecEnvWrapper):
 
     def __init__(self, venv: OrbitVecEnv, *, shaping_weight: float = 0.0, gamma: float = 0.99,
                  towards: str = "target", error_features: bool = False, predicted: bool = False,
-                 plan: bool = False, action_mode: str = "cartesian", residual_scale: float = 1.0):
+                 plan: bool = False, action_mode: str = "cartesian", residual_scale: float = 0.1):
         if not isinstance(venv, OrbitVecEnv):
             raise BatchedAidsError(f"venv must be an agents.vec_env.OrbitVecEnv, got {type(venv).__name__}")
         if towards not in BATCHED_SHAPING_TARGETS:
@@ -315,4 +315,4 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
                                towards=str(config.get("shaping_towards", "target")), error_features=features,
                                predicted=bool(config.get("predicted_miss_features", False)),
                                plan=bool(config.get("plan_miss_features", False)), action_mode=action_mode,
-                               residual_scale=float(config.get("residual_scale", 1.0)))
+                               residual_scale=float(config.get("residual_scale", 0.1)))

@@ -128,8 +128,8 @@ def _rules() -> dict[str, Rule]:
         "use_sde": _BOOL,
         "sde_sample_freq": _int_at_least(-1),
         "action_mode": _choice(*ACTION_MODES),
-        "residual_scale": Rule("a number in (0, 2] (the floor_residual correction's authority, in thrust bounds)",
-                               lambda v: _finite(v) and 0.0 < v <= 2.0),
+        "residual_scale": Rule("a number in (0, 1] (the floor_residual steering correction's authority, a fraction of pi)",
+                               lambda v: _finite(v) and 0.0 < v <= 1.0),
         "vec_env": _choice(*VEC_ENVS),
         "start_part_way": _in_range(0.0, 1.0),
         "start_along": _choice(*START_ALONG),
@@ -146,7 +146,7 @@ DEFAULTS: dict[str, Any] = {
     "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
     "plan_miss_features": False,
     "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
-    "residual_scale": 1.0, "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
+    "residual_scale": 0.1, "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
 }
 
 

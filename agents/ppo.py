@@ -139,8 +139,8 @@ class PPOPolicy:
             (``error_features(..., plan=True)``).
         action_mode: how the model's outputs map to the environment's action
             (``agents.wrappers.ACTION_MODES``); ``predict`` returns environment actions.
-        residual_scale: with ``action_mode="floor_residual"``, the correction's authority
-            (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the floor of the
+        residual_scale: with ``action_mode="floor_residual"``, the steering correction's authority,
+            a fraction of pi (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the floor of the
             scenario flown, on its control grid (solved when the policy is built, unless cached).
         trained_on: what the model was trained on; :meth:`check_scenario` tests against it.
         scenario: the scenario flown (default ``feature_scenario``).
@@ -163,7 +163,7 @@ class PPOPolicy:
         predicted_miss: bool = False,
         plan_miss: bool = False,
         action_mode: str = "cartesian",
-        residual_scale: float = 1.0,
+        residual_scale: float = 0.1,
         trained_on: TrainedOn | None = None,
         scenario: Scenario | None = None,
         observation_scale: ObservationScale | None = None,
@@ -195,7 +195,7 @@ class PPOPolicy:
     def _configure(self, model, normalization, model_label: str, normalization_label: str, *,
                    control_step: float | None = None, feature_scenario: Scenario | None = None,
                    predicted_miss: bool = False, plan_miss: bool = False, action_mode: str = "cartesian",
-                   residual_scale: float = 1.0,
+                   residual_scale: float = 0.1,
                    trained_on: TrainedOn | None = None,
                    scenario: Scenario | None = None, observation_scale: ObservationScale | None = None) -> None:
         from agents.features import n_features
@@ -314,7 +314,7 @@ def policy_options(config: dict, trained_on: TrainedOn, flown: Scenario) -> dict
             "predicted_miss": bool(config.get("predicted_miss_features", False)),
             "plan_miss": bool(config.get("plan_miss_features", False)),
             "action_mode": str(config.get("action_mode", "cartesian")),
-            "residual_scale": float(config.get("residual_scale", 1.0)),
+            "residual_scale": float(config.get("residual_scale", 0.1)),
             "trained_on": trained_on, "scenario": flown, "observation_scale": training_scale}
 
 

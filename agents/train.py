@@ -172,7 +172,7 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
     if action_mode == "throttle_steering":
         env = ThrottleSteeringActions(env)
     elif action_mode == "floor_residual":
-        env = FloorResidualActions(env, scale=float(config.get("residual_scale", 1.0)))
+        env = FloorResidualActions(env, scale=float(config.get("residual_scale", 0.1)))
     return env
 
 

@@ -122,18 +122,45 @@ class ThrottleSteeringActions(gym.ActionWrapper):
         return throttle_steering_to_thrust(action)
 
 
-def floor_residual_to_thrust(action, planned, scale: float = 1.0):
-    """Environment action for a policy action that corrects the floor's plan.
+#: The floor residual's throttle lives in logit space between these bounds: a coast of the plan
+#: (throttle 0) is held at logit(EPS) and a full burn at logit(1 - EPS), and the output throttle
+#: is snapped to exactly 0 or 1 within 1.5 EPS of them, so a zero correction flies the plan itself.
+RESIDUAL_THROTTLE_EPS = 1e-6
+#: Logit span of the throttle correction: an output of +-1 turns a coast full on or a burn off.
+RESIDUAL_LOGIT_SPAN = 2.0 * math.log((1.0 - RESIDUAL_THROTTLE_EPS) / RESIDUAL_THROTTLE_EPS)
 
-    ``planned + scale * clip(action, -1, 1)``, with ``planned`` the minimum-fuel floor's thrust
-    of the current step in units of the thrust bound (:meth:`agents.floor_plan.FloorPlan.thrust_at`)
-    and ``scale`` the correction's authority in the same units. The environment then bounds the
-    magnitude at 1, as for any command. A policy whose output is 0 flies the floor open-loop:
-    the residual (Silver et al. 2018, "Residual policy learning") starts at the floor's ΔV and
-    has only the feedback to learn. Shape (..., 2) in, (..., 2) out, float32.
+
+def floor_residual_to_thrust(action, planned, scale: float = 0.1):
+    """Environment action for a policy action [a0, a1] that corrects the floor's plan.
+
+    ``planned``: the minimum-fuel floor's thrust of the current step in units of the thrust
+    bound (:meth:`agents.floor_plan.FloorPlan.thrust_at`), as throttle q and steering angle phi
+    (phi from the local horizontal towards radial outward, as in
+    :func:`throttle_steering_to_thrust`). Both outputs are clipped to [-1, 1]; then
+
+    * throttle ``sigmoid(logit(q) + RESIDUAL_LOGIT_SPAN * a0)``, with q kept in
+      [EPS, 1 - EPS] and the result snapped to 0 or 1 at those ends;
+    * steering ``phi + pi * scale * a1`` (rad).
+
+    A zero output flies the floor open-loop: the residual (Silver et al. 2018, "Residual policy
+    learning") starts at the floor's ΔV and has only the feedback to learn. Why the logit and not
+    ``planned + a``: the floor burns at the bound, where zero-mean exploration noise added to
+    the command can only lower the magnitude (the environment bounds it at 1). Measured on
+    paper-leo (10 s steps, 512 copies): Gaussian noise of 0.0077 bounds per component, as
+    a trained policy's, moved the *mean* arrival by -1.95 km in radius and +4.06 km along track,
+    and the policy's mean learned to compensate for it, so its noise-free (deterministic) flight
+    ended 2-5 km off. In logit space a saturated burn stays saturated under noise, and steering
+    noise costs only its square. Shape (..., 2) in, (..., 2) out, float32.
     """
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    return (np.asarray(planned, dtype=np.float64) + scale * a).astype(np.float32)
+    planned = np.asarray(planned, dtype=np.float64)
+    eps = RESIDUAL_THROTTLE_EPS
+    q = np.clip(np.hypot(planned[..., 0], planned[..., 1]), eps, 1.0 - eps)
+    logit = np.log(q / (1.0 - q)) + RESIDUAL_LOGIT_SPAN * a[..., 0]
+    throttle = 1.0 / (1.0 + np.exp(-logit))
+    throttle = np.where(throttle <= 1.5 * eps, 0.0, np.where(throttle >= 1.0 - 1.5 * eps, 1.0, throttle))
+    steering = np.arctan2(planned[..., 0], planned[..., 1]) + math.pi * scale * a[..., 1]
+    return np.stack([throttle * np.sin(steering), throttle * np.cos(steering)], axis=-1).astype(np.float32)
 
 
 class FloorResidualActions(gym.ActionWrapper):
@@ -143,10 +170,10 @@ class FloorResidualActions(gym.ActionWrapper):
         env: an ``OrbitTransferEnv`` (or a wrapper of one); the plan is the floor of the
             scenario it flies, solved on its control grid (:func:`agents.floor_plan.floor_plan`)
             when first needed.
-        scale: the correction's authority, in units of the thrust bound.
+        scale: the steering correction's authority, a fraction of pi.
     """
 
-    def __init__(self, env: gym.Env, scale: float = 1.0):
+    def __init__(self, env: gym.Env, scale: float = 0.1):
         super().__init__(env)
         self.scale = float(scale)
 
