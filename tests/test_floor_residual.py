@@ -98,26 +98,39 @@ def test_zero_residual_flies_the_floor_on_the_single_the_batched_and_the_policy_
     assert result.success and result.delta_v_km_s == pytest.approx(floor.delta_v, rel=1e-6)
 
 
-def test_residual_actions_add_the_scaled_clipped_output_to_the_plan():
+def test_residual_actions_correct_the_plan_in_throttle_logit_and_steering():
     from agents.wrappers import floor_residual_to_thrust
 
-    planned = np.array([[0.6, 0.8], [0.0, 0.0]])
-    out = floor_residual_to_thrust(np.array([[0.5, -3.0], [1.0, 0.2]]), planned, 0.5)
-    np.testing.assert_allclose(out, [[0.85, 0.3], [0.5, 0.1]], rtol=1e-6)
+    planned = np.array([[0.6, 0.8], [0.0, 0.0], [0.3, 0.4]])  # a full burn, a coast, a switching step
+    np.testing.assert_allclose(floor_residual_to_thrust(np.zeros((3, 2)), planned), planned, atol=1e-7)
+    out = floor_residual_to_thrust(np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 0.5]]), planned, 0.1)
+    np.testing.assert_allclose(out[0], 0.0, atol=1e-7)  # the burn switched off
+    np.testing.assert_allclose(np.hypot(*out[1]), 1.0, rtol=1e-6)  # the coast switched on (prograde)
+    angle = np.arctan2(0.3, 0.4) + np.pi * 0.1 * 0.5
+    np.testing.assert_allclose(out[2], 0.5 * np.array([np.sin(angle), np.cos(angle)]), rtol=1e-6)
     assert out.dtype == np.float32
+    # Zero-mean exploration noise does not lower a saturated burn's mean thrust (the additive
+    # form's bias) and costs a coast nothing.
+    noise = np.random.default_rng(0).normal(0.0, 0.05, (20000, 2))
+    burn = floor_residual_to_thrust(noise, np.array([0.6, 0.8]))
+    coast = floor_residual_to_thrust(noise, np.array([0.0, 0.0]))
+    assert np.mean(np.hypot(burn[:, 0], burn[:, 1])) > 1.0 - 1e-5
+    assert np.mean(np.hypot(coast[:, 0], coast[:, 1])) < 1e-5
+    assert np.all(np.hypot(*floor_residual_to_thrust(np.random.default_rng(1).uniform(-3, 3, (1000, 2)),
+                                                     planned[[0] * 1000]).T) <= 1.0 + 1e-6)
 
 
 def test_batched_and_per_copy_stacks_agree_with_residual_actions_and_plan_aids():
     from test_batched_training import _compare_stacks
 
-    config = {**load_config("orbit_env/PaperGEO-v0"), "action_mode": "floor_residual", "residual_scale": 0.5,
+    config = {**load_config("orbit_env/PaperGEO-v0"), "action_mode": "floor_residual", "residual_scale": 0.2,
               "plan_miss_features": True, "predicted_miss_features": True, "shaping_towards": "plan"}
     assert _compare_stacks("orbit_env/PaperGEO-v0", config, 2, 250) >= 2  # (the floor at 1 s solved once: ~6 s)
 
 
 def test_the_floor_aids_are_validated():
     config = load_config("orbit_env/PaperLEO-v0")
-    for bad in ("residual_scale=0", "residual_scale=2.5", "action_mode=floor"):
+    for bad in ("residual_scale=0", "residual_scale=1.5", "action_mode=floor"):
         with pytest.raises(ConfigError, match=bad.split("=")[0]):
             apply_overrides(config, [bad])
     with pytest.raises(ConfigError, match="plan_miss_features needs error_features: true"):

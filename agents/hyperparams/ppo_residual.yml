@@ -1,0 +1,72 @@
+# PPO as a residual on the minimum-fuel floor (docs/ppo.md, "PPO as a residual on the floor"):
+# the policy corrects the floor's planned thrust of each step (action_mode: floor_residual) and
+# sees, beside the usual errors, where flying the rest of the plan from here would end
+# (plan_miss_features). Its ΔV starts at the floor's and what it learns is the feedback; a
+# separate method from the plain recipes of ppo.yml, which learn the maneuver from nothing.
+#   python train.py --env orbit_env/PaperLEO-v0 --config agents/hyperparams/ppo_residual.yml --seed 0 --log-dir runs/leo-res0
+# Same keys and rules as ppo.yml (agents/config.py).
+
+orbit_env/PaperLEO-v0:
+  n_timesteps: 3000000
+  # Many copies and large batches on the batched env: ~12k env-steps/s per run, two runs sharing
+  # this project's 2 cores (3M steps in ~4 min).
+  vec_env: batched
+  n_envs: 256
+  policy: MlpPolicy
+  net_arch: [64, 64]
+  learning_rate: 3.0e-4
+  learning_rate_schedule: linear
+  n_steps: 64
+  batch_size: 4096
+  n_epochs: 4
+  gamma: 1.0
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  normalize_observations: true
+  normalize_rewards: false
+  action_mode: floor_residual
+  # Steering corrections up to 0.1 pi rad; the throttle correction spans off to full in logit space.
+  residual_scale: 0.1
+  # Narrow exploration: the noise spreads the arrival by ~9 km at std e^-3 (docs/ppo.md).
+  log_std_init: -4.0
+  # Shaping on the plan miss: constant along the floor, so each step is credited with what its
+  # correction did to the predicted arrival.
+  shaping_weight: 1.0
+  shaping_towards: plan
+  error_features: true
+  predicted_miss_features: true
+  plan_miss_features: true
+  checkpoint_freq: 100000
+  env_kwargs:
+    control_step: 10.0
+    terminal_weight: 0.1
+
+orbit_env/PaperGEO-v0:
+  n_timesteps: 1000000
+  vec_env: batched
+  n_envs: 256
+  policy: MlpPolicy
+  net_arch: [64, 64]
+  learning_rate: 3.0e-4
+  learning_rate_schedule: linear
+  n_steps: 64
+  batch_size: 4096
+  n_epochs: 4
+  gamma: 1.0
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  normalize_observations: true
+  normalize_rewards: false
+  action_mode: floor_residual
+  residual_scale: 0.1
+  log_std_init: -4.0
+  shaping_weight: 1.0
+  shaping_towards: plan
+  error_features: true
+  plan_miss_features: true
+  checkpoint_freq: 100000
+  env_kwargs:
+    control_step: 1.0
+    terminal_weight: 0.1
