@@ -27,7 +27,7 @@ from agents.errors import ModelLoadError, ScenarioMismatchError
 from agents.provenance import TrainedOn, trained_on_from_run_config
 
 __all__ = ["MODELS_DIR", "ModelLoadError", "PPOPolicy", "ScenarioMismatchError", "ShippedPolicies", "policy_options",
-           "shipped_model_dir", "shipped_policy", "shipped_realistic_policy"]
+           "shipped_model_dir", "shipped_policy", "shipped_realistic_policy", "shipped_residual_policy"]
 
 MODELS_DIR = Path(__file__).with_name("models")
 #: The fingerprint of the scenario each shipped model was trained on, as registered when it was
@@ -362,7 +362,8 @@ class ShippedPolicies:
     """The ``ppo`` method (the instance :data:`shipped_policy`): ``shipped_policy(scenario)`` is the
     :class:`PPOPolicy` of the model shipped for it; with ``variant`` ("realistic": the method
     ``ppo_realistic``, :data:`shipped_realistic_policy`) the model trained under that perturbation
-    preset, shipped beside it.
+    preset, shipped beside it; "residual": the method ``ppo_residual``, :data:`shipped_residual_policy`,
+    the model of the floor-residual recipe.
 
     ``scenario`` is a registry id (flown at the model's control step) or a Scenario, which must
     be the one the model was trained on, at its control step (``scenario_for_protocol`` gives it);
@@ -432,6 +433,9 @@ class RunPolicies:
 shipped_policy = ShippedPolicies()
 #: The entry point ``ppo_realistic``: the models trained under the ``realistic`` perturbations.
 shipped_realistic_policy = ShippedPolicies("realistic")
+#: The entry point ``ppo_residual``: the models that correct the floor's plan
+#: (``agents/hyperparams/ppo_residual.yml``).
+shipped_residual_policy = ShippedPolicies("residual")
 
 
 def _registry_name(scenario: Scenario | ScenarioFamily | str) -> str:
