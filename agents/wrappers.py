@@ -125,7 +125,12 @@ class ThrottleSteeringActions(gym.ActionWrapper):
 #: The floor residual's throttle lives in logit space between these bounds: a coast of the plan
 #: (throttle 0) is held at logit(EPS) and a full burn at logit(1 - EPS), and the output throttle
 #: is snapped to exactly 0 or 1 within 1.5 EPS of them, so a zero correction flies the plan itself.
-RESIDUAL_THROTTLE_EPS = 1e-6
+#: 1e-3 rather than smaller: the span below grows with logit(1 - EPS), and with it how far a
+#: switching step's throttle moves per unit of output (one seed on paper-leo, 3M steps: 1e-6
+#: ended 0.66 km / 0.24 m/s but its checkpoints wandered 1-7 km; 1e-3 ended 0.70 km / 0.94 m/s
+#: with its last three checkpoints inside the tolerance). Exploration noise then leaks ~1e-3 of
+#: the bound into coasts; a deterministic zero correction leaks nothing (the snap).
+RESIDUAL_THROTTLE_EPS = 1e-3
 #: Logit span of the throttle correction: an output of +-1 turns a coast full on or a burn off.
 RESIDUAL_LOGIT_SPAN = 2.0 * math.log((1.0 - RESIDUAL_THROTTLE_EPS) / RESIDUAL_THROTTLE_EPS)
 

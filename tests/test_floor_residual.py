@@ -109,13 +109,15 @@ def test_residual_actions_correct_the_plan_in_throttle_logit_and_steering():
     angle = np.arctan2(0.3, 0.4) + np.pi * 0.1 * 0.5
     np.testing.assert_allclose(out[2], 0.5 * np.array([np.sin(angle), np.cos(angle)]), rtol=1e-6)
     assert out.dtype == np.float32
-    # Zero-mean exploration noise does not lower a saturated burn's mean thrust (the additive
-    # form's bias) and costs a coast nothing.
+    # Zero-mean exploration noise hardly lowers a saturated burn's mean thrust (adding it to the
+    # command, 0.4 sigma = 0.02 here) and costs a coast little (~EPS).
+    from agents.wrappers import RESIDUAL_THROTTLE_EPS as EPS
+
     noise = np.random.default_rng(0).normal(0.0, 0.05, (20000, 2))
     burn = floor_residual_to_thrust(noise, np.array([0.6, 0.8]))
     coast = floor_residual_to_thrust(noise, np.array([0.0, 0.0]))
-    assert np.mean(np.hypot(burn[:, 0], burn[:, 1])) > 1.0 - 1e-5
-    assert np.mean(np.hypot(coast[:, 0], coast[:, 1])) < 1e-5
+    assert np.mean(np.hypot(burn[:, 0], burn[:, 1])) > 1.0 - 2 * EPS
+    assert np.mean(np.hypot(coast[:, 0], coast[:, 1])) < 2 * EPS
     assert np.all(np.hypot(*floor_residual_to_thrust(np.random.default_rng(1).uniform(-3, 3, (1000, 2)),
                                                      planned[[0] * 1000]).T) <= 1.0 + 1e-6)
 
