@@ -162,7 +162,14 @@ class SweepPlan:
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
-    return {key: getattr(args, key) for key in RECORDED}
+    options = {key: getattr(args, key) for key in RECORDED}
+    options["config"] = _absolute(options["config"])
+    return options
+
+
+def _absolute(path: str | None) -> str | None:
+    """A ``--config`` path made absolute: Ray runs each trial in a working directory of its own."""
+    return None if path is None else str(Path(path).resolve())
 
 
 #: Defaults of the recorded options that a resume may change (train.py's own defaults).
@@ -207,7 +214,7 @@ def plan_sweep(args: argparse.Namespace) -> SweepPlan:
     if args.resume:
         recorded = read_sweep_record(log_dir)
         for key in ("env", "seeds", "sweep", "n_envs", "config"):
-            given = getattr(args, key)
+            given = _absolute(args.config) if key == "config" else getattr(args, key)
             if given not in (None, []) and given != recorded.get(key):
                 raise ConfigError(f"--resume: the sweep in {log_dir} was started with --{key.replace('_', '-')} "
                                   f"{recorded.get(key)!r}, not {given!r}; a resumed sweep keeps its trials")

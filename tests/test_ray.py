@@ -141,6 +141,20 @@ def test_resume_refuses_hyperparameters_a_resumed_run_cannot_change(tmp_path):
         assert result.returncode == 2 and message in result.stderr, result.stderr
 
 
+def test_a_sweep_hands_its_trials_an_absolute_config_path(tmp_path, monkeypatch):
+    # Ray runs each trial in a working directory of its own: a relative --config must not reach it.
+    from agents.sweep import plan_sweep, trial_arguments
+    from agents.train import build_parser
+
+    monkeypatch.chdir(ROOT)
+    args = build_parser().parse_args(["--env", "orbit_env/PaperLEO-v0", "--config", "agents/hyperparams/ppo_residual.yml",
+                                      "--seeds", "0-1", "--log-dir", str(tmp_path / "sweep")])
+    plan = plan_sweep(args)
+    expected = str(ROOT / "agents" / "hyperparams" / "ppo_residual.yml")
+    assert plan.options["config"] == expected
+    assert all(trial_arguments(plan, trial).config == expected for trial in plan.trials)
+
+
 @pytest.fixture(scope="module")
 def two_workers():
     with Workers(2) as workers:
