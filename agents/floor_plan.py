@@ -19,7 +19,9 @@ Units: s, km, rad, km/s, rad/s; thrust in units of the scenario's ``thrust_limit
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -79,6 +81,56 @@ class FloorPlan:
 
 
 _PLANS: dict[Scenario, FloorPlan] = {}
+
+#: The plan a run trained on, saved in its folder (and so beside a shipped model): flying the
+#: model later loads it instead of solving the floor again (~15 s for paper-leo).
+PLAN_FILE = "floor_plan.npz"
+
+
+def uses_floor_plan(config: dict) -> bool:
+    """Whether a run with hyperparameters ``config`` flies along the floor (its actions, features,
+    shaping or starts read the plan)."""
+    return (config.get("action_mode") == "floor_residual" or bool(config.get("plan_miss_features"))
+            or (bool(config.get("shaping_weight")) and config.get("shaping_towards") == "plan")
+            or (bool(config.get("start_part_way")) and config.get("start_along", "floor") == "floor"))
+
+
+def plan_key(scenario: Scenario) -> str:
+    """What a saved plan must match: the scenario's fingerprint, control step and RK4 sub-step."""
+    from agents.provenance import scenario_fingerprint
+
+    return f"{scenario_fingerprint(scenario)}/{scenario.control_step!r}/{scenario.max_integration_step!r}"
+
+
+def save_plan(folder: str | Path, scenario: Scenario) -> Path:
+    """Write ``scenario``'s plan (:func:`floor_plan`) to ``folder/PLAN_FILE``, atomically."""
+    plan = floor_plan(scenario)
+    path = Path(folder) / PLAN_FILE
+    tmp = path.with_suffix(".tmp.npz")
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, key=np.array(plan_key(scenario)), times=plan.times, states=plan.states,
+                            thrust=plan.thrust, delta_v=np.array(plan.delta_v), sensitivity=plan.sensitivity)
+    os.replace(tmp, path)
+    return path
+
+
+def preload_plan(folder: str | Path, scenario: Scenario) -> bool:
+    """Take ``scenario``'s plan from ``folder/PLAN_FILE`` when the file is there and was made for
+    exactly this scenario (:func:`plan_key`); returns whether it was. Anything else is left to
+    :func:`floor_plan`, which solves."""
+    path = Path(folder) / PLAN_FILE
+    if scenario in _PLANS or not path.is_file():
+        return scenario in _PLANS
+    try:
+        with np.load(path) as data:
+            if str(data["key"]) != plan_key(scenario):
+                return False
+            plan = FloorPlan(times=data["times"], states=data["states"], thrust=data["thrust"],
+                             delta_v=float(data["delta_v"]), sensitivity=data["sensitivity"])
+    except (OSError, KeyError, ValueError):
+        return False  # unreadable: solve instead
+    _PLANS[scenario] = plan
+    return True
 
 
 def floor_plan(scenario: Scenario) -> FloorPlan:

@@ -264,6 +264,10 @@ class PPOPolicy:
         label = label or f"the PPO model {model}"
         flown = _scenario_to_fly(scenario, trained_on, label)
         trained_on.check(flown, what=label)
+        from agents.floor_plan import preload_plan, uses_floor_plan
+
+        if uses_floor_plan(config):
+            preload_plan(folder, flown)  # the run's saved plan, when it is this scenario's
         return cls(model, statistics, **policy_options(config, trained_on, flown))
 
     def check_scenario(self, scenario: Scenario | ScenarioFamily) -> None:

@@ -853,6 +853,10 @@ def run_training(plan: RunPlan) -> Path:
     if plan.trained_agent_record is not None:
         _atomic_write_text(run_dir / TRAINED_AGENT, json.dumps(plan.trained_agent_record, indent=1) + "\n")
     task = EvaluationTask.for_run(plan.env_id, config, plan.trained_on)
+    from agents.floor_plan import PLAN_FILE, save_plan, uses_floor_plan
+
+    if uses_floor_plan(config) and plan.trained_on.kind == "scenario" and not (run_dir / PLAN_FILE).is_file():
+        save_plan(run_dir, task.scenario)  # what flying the model later reads instead of solving again
     vec_normalize = venv if isinstance(venv, VecNormalize) else None
     if plan.resume:
         # A run killed between saving a checkpoint and evaluating it: the evaluation it missed

@@ -144,3 +144,38 @@ def test_the_floor_aids_are_validated():
                         ({"shaping_towards": "plan"}, "shaping_towards 'plan'")):
         with pytest.raises(BatchedAidsError, match=f"{name} needs a single scenario"):
             make_vec_env("orbit_env/RandomLEO-v0", {**family, **extra}, 2, seed=0)
+
+
+@pytest.mark.parametrize("scenario_id", ["paper-leo", "paper-geo"])
+def test_each_shipped_residual_model_succeeds_within_the_issue_margin_of_the_floor(scenario_id):
+    # The PPO issue's aim: <= 1.02 x the floor on paper-leo, <= 1.002 x on paper-geo (both met with
+    # room to spare: 1.0005 and 0.9999 x). The plan comes from the model's folder, not a solve.
+    from agents.floor_plan import PLAN_FILE
+    from agents.ppo import shipped_model_dir, shipped_residual_policy
+
+    assert (shipped_model_dir(scenario_id, "residual") / PLAN_FILE).is_file()
+    scenario = shipped_residual_policy.scenario_for_protocol(SCENARIOS[scenario_id], "strict")
+    result = run_episode(shipped_residual_policy(scenario), scenario)
+    floor = fuel_optimal_solution(SCENARIOS[scenario_id]).delta_v
+    assert result.success, result.terminal_error
+    assert result.delta_v_km_s <= {"paper-leo": 1.02, "paper-geo": 1.002}[scenario_id] * floor
+
+
+def test_a_saved_plan_is_loaded_only_for_its_own_scenario(tmp_path):
+    import agents.floor_plan as fp
+
+    path = fp.save_plan(tmp_path, GEO)
+    assert path.name == fp.PLAN_FILE
+    original = fp._PLANS.pop(GEO)
+    try:
+        assert fp.preload_plan(tmp_path, GEO)
+        loaded = fp.floor_plan(GEO)
+        np.testing.assert_array_equal(loaded.thrust, original.thrust)
+        np.testing.assert_array_equal(loaded.sensitivity, original.sensitivity)
+    finally:
+        fp._PLANS[GEO] = original
+    other = GEO.replace(thrust_limit=GEO.thrust_limit * 1.01)
+    assert not fp.preload_plan(tmp_path, other) and other not in fp._PLANS
+    assert not fp.preload_plan(tmp_path, GEO.replace(control_step=2.0))  # (a step no other test plans on)
+    (tmp_path / fp.PLAN_FILE).write_bytes(b"not a plan")
+    assert not fp.preload_plan(tmp_path, other)
