@@ -24,8 +24,8 @@ from orbit_env.kepler import coast_batch
 from agents.features import OBSERVED_TIME_RESOLUTION, feature_space, signed_log, tolerance_errors
 from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
-from agents.floor_plan import floor_plan
-from agents.wrappers import ACTION_MODES, floor_residual_to_thrust, throttle_steering_to_thrust
+from agents.floor_plan import floor_aids, floor_plan
+from agents.wrappers import ACTION_MODES, check_residual_scale, floor_residual_to_thrust, throttle_steering_to_thrust
 from orbit_env import ScenarioFamily, decode_observation, get_scenario
 from orbit_env.vector import BatchedOrbitTransferEnv
 from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
@@ -118,7 +118,10 @@ class BatchedLearningAids(VecEnvWrapper):
         self.predicted = bool(predicted)
         self.plan = bool(plan)
         self.action_mode = action_mode
-        self.residual_scale = float(residual_scale)
+        try:
+            self.residual_scale = check_residual_scale(residual_scale)
+        except ValueError as exc:
+            raise BatchedAidsError(str(exc)) from None
         observation_space = venv.observation_space
         if self.error_features:
             observation_space = feature_space(observation_space, self.predicted, self.plan)
@@ -292,16 +295,13 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
     action_mode = str(config.get("action_mode", "cartesian"))
     if isinstance(get_scenario(scenario), ScenarioFamily):
         # A family's training members have no cached floor, and solving one per episode (~5 s) is too slow.
-        needs_floor = [name for name, asked in (
-            ("start_along 'floor'", fraction and along == "floor"),
-            ("action_mode 'floor_residual'", action_mode == "floor_residual"),
-            ("plan_miss_features", bool(config.get("plan_miss_features", False))),
-            ("shaping_towards 'plan'", bool(config.get("shaping_weight", 0.0)) and config.get("shaping_towards") == "plan"),
-        ) if asked]
+        needs_floor = floor_aids(config)
         if needs_floor:
-            raise BatchedAidsError(f"{needs_floor[0]} needs a single scenario: it flies along the floor, and a "
-                                   "family's training members have no cached floor (solving one per episode, ~5 s, "
-                                   "is too slow)" + ("; use start_along 'reference'" if "floor'" in needs_floor[0] else ""))
+            also = f" (so do {', '.join(needs_floor[1:])})" if len(needs_floor) > 1 else ""
+            raise BatchedAidsError(f"{needs_floor[0]} needs a single scenario{also}: the aids fly along the floor, "
+                                   f"and the training members of the family {get_scenario(scenario).name!r} have no "
+                                   "cached floor (solving one per episode, ~5 s, is too slow)"
+                                   + ("; use start_along 'reference'" if "start_along 'floor'" in needs_floor else ""))
     starts = PartWayStarts(fraction, along) if fraction else None
     batched = BatchedOrbitTransferEnv(scenario, n_envs, control_step=env_kwargs.get("control_step"),
                                       terminal_weight=float(env_kwargs.get("terminal_weight", 0.1)), backend=backend,

@@ -210,6 +210,12 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
     if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
         raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
                           "allowed with it: 'target', 'coast', 'plan' (or use vec_env: dummy)")
+    from agents.floor_plan import floor_aids
+
+    plan_aids = [name for name in floor_aids(out) if not name.startswith("start_along")]
+    if plan_aids and out.get("start_part_way") and out.get("start_along", "floor") == "reference":
+        raise ConfigError(f"{where}: {plan_aids[0]} needs episodes on the floor's grid, and start_along 'reference' "
+                          "enters between its grid times; use start_along 'floor'")
     if out.get("start_part_way") and out.get("vec_env", "dummy") != "batched":
         raise ConfigError(f"{where}: start_part_way needs vec_env: batched (the batched environment draws each "
                           f"episode's start), got vec_env {out.get('vec_env', 'dummy')!r}")

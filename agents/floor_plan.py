@@ -1,10 +1,10 @@
 """The minimum-fuel floor as a plan on a run's control grid: what the learning aids read of it.
 
-Two aids fly along the floor of :mod:`baselines.fuel_optimal` solved on the scenario as trained
-(its control step): the start curriculum (:class:`agents.curriculum.PartWayStarts`, a state of the
-floor's trajectory) and the residual action mode (``action_mode: floor_residual``,
-:func:`agents.wrappers.floor_residual_to_thrust`: the policy's output is added to the floor's
-planned thrust of the current step). The floor is solved once per scenario per process (~15 s for
+Four learning aids fly along the floor of :mod:`baselines.fuel_optimal` solved on the scenario as
+trained (its control step): the start curriculum (:class:`agents.curriculum.PartWayStarts`, a state
+of the floor's trajectory), the residual action mode (``action_mode: floor_residual``,
+:func:`agents.wrappers.floor_residual_to_thrust`: the policy's output corrects the floor's planned
+throttle and steering of the current step), the plan-miss features and the plan shaping. The floor is solved once per scenario per process (~15 s for
 paper-leo on the 10 s grid, ~5 s for a family member) and kept.
 
 It also carries the floor's sensitivity: how a deviation from its trajectory now moves the state
@@ -48,28 +48,37 @@ class FloorPlan:
     delta_v: float
     sensitivity: np.ndarray
 
-    def step_of(self, t, resolution: float = 0.0) -> np.ndarray:
-        """Index of the control step that time(s) ``t`` (s) lie in, clipped to [0, n - 1].
+    def _grid_index(self, t, resolution: float) -> np.ndarray:
+        # A time on a boundary (after k whole steps) belongs to it, also when it comes rounded
+        # down: by float64 sums (a millionth of the shortest step absorbs that) or by a coarser
+        # resolution the caller names. The margin stays below half the shortest step, so no
+        # step is skipped.
+        shortest = float(np.min(np.diff(self.times)))
+        margin = min(max(1e-6 * shortest, float(resolution)), 0.49 * shortest)
+        return np.searchsorted(self.times, np.asarray(t, dtype=np.float64) + margin, side="right") - 1
 
-        A time on a boundary (after k whole steps) belongs to step k, also when it comes rounded
-        down: by float64 sums (a millionth of the shortest step absorbs that) or by a coarser
-        ``resolution`` (s) the caller names, e.g. a time read from a float32 observation.
+    def step_of(self, t, resolution: float = 0.0) -> np.ndarray:
+        """Index of the control step that time(s) ``t`` (s) lie in, clipped to [0, n - 1] (after
+        t_f, an overrun: the last step).
+
+        ``resolution`` (s): how coarsely ``t`` is known. A time read from a float32 observation
+        must pass it (``agents.features.OBSERVED_TIME_RESOLUTION`` times the observation scale's
+        horizon): with 0 a boundary time rounded down lands one step early.
         """
-        margin = max(1e-6 * float(np.min(np.diff(self.times))), float(resolution))
-        index = np.searchsorted(self.times, np.asarray(t, dtype=np.float64) + margin, side="right") - 1
-        return np.clip(index, 0, len(self.thrust) - 1)
+        return np.clip(self._grid_index(t, resolution), 0, len(self.thrust) - 1)
 
     def boundary_of(self, t, resolution: float = 0.0) -> np.ndarray:
-        """Index of the grid time at or last before time(s) ``t`` (s), in [0, n] (n at t_f)."""
-        margin = max(1e-6 * float(np.min(np.diff(self.times))), float(resolution))
-        index = np.searchsorted(self.times, np.asarray(t, dtype=np.float64) + margin, side="right") - 1
-        return np.clip(index, 0, len(self.times) - 1)
+        """Index of the grid time that time(s) ``t`` (s) lie at or after (to within the
+        ``resolution`` of :meth:`step_of`), in [0, n] (n at t_f)."""
+        return np.clip(self._grid_index(t, resolution), 0, len(self.times) - 1)
 
     def predicted_final_state(self, state, t, resolution: float = 0.0) -> np.ndarray:
         """The state at t_f if the rest of the plan is flown from ``state`` at time ``t``, to first order.
 
         ``x_f + S_k (state - x_k)``, with k the grid time :meth:`boundary_of` gives and ``S_k``
         its :attr:`sensitivity`. ``state`` (..., 4), ``t`` broadcastable to (...,); (..., 4).
+        Exact to first order at grid times, where every episode that starts on the grid is
+        (``check_config`` refuses the plan aids with part-way starts off the grid).
         """
         k = self.boundary_of(t, resolution)
         deviation = np.asarray(state, dtype=np.float64) - self.states[k]
@@ -87,12 +96,19 @@ _PLANS: dict[Scenario, FloorPlan] = {}
 PLAN_FILE = "floor_plan.npz"
 
 
+def floor_aids(config: dict) -> list[str]:
+    """The hyperparameters of ``config`` that read the floor's plan (its actions, features,
+    shaping or starts), as they would be named in a message; empty if none does."""
+    asked = (("action_mode 'floor_residual'", config.get("action_mode") == "floor_residual"),
+             ("plan_miss_features", bool(config.get("plan_miss_features"))),
+             ("shaping_towards 'plan'", bool(config.get("shaping_weight")) and config.get("shaping_towards") == "plan"),
+             ("start_along 'floor'", bool(config.get("start_part_way")) and config.get("start_along", "floor") == "floor"))
+    return [name for name, used in asked if used]
+
+
 def uses_floor_plan(config: dict) -> bool:
-    """Whether a run with hyperparameters ``config`` flies along the floor (its actions, features,
-    shaping or starts read the plan)."""
-    return (config.get("action_mode") == "floor_residual" or bool(config.get("plan_miss_features"))
-            or (bool(config.get("shaping_weight")) and config.get("shaping_towards") == "plan")
-            or (bool(config.get("start_part_way")) and config.get("start_along", "floor") == "floor"))
+    """Whether a run with hyperparameters ``config`` flies along the floor (:func:`floor_aids`)."""
+    return bool(floor_aids(config))
 
 
 def plan_key(scenario: Scenario) -> str:
@@ -124,7 +140,7 @@ def preload_plan(folder: str | Path, scenario: Scenario) -> bool:
     try:
         with np.load(path) as data:
             if str(data["key"]) != plan_key(scenario):
-                return False
+                return False  # another scenario's plan (e.g. a variant flown): solve this one
             plan = FloorPlan(times=data["times"], states=data["states"], thrust=data["thrust"],
                              delta_v=float(data["delta_v"]), sensitivity=data["sensitivity"])
     except (OSError, KeyError, ValueError):

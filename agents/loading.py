@@ -109,6 +109,10 @@ def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
     probe = gym.make(env_id, **dict(hyper.get("env_kwargs") or {}))
     try:
         trained_on.check(probe.unwrapped.base_scenario, what=f"the PPO model in {models}")
+        from agents.floor_plan import preload_plan, uses_floor_plan
+
+        if uses_floor_plan(hyper):
+            preload_plan(folder, probe.unwrapped.base_scenario)  # the run's saved plan: no floor solve
     finally:
         probe.close()
     # The environment's own reward: shaping is a training aid, not the task.

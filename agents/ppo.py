@@ -229,7 +229,12 @@ class PPOPolicy:
         self._flown_scale = ObservationScale.for_scenario(self.scenario) if self.scenario is not None else None
         self._training_scale = observation_scale or self._flown_scale
         self._rescale = self._flown_scale is not None and self._training_scale != self._flown_scale
-        self.residual_scale = float(residual_scale)
+        from agents.wrappers import check_residual_scale
+
+        try:
+            self.residual_scale = check_residual_scale(residual_scale)
+        except ValueError as exc:
+            raise ModelLoadError(str(exc)) from None
         self._plan = None
         if action_mode == "floor_residual":
             if self.scenario is None:

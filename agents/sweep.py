@@ -214,8 +214,10 @@ def plan_sweep(args: argparse.Namespace) -> SweepPlan:
     if args.resume:
         recorded = read_sweep_record(log_dir)
         for key in ("env", "seeds", "sweep", "n_envs", "config"):
-            given = _absolute(args.config) if key == "config" else getattr(args, key)
-            if given not in (None, []) and given != recorded.get(key):
+            given, kept = getattr(args, key), recorded.get(key)
+            if key == "config":  # (a sweep recorded before paths were made absolute kept the relative one)
+                given, kept = _absolute(given), _absolute(kept)
+            if given not in (None, []) and given != kept:
                 raise ConfigError(f"--resume: the sweep in {log_dir} was started with --{key.replace('_', '-')} "
                                   f"{recorded.get(key)!r}, not {given!r}; a resumed sweep keeps its trials")
         swept = {key for key, _ in parse_grid(list(recorded["sweep"] or []))}
@@ -224,7 +226,7 @@ def plan_sweep(args: argparse.Namespace) -> SweepPlan:
             if key in swept or key not in RESUME_CHANGEABLE:
                 why = "it is swept" if key in swept else f"a resumed run may change only {', '.join(RESUME_CHANGEABLE)}"
                 raise ConfigError(f"--resume --hyperparams {item!r}: {why}")
-        options = {**recorded}
+        options = {**recorded, "config": _absolute(recorded.get("config"))}
         # What a resumed run may change passes through to each trial; resources may change too.
         for key in ("timesteps", "checkpoint_freq"):
             if getattr(args, key) is not None:

@@ -635,8 +635,15 @@ def _plan_fresh(args: argparse.Namespace, run_dir: Path) -> RunPlan:
     config = apply_overrides(load_config(args.env, args.config), args.hyperparams)
     config = _with_flags(config, args, "the run's hyperparameters")
     agent = _trained_agent(args.trained_agent, config) if getattr(args, "trained_agent", None) else None
-    return RunPlan(run_dir, args.env, 0 if args.seed is None else args.seed, config, _trained_on(args.env, config),
-                   trained_agent=agent)
+    trained_on = _trained_on(args.env, config)
+    from agents.floor_plan import floor_aids
+
+    aids = floor_aids(config)
+    if aids and trained_on.kind == "family":
+        raise ConfigError(f"{aids[0]} needs a single scenario, and {args.env} is the family {trained_on.name!r}: "
+                          "the aids fly along the floor, which a family's training members do not have cached "
+                          "(solving one per episode, ~5 s, is too slow)")
+    return RunPlan(run_dir, args.env, 0 if args.seed is None else args.seed, config, trained_on, trained_agent=agent)
 
 
 def _trained_agent(path: str, config: dict[str, Any]) -> tuple:

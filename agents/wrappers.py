@@ -135,6 +135,14 @@ RESIDUAL_THROTTLE_EPS = 1e-3
 RESIDUAL_LOGIT_SPAN = 2.0 * math.log((1.0 - RESIDUAL_THROTTLE_EPS) / RESIDUAL_THROTTLE_EPS)
 
 
+def check_residual_scale(scale) -> float:
+    """``scale`` as a float if it is a number in (0, 1] (the floor residual's steering authority,
+    a fraction of pi), else a ValueError naming it."""
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < float(scale) <= 1.0:
+        raise ValueError(f"residual_scale must be a number in (0, 1] (a fraction of pi), got {scale!r}")
+    return float(scale)
+
+
 def floor_residual_to_thrust(action, planned, scale: float = 0.1):
     """Environment action for a policy action [a0, a1] that corrects the floor's plan.
 
@@ -147,7 +155,9 @@ def floor_residual_to_thrust(action, planned, scale: float = 0.1):
       [EPS, 1 - EPS] and the result snapped to 0 or 1 at those ends;
     * steering ``phi + pi * scale * a1`` (rad).
 
-    A zero output flies the floor open-loop: the residual (Silver et al. 2018, "Residual policy
+    A zero output flies the floor open-loop (exactly, unless a planned throttle lies within
+    1.5 EPS of 0 or 1 without being there, which the snap moves; the floors shipped have none):
+    the residual (Silver et al. 2018, "Residual policy
     learning") starts at the floor's ΔV and has only the feedback to learn. Why the logit and not
     ``planned + a``: the floor burns at the bound, where zero-mean exploration noise added to
     the command can only lower the magnitude (the environment bounds it at 1). Measured on
@@ -180,7 +190,7 @@ class FloorResidualActions(gym.ActionWrapper):
 
     def __init__(self, env: gym.Env, scale: float = 0.1):
         super().__init__(env)
-        self.scale = float(scale)
+        self.scale = check_residual_scale(scale)
 
     def action(self, action):
         from agents.floor_plan import floor_plan

@@ -1,7 +1,7 @@
 """The floor's plan as a learning aid: residual actions, plan-miss features and shaping.
 
-``action_mode: floor_residual`` adds the policy's output to the minimum-fuel floor's planned
-thrust; a zero output must then fly the floor itself, on every path that maps actions (the single
+``action_mode: floor_residual`` corrects the minimum-fuel floor's planned throttle (in logit
+space) and steering with the policy's output; a zero output must then fly the floor itself, on every path that maps actions (the single
 env's wrapper, the batched aids, ``PPOPolicy``). The plan miss (the first-order terminal error of
 flying the rest of the plan) is checked against a second method: the environment itself flying
 the plan from a perturbed state.
@@ -130,7 +130,7 @@ def test_batched_and_per_copy_stacks_agree_with_residual_actions_and_plan_aids()
     assert _compare_stacks("orbit_env/PaperGEO-v0", config, 2, 250) >= 2  # (the floor at 1 s solved once: ~6 s)
 
 
-def test_the_floor_aids_are_validated():
+def test_the_floor_aids_are_validated(tmp_path, capsys):
     config = load_config("orbit_env/PaperLEO-v0")
     for bad in ("residual_scale=0", "residual_scale=1.5", "action_mode=floor"):
         with pytest.raises(ConfigError, match=bad.split("=")[0]):
@@ -144,6 +144,22 @@ def test_the_floor_aids_are_validated():
                         ({"shaping_towards": "plan"}, "shaping_towards 'plan'")):
         with pytest.raises(BatchedAidsError, match=f"{name} needs a single scenario"):
             make_vec_env("orbit_env/RandomLEO-v0", {**family, **extra}, 2, seed=0)
+        # Any stack: train.py refuses it while planning the run, before the heavy imports.
+        from agents.train import main
+
+        with pytest.raises(SystemExit) as exited:
+            main(["--env", "orbit_env/RandomLEO-v0", "--log-dir", str(tmp_path / "run"), "--hyperparams",
+                  *(f"{k}={v}" for k, v in {**extra, "vec_env": "dummy"}.items())])
+        assert exited.value.code == 2
+        assert f"{name} needs a single scenario, and orbit_env/RandomLEO-v0 is the family" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="start_along 'reference' enters between its grid times"):
+        check_config({**config, "vec_env": "batched", "action_mode": "floor_residual", "start_part_way": 0.5,
+                      "start_along": "reference"}, "test")
+    from agents.wrappers import FloorResidualActions
+
+    for bad in (0.0, float("nan"), 1.5, "0.1"):
+        with pytest.raises(ValueError, match="residual_scale must be a number in \\(0, 1\\]"):
+            FloorResidualActions(OrbitTransferEnv(GEO), scale=bad)
 
 
 @pytest.mark.parametrize("scenario_id", ["paper-leo", "paper-geo"])
