@@ -153,6 +153,17 @@ def test_a_sweep_hands_its_trials_an_absolute_config_path(tmp_path, monkeypatch)
     expected = str(ROOT / "agents" / "hyperparams" / "ppo_residual.yml")
     assert plan.options["config"] == expected
     assert all(trial_arguments(plan, trial).config == expected for trial in plan.trials)
+    # A sweep recorded with the relative path (before this was fixed) resumes with the absolute one,
+    # and the same relative --config given again is accepted.
+    import yaml
+
+    record = {**plan.options, "config": "agents/hyperparams/ppo_residual.yml"}
+    folder = tmp_path / "old-sweep"
+    folder.mkdir()
+    (folder / "sweep.yml").write_text(yaml.safe_dump(record))
+    resumed = plan_sweep(build_parser().parse_args(["--log-dir", str(folder), "--resume", "--config",
+                                                    "agents/hyperparams/ppo_residual.yml"]))
+    assert resumed.options["config"] == expected
 
 
 @pytest.fixture(scope="module")
