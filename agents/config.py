@@ -124,7 +124,9 @@ def _rules() -> dict[str, Rule]:
         "error_features": _BOOL,
         "predicted_miss_features": _BOOL,
         "plan_miss_features": _BOOL,
-        "log_std_init": _FINITE,
+        "log_std_init": Rule("a finite number, or a list of two (one per action dimension: the initial log std of "
+                             "each output)", lambda v: _finite(v) or (isinstance(v, list) and len(v) == 2
+                                                                     and all(_finite(x) for x in v)), numeric=False),
         "use_sde": _BOOL,
         "sde_sample_freq": _int_at_least(-1),
         "action_mode": _choice(*ACTION_MODES),

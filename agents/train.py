@@ -778,16 +778,26 @@ def _new_model(plan: RunPlan, n_envs: int):
         verbose=0,
         tensorboard_log=str(run_dir / "tb"),
         policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64])),
-                       "log_std_init": float(config.get("log_std_init", 0.0))},
+                       "log_std_init": _first(config.get("log_std_init", 0.0))},
         device="cpu",
         **{k: config[k] for k in ppo_keys if k in config},
         learning_rate=learning_rate_schedules(config)["learning_rate"],
     )
+    if isinstance(config.get("log_std_init"), list):  # one per output: SB3 takes one for all
+        import torch
+
+        with torch.no_grad():
+            model.policy.log_std.copy_(torch.tensor([float(v) for v in config["log_std_init"]]))
     if str(config.get("action_mode", "cartesian")) == "floor_residual":
         zero_residual(model)
     if plan.trained_agent is not None:
         _start_from_trained_agent(plan, model, venv)
     return model, venv
+
+
+def _first(value) -> float:
+    """A number, or the first of a list of numbers, as a float."""
+    return float(value[0] if isinstance(value, list) else value)
 
 
 def zero_residual(model) -> None:

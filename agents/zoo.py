@@ -40,6 +40,9 @@ def zoo_entry(config: dict[str, Any]) -> dict[str, Any]:
     rate = float(config.get("learning_rate", 3e-4))
     entry["learning_rate"] = f"lin_{rate!r}" if config.get("learning_rate_schedule") == "linear" else rate
     entry.update({key: config[key] for key in PPO_KEYS if key in config})
+    if isinstance(config.get("log_std_init"), list):
+        raise ConfigError(f"log_std_init {config['log_std_init']!r}: rl-baselines3-zoo's policy_kwargs take one "
+                          "log_std_init for every output; give one number for a zoo entry")
     entry["policy_kwargs"] = (f"dict(net_arch={list(config.get('net_arch', [64, 64]))}, "
                               f"log_std_init={float(config.get('log_std_init', 0.0))!r})")
     norm_obs, norm_reward = bool(config.get("normalize_observations")), bool(config.get("normalize_rewards"))
