@@ -195,3 +195,21 @@ def test_a_saved_plan_is_loaded_only_for_its_own_scenario(tmp_path):
     assert not fp.preload_plan(tmp_path, GEO.replace(control_step=2.0))  # (a step no other test plans on)
     (tmp_path / fp.PLAN_FILE).write_bytes(b"not a plan")
     assert not fp.preload_plan(tmp_path, other)
+
+
+def test_a_residual_run_saves_its_plan_and_starts_with_one_log_std_per_output(tmp_path):
+    from stable_baselines3 import PPO
+
+    from agents.floor_plan import PLAN_FILE, plan_key
+    from agents.train import main
+
+    run = tmp_path / "run"
+    assert main(["--env", "orbit_env/PaperGEO-v0", "--config", "agents/hyperparams/ppo_residual.yml", "--log-dir",
+                 str(run), "--timesteps", "64", "--n-envs", "2", "--no-progress-bar", "--hyperparams", "n_steps=32",
+                 "batch_size=64", "n_epochs=1", "learning_rate=1e-9", "log_std_init=[-5.0, -4.0]",
+                 "env_kwargs={control_step: 0.1, terminal_weight: 0.1}"]) == 0
+    with np.load(run / PLAN_FILE) as data:
+        assert str(data["key"]) == plan_key(GEO)  # the cached floor's scenario: nothing was solved
+    model = PPO.load(run / "model.zip", device="cpu", custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), [-5.0, -4.0], atol=1e-4)
+    assert float(model.policy.action_net.weight.detach().abs().max()) < 1e-4  # started from zero, barely moved
