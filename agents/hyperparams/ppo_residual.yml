@@ -28,9 +28,9 @@ orbit_env/PaperLEO-v0:
   action_mode: floor_residual
   # Steering corrections up to 0.1 pi rad; the throttle correction spans off to full in logit space.
   residual_scale: 0.1
-  # Narrow exploration, narrower on the throttle (its logit moves a switching step's throttle
-  # 13.8 q(1-q) per unit): [throttle, steering] (docs/ppo.md).
-  log_std_init: [-5.0, -4.0]
+  # Narrow exploration: the noise spreads the arrival by ~9 km at std e^-3 (docs/ppo.md). One
+  # per output ([throttle, steering]) is allowed; [-5.0, -4.0] was swept and did not do better.
+  log_std_init: -4.0
   # Shaping on the plan miss: constant along the floor, so each step is credited with what its
   # correction did to the predicted arrival.
   shaping_weight: 1.0
