@@ -313,7 +313,8 @@ def _floor_seconds(member: Scenario, measured: float) -> float:
 
 def format_family_table(evaluation: FamilyEvaluation) -> str:
     """A plain-text summary table of a family evaluation."""
-    head = (f"{'method':20s} {'success':>9s} {'÷ floor median':>15s} {'p90':>8s} {'max':>8s} "
+    width = method_column_width(evaluation.methods)
+    head = (f"{'method':{width}s} {'success':>9s} {'÷ floor median':>15s} {'p90':>8s} {'max':>8s} "
             f"{'time s (total)':>15s}")
     floor_times = [t for t in evaluation.floor_seconds]
     under = "" if evaluation.perturbation is None else f" under {evaluation.perturbation!r} (one draw per member)"
@@ -328,14 +329,20 @@ def format_family_table(evaluation: FamilyEvaluation) -> str:
             rate = "not run"
         else:
             rate = "n/a" if s["success_rate"] is None else f"{100 * s['success_rate']:.0f} %"
-        lines.append(f"{name:20s} {rate:>9s} {_fmt(s['ratio_to_floor_median'], '15.4f'):>15s} "
+        lines.append(f"{name:{width}s} {rate:>9s} {_fmt(s['ratio_to_floor_median'], '15.4f'):>15s} "
                      f"{_fmt(s['ratio_to_floor_p90'], '8.4f'):>8s} {_fmt(s['ratio_to_floor_max'], '8.4f'):>8s} "
                      f"{s['wall_time_s_total']:15.1f}")
         if s["errors"]:
             first = next(r[evaluation.methods.index(name)].error for r in evaluation.rows
                          if r[evaluation.methods.index(name)].error)
-            lines.append(f"{'':20s}   {s['errors']} not run, e.g. {first[:150]}")
+            lines.append(f"{'':{width}s}   {s['errors']} not run, e.g. {first[:150]}")
     return "\n".join(lines)
+
+
+def method_column_width(names, minimum: int = 20) -> int:
+    """Width of a table's method column: the longest name, at least ``minimum`` (a user's
+    ``model:/path/to/run`` is often longer than any built-in method's)."""
+    return max([minimum, *(len(str(name)) for name in names)])
 
 
 def _fmt(value, spec: str, missing: str = "-") -> str:
@@ -344,21 +351,22 @@ def _fmt(value, spec: str, missing: str = "-") -> str:
 
 def format_table(scenario_id: str, protocol: str, rows: list[MethodResult]) -> str:
     """A plain-text table for one scenario under one protocol."""
-    head = (f"{'method':20s} {'ΔV km/s':>10s} {'÷ floor':>8s} {'paper':>10s} {'diff':>8s} "
+    width = method_column_width([row.method for row in rows])
+    head = (f"{'method':{width}s} {'ΔV km/s':>10s} {'÷ floor':>8s} {'paper':>10s} {'diff':>8s} "
             f"{'pos err km':>11s} {'vel err m/s':>11s} {'success':>8s} {'time s':>7s}")
     floor = rows[0].floor_km_s if rows else None
     lines = [f"== {scenario_id}, {protocol} protocol (fuel-optimal floor {_fmt(floor, '.6f')} km/s)",
              head, "-" * len(head)]
     for row in rows:
         if row.error:
-            lines.append(f"{row.method:20s} not run: {row.error}")
+            lines.append(f"{row.method:{width}s} not run: {row.error}")
             continue
         diff = None
         if row.delta_v_km_s is not None and row.paper_delta_v_km_s:
             diff = 100.0 * (row.delta_v_km_s - row.paper_delta_v_km_s) / row.paper_delta_v_km_s
         err = row.terminal_error or {}
         lines.append(
-            f"{row.method:20s} {_fmt(row.delta_v_km_s, '10.6f'):>10s} {_fmt(row.ratio_to_floor, '8.5f'):>8s} "
+            f"{row.method:{width}s} {_fmt(row.delta_v_km_s, '10.6f'):>10s} {_fmt(row.ratio_to_floor, '8.5f'):>8s} "
             f"{_fmt(row.paper_delta_v_km_s, '10.6g'):>10s} "
             f"{_fmt(diff, '+7.2f') + ('%' if diff is not None else ''):>8s} "
             f"{_fmt(err.get('position_km'), '11.3f'):>11s} "
@@ -366,7 +374,7 @@ def format_table(scenario_id: str, protocol: str, rows: list[MethodResult]) -> s
             f"{'n/a' if row.success is None else str(row.success):>8s} {row.seconds:7.2f}"
         )
         if row.note:
-            lines.append(f"{'':20s}   {row.note}")
+            lines.append(f"{'':{width}s}   {row.note}")
     return "\n".join(lines)
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from baselines.evaluate import load_method
+from baselines.evaluate import load_method, method_column_width
 from baselines.harness import run_episode
 from baselines.parallel import SERIAL, Workers
 from orbit_env import Scenario, errors, get_scenario
@@ -217,7 +217,8 @@ def _floor_ratio(result: "MonteCarloResult", floor: float | None) -> float | Non
 def format_perturbed_table(scenario_id: str, preset: str, rows: list, methods: list[str], *, draws: int,
                            seed: int, floor: float | None) -> str:
     """The plain-text table of one scenario under one preset."""
-    head = (f"{'method':20s} {'success':>8s} {'ΔV med km/s':>12s} {'p90':>10s} {'÷ floor':>8s} "
+    width = method_column_width(methods)
+    head = (f"{'method':{width}s} {'success':>8s} {'ΔV med km/s':>12s} {'p90':>10s} {'÷ floor':>8s} "
             f"{'pos p90 km':>11s} {'vel p90 m/s':>12s} {'errors':>6s} {'time s':>7s}")
     floor_text = "-" if floor is None else f"{floor:.6f} km/s"
     lines = [f"== {scenario_id} under {preset!r}: {draws} draws (seed {seed}), strict success at t_f "
@@ -228,10 +229,10 @@ def format_perturbed_table(scenario_id: str, preset: str, rows: list, methods: l
 
     for method, row in zip(methods, rows):
         if isinstance(row, str):
-            lines.append(f"{method:20s} not run: {row[:150]}")
+            lines.append(f"{method:{width}s} not run: {row[:150]}")
             continue
         lines.append(
-            f"{method:20s} {100 * row.success_rate:7.0f}% {fmt(row.delta_v_median_km_s, '12.6f')} "
+            f"{method:{width}s} {100 * row.success_rate:7.0f}% {fmt(row.delta_v_median_km_s, '12.6f')} "
             f"{fmt(row.delta_v_p90_km_s, '10.6f')} {fmt(_floor_ratio(row, floor), '8.4f')} "
             f"{fmt(row.position_error_p90_km, '11.3f')} {fmt(row.velocity_error_p90_km_s, '12.3f', 1e3)} "
             f"{row.errors:6d} {row.wall_time_s:7.1f}")

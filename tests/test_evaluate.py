@@ -87,3 +87,20 @@ def test_a_reference_controller_is_scored_by_sb3_evaluate_policy():
     assert math.isfinite(mean_reward)
     # The episode return is minus ΔV in units of the impulsive ΔV, plus the (tiny) terminal term.
     assert mean_reward == pytest.approx(-ours.delta_v_km_s / env.reference.impulsive_delta_v, abs=1e-3)
+
+
+def test_tables_widen_the_method_column_for_a_long_model_name():
+    # A user's model is the method model:/abs/path/to/run, longer than the built-in names.
+    from baselines.evaluate import MethodResult, format_table
+    from baselines.monte_carlo import format_perturbed_table
+
+    long_name = "model:/home/someone/experiments/runs/leo-residual/seed4"
+    rows = [MethodResult(name, "strict", 0.34, None, {"position_km": 0.5, "velocity_km_s": 5e-4}, True, 1.0,
+                         floor_km_s=0.34) for name in ("impulsive", long_name)]
+    table = format_table("paper-leo", "strict", rows).splitlines()
+    header, data = table[1], table[3:]
+    assert all(len(line) == len(header) for line in data), table
+    assert all(line.index("0.340000") == data[0].index("0.340000") for line in data)
+    perturbed = format_perturbed_table("paper-leo", "realistic", ["not flown", "not flown"], ["ppo", long_name],
+                                       draws=1, seed=0, floor=0.34).splitlines()
+    assert perturbed[3].index("not run") == perturbed[4].index("not run") == len(long_name) + 1
