@@ -21,11 +21,13 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn, VecEnvWrapper
 
 from orbit_env.kepler import coast_batch
-from agents.features import OBSERVED_TIME_RESOLUTION, feature_space, signed_log, tolerance_errors
+from agents.features import feature_space, signed_log, tolerance_errors
 from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
-from agents.floor_plan import floor_aids, floor_plan
-from agents.wrappers import ACTION_MODES, check_residual_scale, floor_residual_to_thrust, throttle_steering_to_thrust
+from agents.floor_plan import floor_aids
+from baselines.floor_plan import floor_plan
+from agents.wrappers import (ACTION_MODES, check_residual_base, check_residual_scale, floor_residual_to_thrust,
+                             throttle_steering_to_thrust, tracked_base_thrust)
 from orbit_env import ScenarioFamily, decode_observation, get_scenario
 from orbit_env.vector import BatchedOrbitTransferEnv
 from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
@@ -89,7 +91,9 @@ class BatchedLearningAids(VecEnvWrapper):
         action_mode: one of :data:`agents.wrappers.ACTION_MODES`.
         residual_scale: with ``action_mode="floor_residual"``, the steering correction's authority,
             a fraction of pi (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the
-            floor of each copy's scenario (:func:`agents.floor_plan.floor_plan`).
+            floor of each copy's scenario (:func:`baselines.floor_plan.floor_plan`).
+        residual_base: what the residual corrects, one of :data:`agents.wrappers.RESIDUAL_BASES`
+            (``"tracking"``: the floor-tracking thrust from each copy's last observation).
 
     Rewards are the environment's (float64, from ``venv.last_rewards``) plus the shaping term,
     returned as float32, as a DummyVecEnv stores them. ``infos[i]["episode"]`` keeps the
@@ -99,7 +103,8 @@ class BatchedLearningAids(VecEnvWrapper):
 
     def __init__(self, venv: OrbitVecEnv, *, shaping_weight: float = 0.0, gamma: float = 0.99,
                  towards: str = "target", error_features: bool = False, predicted: bool = False,
-                 plan: bool = False, action_mode: str = "cartesian", residual_scale: float = 0.1):
+                 plan: bool = False, action_mode: str = "cartesian", residual_scale: float = 0.1,
+                 residual_base: str = "plan"):
         if not isinstance(venv, OrbitVecEnv):
             raise BatchedAidsError(f"venv must be an agents.vec_env.OrbitVecEnv, got {type(venv).__name__}")
         if towards not in BATCHED_SHAPING_TARGETS:
@@ -120,6 +125,7 @@ class BatchedLearningAids(VecEnvWrapper):
         self.action_mode = action_mode
         try:
             self.residual_scale = check_residual_scale(residual_scale)
+            self.residual_base = check_residual_base(residual_base)
         except ValueError as exc:
             raise BatchedAidsError(str(exc)) from None
         observation_space = venv.observation_space
@@ -133,10 +139,12 @@ class BatchedLearningAids(VecEnvWrapper):
         self._potential = np.zeros(venv.num_envs)
         self._before: _CopyParameters | None = None
         self._cached: _CopyParameters | None = None
+        self._observations: np.ndarray | None = None  # the environment's own, as the copies last saw them
 
     # -- the VecEnv protocol -------------------------------------------------------------------
     def reset(self) -> np.ndarray:
         observations = self.venv.reset()
+        self._observations = observations
         self._cached = None
         parameters = self._parameters()
         observations, _, potential = self._aids(observations, parameters, None, None)
@@ -155,6 +163,7 @@ class BatchedLearningAids(VecEnvWrapper):
 
     def step_wait(self) -> VecEnvStepReturn:
         observations, _, dones, infos = self.venv.step_wait()
+        self._observations = observations
         rewards = np.asarray(self.venv.last_rewards, dtype=np.float64)
         done = np.flatnonzero(dones)
         terminal = np.array([infos[i]["terminal_observation"] for i in done.tolist()]) if done.size else None
@@ -170,14 +179,22 @@ class BatchedLearningAids(VecEnvWrapper):
 
     # -- the aids ------------------------------------------------------------------------------
     def _planned_thrust(self) -> np.ndarray:
-        """Each copy's floor thrust / thrust_limit at its current time, shape (n, 2)."""
+        """Each copy's floor thrust / thrust_limit at its current time (with ``residual_base
+        "tracking"``, the floor-tracking thrust from its last observation), shape (n, 2)."""
         env = self.batched
         base = env.base_scenario
+        tracking = self.residual_base == "tracking"
+        scale = env.observation_scale
         if isinstance(base, Scenario) and all(s is base for s in env.scenarios):
-            return floor_plan(base).thrust_at(env._t)
+            plan = floor_plan(base)
+            if tracking:
+                return tracked_base_thrust(plan, self._observations, scale, base.target_state)
+            return plan.thrust_at(env._t)
         planned = np.zeros((self.num_envs, 2))
         for i, scenario in enumerate(env.scenarios):
-            planned[i] = floor_plan(scenario).thrust_at(env._t[i])
+            plan = floor_plan(scenario)
+            planned[i] = (tracked_base_thrust(plan, self._observations[i], scale, scenario.target_state) if tracking
+                          else plan.thrust_at(env._t[i]))
         return planned
 
     def _parameters(self) -> _CopyParameters:
@@ -261,7 +278,7 @@ class BatchedLearningAids(VecEnvWrapper):
                                                             params.velocity_tolerance, params.along_track)], axis=-1)
             if self.plan:
                 final = _plan_final_states(feature_state, observed_t, params.scenarios,
-                                           OBSERVED_TIME_RESOLUTION * self.batched.observation_scale.horizon)
+                                           self.batched.observation_scale.time_resolution)
                 raw = np.concatenate([raw, tolerance_errors(final, params.target, params.position_tolerance,
                                                             params.velocity_tolerance, params.along_track)], axis=-1)
             out.append(np.concatenate([obs, signed_log(raw)], axis=-1))
@@ -315,4 +332,5 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
                                towards=str(config.get("shaping_towards", "target")), error_features=features,
                                predicted=bool(config.get("predicted_miss_features", False)),
                                plan=bool(config.get("plan_miss_features", False)), action_mode=action_mode,
-                               residual_scale=float(config.get("residual_scale", 0.1)))
+                               residual_scale=float(config.get("residual_scale", 0.1)),
+                               residual_base=str(config.get("residual_base", "plan")))

@@ -93,7 +93,7 @@ START_ALONG = ("floor", "reference")
 
 
 def _rules() -> dict[str, Rule]:
-    from agents.wrappers import ACTION_MODES, SHAPING_TARGETS
+    from agents.wrappers import ACTION_MODES, RESIDUAL_BASES, SHAPING_TARGETS
 
     return {
         "n_timesteps": Rule("a whole number >= 1 (e.g. 100000 or 1.0e+5)", lambda v: _whole(v) and v >= 1),
@@ -132,6 +132,7 @@ def _rules() -> dict[str, Rule]:
         "action_mode": _choice(*ACTION_MODES),
         "residual_scale": Rule("a number in (0, 1] (the floor_residual steering correction's authority, a fraction of pi)",
                                lambda v: _finite(v) and 0.0 < v <= 1.0),
+        "residual_base": _choice(*RESIDUAL_BASES),
         "vec_env": _choice(*VEC_ENVS),
         "start_part_way": _in_range(0.0, 1.0),
         "start_along": _choice(*START_ALONG),
@@ -148,7 +149,7 @@ DEFAULTS: dict[str, Any] = {
     "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
     "plan_miss_features": False,
     "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
-    "residual_scale": 0.1, "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
+    "residual_scale": 0.1, "residual_base": "plan", "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
 }
 
 
@@ -209,6 +210,9 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
         raise ConfigError(f"{where}: predicted_miss_features needs error_features: true")
     if out.get("plan_miss_features") and not out.get("error_features"):
         raise ConfigError(f"{where}: plan_miss_features needs error_features: true")
+    if out.get("residual_base", "plan") != "plan" and out.get("action_mode") != "floor_residual":
+        raise ConfigError(f"{where}: residual_base {out['residual_base']!r} needs action_mode: floor_residual, "
+                          f"got action_mode {out.get('action_mode', 'cartesian')!r}")
     if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
         raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
                           "allowed with it: 'target', 'coast', 'plan' (or use vec_env: dummy)")

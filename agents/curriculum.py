@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.floor_plan import floor_plan
+from baselines.floor_plan import floor_plan
 from orbit_env import Scenario
 
 #: Where the starts lie; agents.config.START_ALONG lists the same names.

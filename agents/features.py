@@ -9,7 +9,7 @@ With ``predicted=True`` four more features give the same errors of the state the
 reach at t_f if it coasted from now on (the zero-effort miss of guidance theory): what the
 terminal term will charge unless the policy acts, which the current errors show only after the
 orbit has carried them there. With ``plan=True`` four more give the errors at t_f if the rest of
-the minimum-fuel floor's plan is flown from here (:meth:`agents.floor_plan.FloorPlan.predicted_final_state`,
+the minimum-fuel floor's plan is flown from here (:meth:`baselines.floor_plan.FloorPlan.predicted_final_state`,
 the "plan miss"): what a policy that corrects the plan (``action_mode: floor_residual``) has to undo.
 Training and evaluation use the one function :func:`error_features`, so a model always sees what
 it was trained on.
@@ -32,9 +32,6 @@ def n_features(predicted: bool, plan: bool = False) -> int:
     return N_ERRORS * (1 + bool(predicted) + bool(plan))
 
 
-#: The resolution of a time read from a float32 observation, relative to the observation scale's
-#: horizon (a few float32 epsilons): the margin by which a decoded time finds its grid step.
-OBSERVED_TIME_RESOLUTION = 1e-6
 
 
 def _tolerance_errors(state: np.ndarray, target: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -113,9 +110,9 @@ def error_features(observation: np.ndarray, scale: ObservationScale, scenario: S
 def plan_final_states(state: np.ndarray, t: np.ndarray, scale: ObservationScale, scenario: Scenario) -> np.ndarray:
     """The states at t_f if ``scenario``'s floor plan is flown from ``state`` (..., 4) at the
     observed time(s) ``t`` (s, read from observations in ``scale``), to first order."""
-    from agents.floor_plan import floor_plan
+    from baselines.floor_plan import floor_plan
 
-    return floor_plan(scenario).predicted_final_state(state, t, OBSERVED_TIME_RESOLUTION * scale.horizon)
+    return floor_plan(scenario).predicted_final_state(state, t, scale.time_resolution)
 
 
 class ErrorFeatures(gym.ObservationWrapper):

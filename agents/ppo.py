@@ -142,6 +142,8 @@ class PPOPolicy:
         residual_scale: with ``action_mode="floor_residual"``, the steering correction's authority,
             a fraction of pi (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the floor of the
             scenario flown, on its control grid (solved when the policy is built, unless cached).
+        residual_base: what the floor residual corrects (``agents.wrappers.RESIDUAL_BASES``): the
+            plan's thrust, or the floor-tracking thrust from the observed state.
         trained_on: what the model was trained on; :meth:`check_scenario` tests against it.
         scenario: the scenario flown (default ``feature_scenario``).
         observation_scale: the observation scale the model was trained with, when it is not the
@@ -164,6 +166,7 @@ class PPOPolicy:
         plan_miss: bool = False,
         action_mode: str = "cartesian",
         residual_scale: float = 0.1,
+        residual_base: str = "plan",
         trained_on: TrainedOn | None = None,
         scenario: Scenario | None = None,
         observation_scale: ObservationScale | None = None,
@@ -178,8 +181,8 @@ class PPOPolicy:
         self._configure(model, normalization, f"the PPO model {model_path}",
                         f"the normalization statistics {vecnormalize_path}", control_step=control_step,
                         feature_scenario=feature_scenario, predicted_miss=predicted_miss, plan_miss=plan_miss,
-                        action_mode=action_mode,
-                        residual_scale=residual_scale, trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
+                        action_mode=action_mode, residual_scale=residual_scale,
+                        residual_base=residual_base, trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
 
     @classmethod
     def from_model(cls, model, normalization=None, **options) -> "PPOPolicy":
@@ -195,7 +198,7 @@ class PPOPolicy:
     def _configure(self, model, normalization, model_label: str, normalization_label: str, *,
                    control_step: float | None = None, feature_scenario: Scenario | None = None,
                    predicted_miss: bool = False, plan_miss: bool = False, action_mode: str = "cartesian",
-                   residual_scale: float = 0.1,
+                   residual_scale: float = 0.1, residual_base: str = "plan",
                    trained_on: TrainedOn | None = None,
                    scenario: Scenario | None = None, observation_scale: ObservationScale | None = None) -> None:
         from agents.features import n_features
@@ -229,10 +232,11 @@ class PPOPolicy:
         self._flown_scale = ObservationScale.for_scenario(self.scenario) if self.scenario is not None else None
         self._training_scale = observation_scale or self._flown_scale
         self._rescale = self._flown_scale is not None and self._training_scale != self._flown_scale
-        from agents.wrappers import check_residual_scale
+        from agents.wrappers import check_residual_base, check_residual_scale
 
         try:
             self.residual_scale = check_residual_scale(residual_scale)
+            self.residual_base = check_residual_base(residual_base)
         except ValueError as exc:
             raise ModelLoadError(str(exc)) from None
         self._plan = None
@@ -240,7 +244,7 @@ class PPOPolicy:
             if self.scenario is None:
                 raise ModelLoadError("action_mode 'floor_residual' needs the scenario flown (scenario=): "
                                      "the plan is its floor")
-            from agents.floor_plan import floor_plan
+            from baselines.floor_plan import floor_plan
 
             self._plan = floor_plan(self.scenario)
 
@@ -285,11 +289,13 @@ class PPOPolicy:
         """Action(s) for raw observation(s) of shape (12,) or (n, 12) of the scenario flown."""
         obs = np.asarray(observation, dtype=np.float32)
         planned = None
-        if self._plan is not None:
-            from agents.features import OBSERVED_TIME_RESOLUTION
+        if self._plan is not None and self.residual_base == "tracking":
+            from agents.wrappers import tracked_base_thrust
 
+            planned = tracked_base_thrust(self._plan, obs, self._flown_scale, self.scenario.target_state)
+        elif self._plan is not None:
             planned = self._plan.thrust_at(decode_observation(obs, self._flown_scale).t,
-                                           resolution=OBSERVED_TIME_RESOLUTION * self._flown_scale.horizon)
+                                           resolution=self._flown_scale.time_resolution)
         if self._rescale:
             from agents.features import reencode_observation
 
@@ -324,6 +330,7 @@ def policy_options(config: dict, trained_on: TrainedOn, flown: Scenario) -> dict
             "plan_miss": bool(config.get("plan_miss_features", False)),
             "action_mode": str(config.get("action_mode", "cartesian")),
             "residual_scale": float(config.get("residual_scale", 0.1)),
+            "residual_base": str(config.get("residual_base", "plan")),
             "trained_on": trained_on, "scenario": flown, "observation_scale": training_scale}
 
 

@@ -32,7 +32,7 @@ class TargetDistanceShaping(gym.Wrapper):
       off and at t_f it is the terminal error itself, so each step is credited with what its
       thrust did to the predicted miss, phase and radius drift included;
     * ``"plan"``: the terminal error of flying the rest of the minimum-fuel floor's plan from
-      here (:meth:`agents.floor_plan.FloorPlan.predicted_final_state`, first order): the potential
+      here (:meth:`baselines.floor_plan.FloorPlan.predicted_final_state`, first order): the potential
       for a policy that corrects the plan (``action_mode: floor_residual``), constant along the
       floor's own trajectory.
 
@@ -63,7 +63,7 @@ class TargetDistanceShaping(gym.Wrapper):
             error = scenario.terminal_error(coast(state, scenario.t_f - t, scenario))
             position, velocity = error.position_km, error.velocity_km_s
         elif self.towards == "plan":
-            from agents.floor_plan import floor_plan
+            from baselines.floor_plan import floor_plan
 
             error = scenario.terminal_error(floor_plan(scenario).predicted_final_state(state, t))
             position, velocity = error.position_km, error.velocity_km_s
@@ -93,6 +93,11 @@ class TargetDistanceShaping(gym.Wrapper):
 #: How the policy's two outputs map to the environment's thrust command: as it is, as a throttle
 #: and a steering angle, or as a correction added to the minimum-fuel floor's planned thrust.
 ACTION_MODES = ("cartesian", "throttle_steering", "floor_residual")
+#: What a floor-residual action corrects: the floor's planned thrust of the step ("plan", flown
+#: open-loop when the correction is zero) or that thrust after the floor-tracking feedback
+#: (``"tracking"``, :meth:`baselines.floor_plan.FloorPlan.tracking_thrust` from the observed state,
+#: the method ``floor_tracking`` when the correction is zero).
+RESIDUAL_BASES = ("plan", "tracking")
 
 
 def throttle_steering_to_thrust(action):
@@ -147,7 +152,7 @@ def floor_residual_to_thrust(action, planned, scale: float = 0.1):
     """Environment action for a policy action [a0, a1] that corrects the floor's plan.
 
     ``planned``: the minimum-fuel floor's thrust of the current step in units of the thrust
-    bound (:meth:`agents.floor_plan.FloorPlan.thrust_at`), as throttle q and steering angle phi
+    bound (:meth:`baselines.floor_plan.FloorPlan.thrust_at`), as throttle q and steering angle phi
     (phi from the local horizontal towards radial outward, as in
     :func:`throttle_steering_to_thrust`). Both outputs are clipped to [-1, 1]; then
 
@@ -178,22 +183,63 @@ def floor_residual_to_thrust(action, planned, scale: float = 0.1):
     return np.stack([throttle * np.sin(steering), throttle * np.cos(steering)], axis=-1).astype(np.float32)
 
 
-class FloorResidualActions(gym.ActionWrapper):
+def check_residual_base(base) -> str:
+    """``base`` if it is one of :data:`RESIDUAL_BASES`, else a ValueError naming it."""
+    if base not in RESIDUAL_BASES:
+        raise ValueError(f"residual_base must be one of {RESIDUAL_BASES}, got {base!r}")
+    return base
+
+
+def tracked_base_thrust(plan, observation, scale, target) -> np.ndarray:
+    """The floor-tracking thrust (units of the bound) for raw observation(s) (..., 12) in ``scale``:
+    the state as observed (the exact ``target`` plus the observed errors, as the features read
+    it) and the observed time; (..., 2)."""
+    from orbit_env import decode_observation
+
+    decoded = decode_observation(np.asarray(observation, dtype=np.float32), scale)
+    state = decoded.state_from_target(np.broadcast_to(np.asarray(target, dtype=np.float64), decoded.error.shape))
+    return plan.tracking_thrust(state, decoded.t, scale.time_resolution)
+
+
+class FloorResidualActions(gym.Wrapper):
     """The policy acts with a correction to the floor's plan (see :func:`floor_residual_to_thrust`).
 
     Args:
-        env: an ``OrbitTransferEnv`` (or a wrapper of one); the plan is the floor of the
-            scenario it flies, solved on its control grid (:func:`agents.floor_plan.floor_plan`)
-            when first needed.
+        env: an ``OrbitTransferEnv`` (or a wrapper of one, whose observations begin with the
+            environment's own); the plan is the floor of the scenario it flies, solved on its
+            control grid (:func:`baselines.floor_plan.floor_plan`) when first needed.
         scale: the steering correction's authority, a fraction of pi.
+        base: one of :data:`RESIDUAL_BASES`: the floor's planned thrust, or that thrust with the
+            floor-tracking feedback from the last observation.
     """
 
-    def __init__(self, env: gym.Env, scale: float = 0.1):
+    def __init__(self, env: gym.Env, scale: float = 0.1, base: str = "plan"):
         super().__init__(env)
         self.scale = check_residual_scale(scale)
+        self.base = check_residual_base(base)
+        self._observation = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._observation = obs
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(self.action(action))
+        self._observation = obs
+        return obs, reward, terminated, truncated, info
 
     def action(self, action):
-        from agents.floor_plan import floor_plan
+        """The environment's action for the policy's correction ``action``."""
+        from baselines.floor_plan import floor_plan
 
-        base = self.env.unwrapped
-        return floor_residual_to_thrust(action, floor_plan(base.scenario).thrust_at(base._t), self.scale)
+        env = self.env.unwrapped
+        plan = floor_plan(env.scenario)
+        if self.base == "plan":
+            planned = plan.thrust_at(env._t)
+        else:
+            from orbit_env.env import OBS_SIZE
+
+            planned = tracked_base_thrust(plan, self._observation[:OBS_SIZE], env.observation_scale,
+                                          env.scenario.target_state)
+        return floor_residual_to_thrust(action, planned, self.scale)

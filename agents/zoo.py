@@ -63,7 +63,8 @@ def zoo_entry(config: dict[str, Any]) -> dict[str, Any]:
         wrappers.append("agents.wrappers.ThrottleSteeringActions")
     elif action_mode == "floor_residual":
         # (The zoo starts from SB3's own initialization, not train.py's zeroed output layer.)
-        wrappers.append({"agents.wrappers.FloorResidualActions": {"scale": float(config.get("residual_scale", 0.1))}})
+        wrappers.append({"agents.wrappers.FloorResidualActions": {"scale": float(config.get("residual_scale", 0.1)),
+                                                                   "base": str(config.get("residual_base", "plan"))}})
     if wrappers:
         entry["env_wrapper"] = wrappers
     return entry

@@ -48,9 +48,18 @@ class ObservationScale(CanonicalUnits):
         time: s; sqrt(length^3 / mu), the inverse mean motion at ``length``.
         horizon: s; times are divided by it (the longest episode of the scenario or family).
         speed: km/s (a property); radial velocities are divided by it (the circular speed at ``length``).
+        time_resolution: s (a property); how coarsely a time decoded from a float32 observation
+            is known, the margin by which it finds its control step.
     """
 
     horizon: float
+
+    @property
+    def time_resolution(self) -> float:
+        """How coarsely a time read from a float32 observation is known, s: a few float32
+        epsilons (1e-6) of the horizon. A time-indexed plan looks its step up with this margin;
+        without it a boundary time rounded down lands one step early."""
+        return 1e-6 * self.horizon
 
     @classmethod
     def for_scenario(cls, scenario: ScenarioLike | str) -> "ObservationScale":

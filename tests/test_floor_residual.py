@@ -14,7 +14,7 @@ pytest.importorskip("stable_baselines3")
 
 from agents.batched_wrappers import BatchedAidsError, batched_training_env  # noqa: E402
 from agents.config import ConfigError, apply_overrides, check_config, load_config  # noqa: E402
-from agents.floor_plan import floor_plan  # noqa: E402
+from baselines.floor_plan import floor_plan  # noqa: E402
 from agents.train import make_env, make_vec_env  # noqa: E402
 from baselines.fuel_optimal import fuel_optimal_solution  # noqa: E402
 from baselines.harness import run_episode  # noqa: E402
