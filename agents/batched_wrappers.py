@@ -155,7 +155,8 @@ class BatchedLearningAids(VecEnvWrapper):
         if self.action_mode == "throttle_steering":
             actions = throttle_steering_to_thrust(actions)
         elif self.action_mode == "floor_residual":
-            actions = floor_residual_to_thrust(actions, self._planned_thrust(), self.residual_scale)
+            actions = floor_residual_to_thrust(actions, self._planned_thrust(), self.residual_scale,
+                                               snap=self.residual_base == "plan")
         # Finished copies are reset inside the step: their terminal observations belong to the
         # scenarios they are flying now.
         self._before = self._parameters() if self.error_features else None

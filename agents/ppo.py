@@ -315,7 +315,7 @@ class PPOPolicy:
         elif planned is not None:
             from agents.wrappers import floor_residual_to_thrust
 
-            action = floor_residual_to_thrust(action, planned, self.residual_scale)
+            action = floor_residual_to_thrust(action, planned, self.residual_scale, snap=self.residual_base == "plan")
         return action, state
 
 

@@ -148,7 +148,7 @@ def check_residual_scale(scale) -> float:
     return float(scale)
 
 
-def floor_residual_to_thrust(action, planned, scale: float = 0.1):
+def floor_residual_to_thrust(action, planned, scale: float = 0.1, *, snap: bool = True):
     """Environment action for a policy action [a0, a1] that corrects the floor's plan.
 
     ``planned``: the minimum-fuel floor's thrust of the current step in units of the thrust
@@ -171,14 +171,24 @@ def floor_residual_to_thrust(action, planned, scale: float = 0.1):
     and the policy's mean learned to compensate for it, so its noise-free (deterministic) flight
     ended 2-5 km off. In logit space a saturated burn stays saturated under noise, and steering
     noise costs only its square. Shape (..., 2) in, (..., 2) out, float32.
+
+    With ``snap=False`` (the floor-tracking base, whose throttle takes any value in [0, 1]) the
+    logit's change is added to the unclipped throttle instead, clipped to [0, 1], so that a zero
+    output is the base exactly (the snap would zero a coast's small feedback thrust, or turn a
+    burn cut by 1e-4 back to full); a saturated burn's noise then lowers its mean throttle by
+    ~0.4 sigma * 13.8 EPS (1e-4 at sigma e^-4).
     """
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
     planned = np.asarray(planned, dtype=np.float64)
     eps = RESIDUAL_THROTTLE_EPS
-    q = np.clip(np.hypot(planned[..., 0], planned[..., 1]), eps, 1.0 - eps)
+    base = np.hypot(planned[..., 0], planned[..., 1])
+    q = np.clip(base, eps, 1.0 - eps)
     logit = np.log(q / (1.0 - q)) + RESIDUAL_LOGIT_SPAN * a[..., 0]
     throttle = 1.0 / (1.0 + np.exp(-logit))
-    throttle = np.where(throttle <= 1.5 * eps, 0.0, np.where(throttle >= 1.0 - 1.5 * eps, 1.0, throttle))
+    if snap:
+        throttle = np.where(throttle <= 1.5 * eps, 0.0, np.where(throttle >= 1.0 - 1.5 * eps, 1.0, throttle))
+    else:
+        throttle = np.clip(base + (throttle - q), 0.0, 1.0)
     steering = np.arctan2(planned[..., 0], planned[..., 1]) + math.pi * scale * a[..., 1]
     return np.stack([throttle * np.sin(steering), throttle * np.cos(steering)], axis=-1).astype(np.float32)
 
@@ -191,14 +201,18 @@ def check_residual_base(base) -> str:
 
 
 def tracked_base_thrust(plan, observation, scale, target) -> np.ndarray:
-    """The floor-tracking thrust (units of the bound) for raw observation(s) (..., 12) in ``scale``:
-    the state as observed (the exact ``target`` plus the observed errors, as the features read
-    it) and the observed time; (..., 2)."""
+    """The floor-tracking thrust (units of the bound) for raw observation(s) (12,) or (n, 12) in
+    ``scale``: the state as the method ``floor_tracking`` reads it
+    (:func:`baselines.base.observed_states`, ``target`` the scenario's) and the observed time;
+    (2,) or (n, 2)."""
+    from baselines.base import observed_states
     from orbit_env import decode_observation
 
-    decoded = decode_observation(np.asarray(observation, dtype=np.float32), scale)
-    state = decoded.state_from_target(np.broadcast_to(np.asarray(target, dtype=np.float64), decoded.error.shape))
-    return plan.tracking_thrust(state, decoded.t, scale.time_resolution)
+    obs = np.asarray(observation, dtype=np.float64)
+    batch = obs.reshape(1, -1) if obs.ndim == 1 else obs
+    decoded = decode_observation(batch, scale)
+    thrust = plan.tracking_thrust(observed_states(batch, decoded, target), decoded.t, scale.time_resolution)
+    return thrust[0] if obs.ndim == 1 else thrust
 
 
 class FloorResidualActions(gym.Wrapper):
@@ -242,4 +256,4 @@ class FloorResidualActions(gym.Wrapper):
 
             planned = tracked_base_thrust(plan, self._observation[:OBS_SIZE], env.observation_scale,
                                           env.scenario.target_state)
-        return floor_residual_to_thrust(action, planned, self.scale)
+        return floor_residual_to_thrust(action, planned, self.scale, snap=self.base == "plan")

@@ -77,6 +77,7 @@ class ReferenceController:
         single = obs.ndim == 1
         batch = obs.reshape(1, -1) if single else obs
         decoded = decode_observation(batch, self.observation_scale)
+        states = observed_states(batch, decoded, self.scenario.target_state)
         n = batch.shape[0]
         if episode_start is None:
             starts = np.zeros(n, dtype=bool)
@@ -85,15 +86,6 @@ class ReferenceController:
         if len(self._memory) != n:
             self._memory = [None] * n
             starts = np.ones(n, dtype=bool)
-        # float32 keeps a relative precision, so the smaller of the two encodings of each
-        # component is the more precise one in absolute terms (float32 r/L is ~2.5 m at GEO;
-        # the error entry is millimetres near the target). Where the observed target is this
-        # scenario's, take each component from whichever of "state" or "exact target + error"
-        # was encoded as the smaller number.
-        target = np.asarray(self.scenario.target_state)
-        same_target = np.all(np.isclose(decoded.target, target, rtol=1e-5, atol=1e-7), axis=-1, keepdims=True)
-        error_is_finer = np.abs(batch[:, 4:8]) < np.abs(batch[:, 0:4])
-        states = np.where(same_target & error_is_finer, decoded.state_from_target(target), decoded.state)
         actions = np.empty((n, 2), dtype=np.float32)
         for i in range(n):
             x, t = states[i], float(decoded.t[i])
@@ -134,6 +126,22 @@ class ReferenceController:
         if not np.isfinite(action).all():
             raise FloatingPointError(f"{self.name}: non-finite thrust {thrust!r}")
         return np.array(limit_thrust(float(action[0]), float(action[1]), 1.0))
+
+
+def observed_states(observations: np.ndarray, decoded, target) -> np.ndarray:
+    """The polar states (n, 4) that observations (n, 12) carry, to the best of their precision.
+
+    float32 keeps a relative precision, so the smaller of the two encodings of each component is
+    the more precise one in absolute terms (float32 r/L is ~2.5 m at GEO; the error entry is
+    millimetres near the target). Where the observed target is ``target`` (the scenario's), each
+    component is taken from whichever of "state" or "exact target + error" was encoded as the
+    smaller number; elsewhere from the state entries. ``decoded``: the observations'
+    :func:`orbit_env.decode_observation`.
+    """
+    target = np.asarray(target, dtype=np.float64)
+    same_target = np.all(np.isclose(decoded.target, target, rtol=1e-5, atol=1e-7), axis=-1, keepdims=True)
+    error_is_finer = np.abs(observations[:, 4:8]) < np.abs(observations[:, 0:4])
+    return np.where(same_target & error_is_finer, decoded.state_from_target(target), decoded.state)
 
 
 def saturate(thrust: np.ndarray, limit: float) -> np.ndarray:

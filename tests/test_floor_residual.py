@@ -98,6 +98,60 @@ def test_zero_residual_flies_the_floor_on_the_single_the_batched_and_the_policy_
     assert result.success and result.delta_v_km_s == pytest.approx(floor.delta_v, rel=1e-6)
 
 
+def test_zero_residual_on_the_tracking_base_flies_the_floor_tracking_method_on_every_path():
+    # residual_base: tracking corrects the floor-tracking thrust; a zero output is the method
+    # floor_tracking (the same feedback, read from the same observation). Flown from a start off
+    # the floor's trajectory (3 m/s outwards), where the tracking and the open-loop plan differ.
+    from baselines.floor_plan import FloorTrackingController
+    from stable_baselines3 import PPO
+
+    from agents.ppo import PPOPolicy
+    from agents.train import zero_residual
+
+    start = (np.asarray(GEO.initial_state) + np.array([0.0, 0.0, 3e-3, 0.0])).tolist()
+    options = {"initial_state": start, "initial_time": 0.0}
+    config = check_config({**RESIDUAL, "residual_base": "tracking"}, "test")
+    tracker = FloorTrackingController(GEO)
+    env = OrbitTransferEnv(GEO)
+    obs, _ = env.reset(options=options)
+    done, first = False, True
+    while not done:
+        action, _ = tracker.predict(obs, episode_start=np.array([first]))
+        first = False
+        obs, _, done, _, reference = env.step(action)
+    assert reference["success"]
+    wrapped = make_env("orbit_env/PaperGEO-v0", config, monitor=False)
+    wrapped.reset(seed=0, options=options)
+    done = False
+    while not done:
+        _, _, terminated, truncated, info = wrapped.step(np.zeros(2, np.float32))
+        done = terminated or truncated
+    # The method picks each state component from the finer of two float32 encodings, the wrapper
+    # rebuilds it from the target: the two feedbacks differ by metres, the flights by ~1e-8.
+    assert info["success"] and info["delta_v"] == pytest.approx(reference["delta_v"], rel=1e-6)
+    venv = batched_training_env(GEO, config, 2)
+    venv.venv.set_options(options)
+    venv.reset()
+    for _ in range(int(round(GEO.t_f / GEO.control_step))):
+        _, _, dones, infos = venv.step(np.zeros((2, 2), np.float32))
+    assert dones.all()
+    assert all(i["success"] and i["delta_v"] == pytest.approx(reference["delta_v"], rel=1e-6) for i in infos)
+    # PPOPolicy, the evaluation path (a model whose mean output is exactly 0).
+    model = PPO("MlpPolicy", make_env("orbit_env/PaperGEO-v0", config), seed=0, device="cpu")
+    zero_residual(model)
+    policy = PPOPolicy.from_model(model, action_mode="floor_residual", residual_base="tracking", scenario=GEO,
+                                  control_step=GEO.control_step)
+    env = OrbitTransferEnv(GEO)
+    obs, _ = env.reset(options=options)
+    done = False
+    while not done:
+        action, _ = policy.predict(obs)
+        obs, _, done, _, info = env.step(action)
+    assert info["success"] and info["delta_v"] == pytest.approx(reference["delta_v"], rel=1e-6)
+    # and the open-loop plan (residual_base: plan) from that start is another flight
+    assert not np.isclose(reference["delta_v"], fuel_optimal_solution(GEO).delta_v, rtol=1e-6)
+
+
 def test_residual_actions_correct_the_plan_in_throttle_logit_and_steering():
     from agents.wrappers import floor_residual_to_thrust
 
@@ -160,6 +214,12 @@ def test_the_floor_aids_are_validated(tmp_path, capsys):
     for bad in (0.0, float("nan"), 1.5, "0.1"):
         with pytest.raises(ValueError, match="residual_scale must be a number in \\(0, 1\\]"):
             FloorResidualActions(OrbitTransferEnv(GEO), scale=bad)
+    with pytest.raises(ValueError, match="residual_base must be one of \\('plan', 'tracking'\\), got 'feedback'"):
+        FloorResidualActions(OrbitTransferEnv(GEO), base="feedback")
+    with pytest.raises(ConfigError, match="residual_base"):
+        apply_overrides(config, ["residual_base=feedback"])
+    with pytest.raises(ConfigError, match="residual_base 'tracking' needs action_mode: floor_residual"):
+        check_config({**config, "residual_base": "tracking"}, "test")
 
 
 @pytest.mark.parametrize("scenario_id", ["paper-leo", "paper-geo"])
