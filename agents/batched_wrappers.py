@@ -14,6 +14,7 @@ Units: km, s, rad, km/s, rad/s, as in the environment.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -192,10 +193,10 @@ class BatchedLearningAids(VecEnvWrapper):
                 return tracked_base_thrust(plan, self._observations, scale, base.target_state)
             return plan.thrust_at(env._t)
         planned = np.zeros((self.num_envs, 2))
-        for i, scenario in enumerate(env.scenarios):
+        for scenario, rows in _rows_by_scenario(env.scenarios):
             plan = floor_plan(scenario)
-            planned[i] = (tracked_base_thrust(plan, self._observations[i], scale, scenario.target_state) if tracking
-                          else plan.thrust_at(env._t[i]))
+            planned[rows] = (tracked_base_thrust(plan, self._observations[rows], scale, scenario.target_state)
+                             if tracking else plan.thrust_at(env._t[rows]))
         return planned
 
     def _parameters(self) -> _CopyParameters:
@@ -301,7 +302,29 @@ def _plan_final_states(state: np.ndarray, t: np.ndarray, scenarios: list[Scenari
     first = scenarios[0]
     if all(s is first for s in scenarios):
         return floor_plan(first).predicted_final_state(state, t, resolution)
-    return np.array([floor_plan(s).predicted_final_state(x, ti, resolution) for x, ti, s in zip(state, t, scenarios)])
+    final = np.empty((len(scenarios), 4))
+    t = np.broadcast_to(np.asarray(t, dtype=np.float64), (len(scenarios),))
+    for scenario, rows in _rows_by_scenario(scenarios):
+        final[rows] = floor_plan(scenario).predicted_final_state(state[rows], t[rows], resolution)
+    return final
+
+
+def _rows_by_scenario(scenarios: list[Scenario]) -> list[tuple[Scenario, np.ndarray]]:
+    """The rows of each distinct scenario object among ``scenarios`` (a family's training set
+    repeats its members), so that each plan is read once per step for all its copies."""
+    groups: dict[int, tuple[Scenario, list[int]]] = {}
+    for i, scenario in enumerate(scenarios):
+        groups.setdefault(id(scenario), (scenario, []))[1].append(i)
+    return [(scenario, np.array(rows)) for scenario, rows in groups.values()]
+
+
+def solve_member_floors(family: ScenarioFamily) -> None:
+    """Solve (or read from the floor cache) the floor of each of ``family``'s ``train_members``,
+    with a progress bar: the plans its episodes then fly along (~5 s each for random-leo)."""
+    from tqdm.auto import tqdm
+
+    for member in tqdm(family.train_set(), desc=f"floors of {family.name}'s training members", unit="member"):
+        floor_plan(member)
 
 
 def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, render_mode: str | None = None,
@@ -311,15 +334,26 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
     fraction = float(config.get("start_part_way", 0.0))
     along = str(config.get("start_along", "floor"))
     action_mode = str(config.get("action_mode", "cartesian"))
+    members = config.get("train_members")
     if isinstance(get_scenario(scenario), ScenarioFamily):
-        # A family's training members have no cached floor, and solving one per episode (~5 s) is too slow.
+        family = get_scenario(scenario)
         needs_floor = floor_aids(config)
-        if needs_floor:
+        if needs_floor and not members:
+            # Solving a fresh member's floor at every episode (~5 s) is too slow: a finite set, solved first.
             also = f" (so do {', '.join(needs_floor[1:])})" if len(needs_floor) > 1 else ""
-            raise BatchedAidsError(f"{needs_floor[0]} needs a single scenario{also}: the aids fly along the floor, "
-                                   f"and the training members of the family {get_scenario(scenario).name!r} have no "
-                                   "cached floor (solving one per episode, ~5 s, is too slow)"
-                                   + ("; use start_along 'reference'" if "start_along 'floor'" in needs_floor else ""))
+            raise BatchedAidsError(f"{needs_floor[0]} needs a single scenario or a finite training set{also}: the "
+                                   f"aids fly along each member's floor, and the family {family.name!r} draws a new "
+                                   "member every episode; set train_members (its floors are solved before training)"
+                                   + ("; or use start_along 'reference'" if "start_along 'floor'" in needs_floor else ""))
+        if members:
+            step = env_kwargs.get("control_step")
+            if step is not None and float(step) != family.control_step:
+                family = dataclasses.replace(family, control_step=float(step))  # the members on the run's grid
+            scenario = family.with_train_members(int(members))
+            if needs_floor:
+                solve_member_floors(scenario)
+    elif members:
+        raise BatchedAidsError(f"train_members draws a family's members; {get_scenario(scenario).name!r} is a single scenario")
     starts = PartWayStarts(fraction, along) if fraction else None
     batched = BatchedOrbitTransferEnv(scenario, n_envs, control_step=env_kwargs.get("control_step"),
                                       terminal_weight=float(env_kwargs.get("terminal_weight", 0.1)), backend=backend,

@@ -133,6 +133,9 @@ def _rules() -> dict[str, Rule]:
         "residual_scale": Rule("a number in (0, 1] (the floor_residual steering correction's authority, a fraction of pi)",
                                lambda v: _finite(v) and 0.0 < v <= 1.0),
         "residual_base": _choice(*RESIDUAL_BASES),
+        "train_members": Rule("an integer >= 1 (a family's episodes drawn from its first N training members), or "
+                              "null (a new member every episode)", lambda v: v is None or (_integer(v) and v >= 1),
+                              numeric=False),
         "vec_env": _choice(*VEC_ENVS),
         "start_part_way": _in_range(0.0, 1.0),
         "start_along": _choice(*START_ALONG),
@@ -149,7 +152,8 @@ DEFAULTS: dict[str, Any] = {
     "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
     "plan_miss_features": False,
     "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
-    "residual_scale": 0.1, "residual_base": "plan", "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
+    "residual_scale": 0.1, "residual_base": "plan", "train_members": None,
+    "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
 }
 
 
@@ -222,6 +226,9 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
     if plan_aids and out.get("start_part_way") and out.get("start_along", "floor") == "reference":
         raise ConfigError(f"{where}: {plan_aids[0]} needs episodes on the floor's grid, and start_along 'reference' "
                           "enters between its grid times; use start_along 'floor'")
+    if out.get("train_members") and out.get("vec_env", "dummy") != "batched":
+        raise ConfigError(f"{where}: train_members needs vec_env: batched (the batched environment draws each "
+                          f"episode's member), got vec_env {out.get('vec_env', 'dummy')!r}")
     if out.get("start_part_way") and out.get("vec_env", "dummy") != "batched":
         raise ConfigError(f"{where}: start_part_way needs vec_env: batched (the batched environment draws each "
                           f"episode's start), got vec_env {out.get('vec_env', 'dummy')!r}")

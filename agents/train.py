@@ -640,10 +640,12 @@ def _plan_fresh(args: argparse.Namespace, run_dir: Path) -> RunPlan:
     from agents.floor_plan import floor_aids
 
     aids = floor_aids(config)
-    if aids and trained_on.kind == "family":
-        raise ConfigError(f"{aids[0]} needs a single scenario, and {args.env} is the family {trained_on.name!r}: "
-                          "the aids fly along the floor, which a family's training members do not have cached "
-                          "(solving one per episode, ~5 s, is too slow)")
+    if aids and trained_on.kind == "family" and not config.get("train_members"):
+        raise ConfigError(f"{aids[0]} needs a single scenario or a finite training set, and {args.env} is the family "
+                          f"{trained_on.name!r}: the aids fly along each member's floor, solved before training; "
+                          "set train_members (e.g. --hyperparams train_members=32)")
+    if config.get("train_members") and trained_on.kind != "family":
+        raise ConfigError(f"train_members draws a family's members, and {args.env} is a single scenario")
     return RunPlan(run_dir, args.env, 0 if args.seed is None else args.seed, config, trained_on, trained_agent=agent)
 
 

@@ -363,7 +363,7 @@ class TerminalError:
         return out
 
 
-def _replace(scenario: Scenario, **changes) -> Scenario:
+def _replace(scenario, **changes):
     import dataclasses
 
     return dataclasses.replace(scenario, **changes)
@@ -480,7 +480,9 @@ class ScenarioFamily(EpisodeSettings):
     final_radius_range: tuple[float, float] | None = None
     max_impulsive_ratio: float = math.inf
     max_burn_fraction: float = math.inf
+    train_members: int | None = None
     _example: Scenario = field(init=False, repr=False, compare=False)
+    _pool: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -499,6 +501,12 @@ class ScenarioFamily(EpisodeSettings):
             if not value > 0.0:
                 raise OrbitEnvInputError(f"{name} must be > 0 (or inf for no margin), got {getattr(self, name)!r}")
             set_(self, name, value)
+        if self.train_members is not None and (isinstance(self.train_members, bool)
+                                               or not isinstance(self.train_members, (int, np.integer))
+                                               or self.train_members < 1):
+            raise OrbitEnvInputError(f"train_members must be an integer >= 1 or None (every draw), "
+                                     f"got {self.train_members!r}")
+        set_(self, "_pool", {})
         # A corner draw validates the rest of the parameters once, with Scenario's own checks.
         set_(self, "_example", self._build(self.radius_range[1], self.final_radius_range[0], a_hi,
                                            self.time_factor_range[0]))
@@ -536,8 +544,34 @@ class ScenarioFamily(EpisodeSettings):
         return (figures["impulsive_ratio"] <= self.max_impulsive_ratio
                 and figures["burn_fraction"] <= self.max_burn_fraction)
 
+    def with_train_members(self, count: int | None) -> "ScenarioFamily":
+        """This family with its episodes drawn from training members 0 .. ``count`` - 1 only (a
+        finite training set, as Procgen's ``num_levels``); None draws anew every time."""
+        return _replace(self, train_members=count)
+
     def sample(self, rng: np.random.Generator, name: str | None = None) -> Scenario:
-        """Draw one scenario with ``rng`` (a NumPy Generator), redrawing until it meets the margins."""
+        """Draw one scenario with ``rng`` (a NumPy Generator), redrawing until it meets the margins.
+
+        With ``train_members`` = N, the draw is training member i (:meth:`member`) for i uniform in
+        0 .. N - 1, the same object each time i comes up (whatever is cached about it stays).
+        """
+        if self.train_members is None:
+            return self._draw(rng, name)
+        return self._train_member(int(rng.integers(self.train_members)))
+
+    def train_set(self) -> list[Scenario]:
+        """The members :meth:`sample` draws from with ``train_members`` (the same objects, in index
+        order); raises OrbitEnvInputError when the family draws anew every time."""
+        if self.train_members is None:
+            raise OrbitEnvInputError(f"family {self.name!r} has no finite training set (train_members is None)")
+        return [self._train_member(i) for i in range(self.train_members)]
+
+    def _train_member(self, index: int) -> Scenario:
+        if index not in self._pool:
+            self._pool[index] = self.member("train", index)
+        return self._pool[index]
+
+    def _draw(self, rng: np.random.Generator, name: str | None = None) -> Scenario:
         for _ in range(MAX_REDRAWS):
             r0 = rng.uniform(*self.radius_range)
             rf = rng.uniform(*self.final_radius_range)
@@ -565,7 +599,7 @@ class ScenarioFamily(EpisodeSettings):
         if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
             raise OrbitEnvInputError(f"index must be an integer >= 0, got {index!r}")
         entropy = int(index) if split == "train" else [TEST_SPLIT_ENTROPY, int(index)]
-        return self.sample(np.random.default_rng(entropy), name=f"{self.name}/{split}/{int(index)}")
+        return self._draw(np.random.default_rng(entropy), name=f"{self.name}/{split}/{int(index)}")
 
     def members(self, split: str, count: int, start: int = 0) -> list[Scenario]:
         """Members ``start`` .. ``start + count - 1`` of ``split``."""

@@ -71,3 +71,38 @@ orbit_env/PaperGEO-v0:
   env_kwargs:
     control_step: 1.0
     terminal_weight: 0.1
+
+orbit_env/RandomLEO-v0:
+  # One policy for the random-leo family: the residual on each member's floor tracking, trained
+  # on a finite training set (train_members: its floors are solved before training, ~4 s each)
+  # and scored on the family's held-out test split.
+  n_timesteps: 3000000
+  vec_env: batched
+  n_envs: 256
+  train_members: 32
+  policy: MlpPolicy
+  net_arch: [64, 64]
+  learning_rate: 3.0e-4
+  learning_rate_schedule: linear
+  n_steps: 64
+  batch_size: 4096
+  n_epochs: 4
+  gamma: 1.0
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  normalize_observations: true
+  normalize_rewards: false
+  action_mode: floor_residual
+  residual_base: tracking
+  residual_scale: 0.1
+  log_std_init: -4.0
+  shaping_weight: 1.0
+  shaping_towards: plan
+  error_features: true
+  predicted_miss_features: true
+  plan_miss_features: true
+  checkpoint_freq: 100000
+  env_kwargs:
+    control_step: 10.0
+    terminal_weight: 0.1
