@@ -26,6 +26,10 @@ orbit_env/PaperLEO-v0:
   normalize_observations: true
   normalize_rewards: false
   action_mode: floor_residual
+  # The correction applies to the floor tracked with feedback (the method floor_tracking), not to
+  # the open-loop plan: the feedback undoes what exploration and the policy's own errors do to
+  # the arrival, so the deterministic flight ends within metres (5/5 seeds; on the plan: 3/5).
+  residual_base: tracking
   # Steering corrections up to 0.1 pi rad; the throttle correction spans off to full in logit space.
   residual_scale: 0.1
   # Narrow exploration: the noise spreads the arrival by ~9 km at std e^-3 (docs/ppo.md). One
@@ -61,6 +65,7 @@ orbit_env/PaperGEO-v0:
   normalize_observations: true
   normalize_rewards: false
   action_mode: floor_residual
+  residual_base: tracking
   residual_scale: 0.1
   log_std_init: -4.0
   shaping_weight: 1.0
