@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.floor_plan import _PLANS, FloorPlan, floor_plan, throttle, tracking_gains
+from baselines.floor_plan import _PLANS, FloorPlan, floor_plan
 from orbit_env import Scenario
 
 #: The plan a run trained on, saved in its folder (and so beside a shipped model): flying the
@@ -49,8 +49,8 @@ def save_plan(folder: str | Path, scenario: Scenario) -> Path:
     tmp = path.with_suffix(".tmp.npz")
     with open(tmp, "wb") as fh:
         np.savez_compressed(fh, key=np.array(plan_key(scenario)), times=plan.times, states=plan.states,
-                            thrust=plan.thrust, delta_v=np.array(plan.delta_v), sensitivity=plan.sensitivity,
-                            control_sensitivity=plan.control_sensitivity)
+                            thrust=plan.thrust, delta_v=np.array(plan.delta_v), step_jacobian=plan.step_jacobian,
+                            step_control_jacobian=plan.step_control_jacobian)
     os.replace(tmp, path)
     return path
 
@@ -66,12 +66,8 @@ def preload_plan(folder: str | Path, scenario: Scenario) -> bool:
         with np.load(path) as data:
             if str(data["key"]) != plan_key(scenario):
                 return False  # another scenario's plan (e.g. a variant flown): solve this one
-            states, sensitivity, control_sensitivity = data["states"], data["sensitivity"], data["control_sensitivity"]
-            plan = FloorPlan(times=data["times"], states=states, thrust=data["thrust"],
-                             delta_v=float(data["delta_v"]), sensitivity=sensitivity,
-                             control_sensitivity=control_sensitivity,
-                             tracking_gain=tracking_gains(scenario, states[-1], sensitivity, control_sensitivity,
-                                                           throttle(data["thrust"])))
+            plan = FloorPlan.build(scenario, data["times"], data["states"], data["thrust"], float(data["delta_v"]),
+                                   data["step_jacobian"], data["step_control_jacobian"])
     except (OSError, KeyError, ValueError):
         return False  # unreadable: solve instead
     _PLANS[scenario] = plan

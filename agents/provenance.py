@@ -61,6 +61,9 @@ FAMILY_OTHER_FIELDS = {
     "control_step": SCENARIO_OTHER_FIELDS["control_step"],
     "max_integration_step": SCENARIO_OTHER_FIELDS["max_integration_step"],
     "_example": "a cached corner draw, derived from the other fields",
+    "train_members": "how many members a training run draws from (the train_members hyperparameter, "
+                     "in config.yml); every member is the family's own, and a policy flies any of them",
+    "_pool": "the training members already built, a cache derived from the other fields",
 }
 #: Units of the scalar fields, for messages.
 _UNITS = {"t_f": "s", "overrun": "s", "control_step": "s", "thrust_limit": "km/s^2", "position_tolerance": "km",

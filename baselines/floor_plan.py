@@ -42,21 +42,66 @@ class FloorPlan:
         thrust: the planned thrust of each step, [u_r, u_theta] / thrust_limit; shape (n, 2),
             magnitude <= 1.
         delta_v: the floor's sum |u_k| dt_k, km/s.
-        sensitivity: d x(t_f) / d x(t_k) under the plan's thrust, linearized about the floor's
-            trajectory, for each grid time (the last is the identity); shape (n + 1, 4, 4).
-        control_sensitivity: d x(t_f) / d u_k, the arrival's change per unit (of thrust_limit)
-            of step k's thrust [u_r, u_theta], the rest of the plan flown; shape (n, 4, 2).
-        tracking_gain: K_k of the tracking feedback ``u_k = plan_k - K_k (x - x_k)``, thrust per
-            unit of state deviation (:func:`tracking_gains`); shape (n, 2, 4).
+        step_jacobian: A_k = d x_{k+1} / d x_k of each step under its planned thrust, about the
+            floor's trajectory (the environment's RK4 step); shape (n, 4, 4).
+        step_control_jacobian: E_k = d x_{k+1} / d u_k, per unit (of thrust_limit) of the step's
+            thrust [u_r, u_theta]; shape (n, 4, 2).
+        sensitivity: S_k = d x(t_f) / d x(t_k) under the plan's thrust (A chained from t_f back; the
+            last is the identity); shape (n + 1, 4, 4).
+        control_sensitivity: C_k = d x(t_f) / d u_k = S_{k+1} E_k, the arrival's change per unit of
+            step k's thrust, the rest of the plan flown; shape (n, 4, 2).
+        disturbance_sensitivity: sum_{j>=k} C_j, the arrival's change per unit of a constant
+            acceleration (in units of thrust_limit, polar components) acting from t_k on;
+            shape (n + 1, 4, 2) (zero at t_f).
+        thrust_error_sensitivity: sum_{j>=k} C_j u_j, the arrival's change per unit of a
+            relative thrust-magnitude error from t_k on; shape (n + 1, 4).
+        miss_scale: 1 / tolerance of each state component at the arrival (0 where not enforced):
+            D of the predicted miss in tolerance units (:func:`terminal_scales`); shape (4,).
+        miss_gain: G_k of the tracking feedback ``du_k = -G_k m`` for a predicted miss m in
+            tolerance units (:func:`tracking_gains`); shape (n, 2, 4).
+        tracking_gain: K_k = G_k D S_k, the same feedback on a state deviation, ``u_k = plan_k -
+            K_k (x - x_k)``; shape (n, 2, 4).
     """
 
     times: np.ndarray
     states: np.ndarray
     thrust: np.ndarray
     delta_v: float
+    step_jacobian: np.ndarray
+    step_control_jacobian: np.ndarray
     sensitivity: np.ndarray
     control_sensitivity: np.ndarray
+    disturbance_sensitivity: np.ndarray
+    thrust_error_sensitivity: np.ndarray
+    miss_scale: np.ndarray
+    miss_gain: np.ndarray
     tracking_gain: np.ndarray
+
+    @classmethod
+    def build(cls, scenario: Scenario, times, states, thrust, delta_v: float, step_jacobian,
+              step_control_jacobian) -> "FloorPlan":
+        """The plan with everything derived from its grid, trajectory, thrust and step Jacobians."""
+        times, states, thrust = (np.asarray(a, dtype=np.float64) for a in (times, states, thrust))
+        step_jacobian = np.asarray(step_jacobian, dtype=np.float64)
+        step_control_jacobian = np.asarray(step_control_jacobian, dtype=np.float64)
+        n = len(thrust)
+        sensitivity = np.empty((n + 1, 4, 4))
+        sensitivity[n] = np.eye(4)
+        for k in range(n - 1, -1, -1):
+            sensitivity[k] = sensitivity[k + 1] @ step_jacobian[k]
+        control_sensitivity = np.einsum("kij,kjl->kil", sensitivity[1:], step_control_jacobian)
+        disturbance = np.zeros((n + 1, 4, 2))
+        disturbance[:n] = np.cumsum(control_sensitivity[::-1], axis=0)[::-1]
+        thrust_error = np.zeros((n + 1, 4))
+        thrust_error[:n] = np.cumsum(np.einsum("kij,kj->ki", control_sensitivity, thrust)[::-1], axis=0)[::-1]
+        scale = 1.0 / terminal_scales(scenario, states[-1])
+        miss_gain = tracking_gains(scale, control_sensitivity, throttle(thrust))
+        tracking_gain = np.einsum("kij,kjl->kil", miss_gain, scale[None, :, None] * sensitivity[:n])
+        return cls(times=times, states=states, thrust=thrust, delta_v=float(delta_v), step_jacobian=step_jacobian,
+                   step_control_jacobian=step_control_jacobian, sensitivity=sensitivity,
+                   control_sensitivity=control_sensitivity, disturbance_sensitivity=disturbance,
+                   thrust_error_sensitivity=thrust_error, miss_scale=scale, miss_gain=miss_gain,
+                   tracking_gain=tracking_gain)
 
     def _grid_index(self, t, resolution: float) -> np.ndarray:
         # A time on a boundary (after k whole steps) belongs to it, also when it comes rounded
@@ -134,12 +179,9 @@ def floor_plan(scenario: Scenario) -> FloorPlan:
         times = np.asarray(solution.times, dtype=np.float64)
         states = np.asarray(solution.states, dtype=np.float64)
         controls = np.asarray(solution.controls, dtype=np.float64)
-        sensitivity, control_sensitivity = plan_sensitivity(scenario, times, states, controls)
-        plan = FloorPlan(times=times, states=states, thrust=controls / scenario.thrust_limit,
-                         delta_v=float(solution.delta_v), sensitivity=sensitivity,
-                         control_sensitivity=control_sensitivity,
-                         tracking_gain=tracking_gains(scenario, states[-1], sensitivity, control_sensitivity,
-                                                       throttle(controls / scenario.thrust_limit)))
+        step_jacobian, step_control_jacobian = step_jacobians(scenario, times, states, controls)
+        plan = FloorPlan.build(scenario, times, states, controls / scenario.thrust_limit, solution.delta_v,
+                               step_jacobian, step_control_jacobian)
         _PLANS[scenario] = plan
     return plan
 
@@ -150,23 +192,22 @@ def floor_plan(scenario: Scenario) -> FloorPlan:
 _DIFFERENCE_STEPS = np.array([1e-3, 1e-7, 1e-6, 1e-10])
 
 
-def plan_sensitivity(scenario: Scenario, times: np.ndarray, states: np.ndarray, controls: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """d x(t_f) / d x(t_k), shape (n + 1, 4, 4), and d x(t_f) / d u_k, shape (n, 4, 2) (u in
-    units of thrust_limit), along a ZOH thrust plan (``controls`` in km/s^2).
+def step_jacobians(scenario: Scenario, times: np.ndarray, states: np.ndarray, controls: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """d x_{k+1} / d x_k, shape (n, 4, 4), and d x_{k+1} / d u_k, shape (n, 4, 2) (u in units of
+    thrust_limit), of each step of a ZOH thrust plan (``controls`` in km/s^2).
 
-    Each step's Jacobians by central differences of the environment's own step (``rk4_zoh`` with
-    its sub-steps, about the plan's state at the step's start, the step's thrust held), then
-    chained from t_f backwards: S_n = I, S_k = S_{k+1} A_k, and C_k = S_{k+1} B_k.
+    By central differences of the environment's own step (``rk4_zoh`` with its sub-steps, about the
+    plan's state at the step's start, the step's thrust held); :meth:`FloorPlan.build` chains them
+    into the sensitivities to t_f.
     """
     from orbit_env.dynamics import rk4_zoh, substeps_for
 
     n = len(times) - 1
-    sensitivity = np.empty((n + 1, 4, 4))
-    control_sensitivity = np.empty((n, 4, 2))
-    sensitivity[n] = np.eye(4)
+    jacobians = np.empty((n, 4, 4))
+    control_jacobians = np.empty((n, 4, 2))
     thrust_step = _THRUST_DIFFERENCE_STEP * scenario.thrust_limit
-    for k in range(n - 1, -1, -1):
+    for k in range(n):
         duration = float(times[k + 1] - times[k])
         substeps = substeps_for(duration, scenario.max_integration_step)
         x = [float(v) for v in states[k]]
@@ -175,22 +216,18 @@ def plan_sensitivity(scenario: Scenario, times: np.ndarray, states: np.ndarray, 
         def step(x_, u_):
             return np.array(rk4_zoh(*x_, *u_, duration, substeps, scenario.mu))
 
-        jacobian = np.empty((4, 4))
         for j, h in enumerate(_DIFFERENCE_STEPS):
             plus, minus = list(x), list(x)
             plus[j] += h
             minus[j] -= h
-            jacobian[:, j] = (step(plus, u) - step(minus, u)) / (2.0 * h)
-        control_jacobian = np.empty((4, 2))
+            jacobians[k, :, j] = (step(plus, u) - step(minus, u)) / (2.0 * h)
         for j in range(2):
             plus, minus = list(u), list(u)
             plus[j] += thrust_step
             minus[j] -= thrust_step
             # per unit of thrust_limit: the step's thrust changes by thrust_step km/s^2 each way
-            control_jacobian[:, j] = (step(x, plus) - step(x, minus)) / (2.0 * _THRUST_DIFFERENCE_STEP)
-        control_sensitivity[k] = sensitivity[k + 1] @ control_jacobian
-        sensitivity[k] = sensitivity[k + 1] @ jacobian
-    return sensitivity, control_sensitivity
+            control_jacobians[k, :, j] = (step(x, plus) - step(x, minus)) / (2.0 * _THRUST_DIFFERENCE_STEP)
+    return jacobians, control_jacobians
 
 
 #: Central-difference step of the control sensitivity, a fraction of thrust_limit: the step map is
@@ -219,35 +256,33 @@ def terminal_scales(scenario: Scenario, final_state) -> np.ndarray:
     return np.where(np.asarray(scenario.enforced, dtype=bool), scales, np.inf)
 
 
-def tracking_gains(scenario: Scenario, final_state, sensitivity: np.ndarray, control_sensitivity: np.ndarray,
-                   planned_throttle: np.ndarray, *, regularization: float = TRACKING_REGULARIZATION,
-                   coast_authority: float = COAST_AUTHORITY) -> np.ndarray:
-    """The gains K_k (n, 2, 4) of the floor-tracking feedback ``du_k = -K_k (x - x_k)``.
+def tracking_gains(scale: np.ndarray, control_sensitivity: np.ndarray, planned_throttle: np.ndarray, *,
+                   regularization: float = TRACKING_REGULARIZATION, coast_authority: float = COAST_AUTHORITY
+                   ) -> np.ndarray:
+    """The gains G_k (n, 2, 4) of the floor-tracking feedback ``du_k = -G_k m`` on a predicted miss m.
 
-    The predicted miss, in tolerance units, is m = D S_k (x - x_k) with D = diag(1 / tolerance) on
-    the enforced components. Over the steps j >= k left, the thrust changes du_j of least weighted
-    sum of squares, sum_j |du_j|^2 / a_j, with sum_j D C_j du_j = -m (C_j =
-    :attr:`FloorPlan.control_sensitivity`) are du_j = -a_j (D C_j)^T (W_k + rho I)^-1 m, with the
-    weighted controllability Gramian W_k = sum_{j>=k} a_j (D C_j)(D C_j)^T (the minimum-energy
-    terminal controller of linear systems); step k applies its own and the next step solves again
-    (receding horizon). rho is ``regularization``.
+    m is the predicted arrival's deviation in tolerance units, D (x(t_f) - x_f) with D =
+    diag(``scale``) (1 / tolerance on the enforced components, 0 elsewhere). Over the steps j >= k
+    left, the thrust changes du_j of least weighted sum of squares, sum_j |du_j|^2 / a_j, with
+    sum_j D C_j du_j = -m (C_j = :attr:`FloorPlan.control_sensitivity`) are du_j = -a_j (D C_j)^T
+    (W_k + rho I)^-1 m, with the weighted controllability Gramian W_k = sum_{j>=k} a_j (D C_j)(D C_j)^T
+    (the minimum-energy terminal controller of linear systems); step k applies its own and the
+    next step solves again (receding horizon). rho is ``regularization``.
 
     The authority a_j is the plan's throttle, at least ``coast_authority``: a correction is
     cheapest where the floor burns (shortening or turning a burn costs no fuel or only its square;
     thrust in a coast costs its full size), so the corrections go mostly to the burns. Equal
     authorities spread a finite-propellant over-burn evenly over the coasts after it, which then
-    brake (1.32 x the floor on paper-geo under ``realistic``; see docs/floor_tracking.md).
+    brake (1.32 x the floor on paper-geo under ``realistic``; docs/perturbations.md).
     """
-    scale = 1.0 / terminal_scales(scenario, final_state)  # 0 where not enforced
-    weighted = scale[None, :, None] * control_sensitivity  # D C_j, (n, 4, 2)
+    weighted = np.asarray(scale)[None, :, None] * control_sensitivity  # D C_j, (n, 4, 2)
     authority = np.maximum(np.asarray(planned_throttle, dtype=np.float64), coast_authority)
     n = weighted.shape[0]
     gains = np.empty((n, 2, 4))
     gramian = regularization * np.eye(4)
     for k in range(n - 1, -1, -1):
         gramian = gramian + authority[k] * (weighted[k] @ weighted[k].T)
-        # K_k = a_k (D C_k)^T (W_k + rho I)^-1 D S_k
-        gains[k] = authority[k] * (weighted[k].T @ np.linalg.solve(gramian, scale[:, None] * sensitivity[k]))
+        gains[k] = authority[k] * np.linalg.solve(gramian, weighted[k]).T  # a_k (D C_k)^T (W_k + rho I)^-1
     return gains
 
 

@@ -196,7 +196,7 @@ def test_the_floor_aids_are_validated(tmp_path, capsys):
     for extra, name in (({"action_mode": "floor_residual"}, "action_mode 'floor_residual'"),
                         ({"plan_miss_features": True}, "plan_miss_features"),
                         ({"shaping_towards": "plan"}, "shaping_towards 'plan'")):
-        with pytest.raises(BatchedAidsError, match=f"{name} needs a single scenario"):
+        with pytest.raises(BatchedAidsError, match=f"{name} needs a single scenario or a finite training set"):
             make_vec_env("orbit_env/RandomLEO-v0", {**family, **extra}, 2, seed=0)
         # Any stack: train.py refuses it while planning the run, before the heavy imports.
         from agents.train import main
@@ -205,7 +205,7 @@ def test_the_floor_aids_are_validated(tmp_path, capsys):
             main(["--env", "orbit_env/RandomLEO-v0", "--log-dir", str(tmp_path / "run"), "--hyperparams",
                   *(f"{k}={v}" for k, v in {**extra, "vec_env": "dummy"}.items())])
         assert exited.value.code == 2
-        assert f"{name} needs a single scenario, and orbit_env/RandomLEO-v0 is the family" in capsys.readouterr().err
+        assert f"{name} needs a single scenario or a finite training set, and orbit_env/RandomLEO-v0 is the family" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="start_along 'reference' enters between its grid times"):
         check_config({**config, "vec_env": "batched", "action_mode": "floor_residual", "start_part_way": 0.5,
                       "start_along": "reference"}, "test")
