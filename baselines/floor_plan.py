@@ -50,11 +50,6 @@ class FloorPlan:
             last is the identity); shape (n + 1, 4, 4).
         control_sensitivity: C_k = d x(t_f) / d u_k = S_{k+1} E_k, the arrival's change per unit of
             step k's thrust, the rest of the plan flown; shape (n, 4, 2).
-        disturbance_sensitivity: sum_{j>=k} C_j, the arrival's change per unit of a constant
-            acceleration (in units of thrust_limit, polar components) acting from t_k on;
-            shape (n + 1, 4, 2) (zero at t_f).
-        thrust_error_sensitivity: sum_{j>=k} C_j u_j, the arrival's change per unit of a
-            relative thrust-magnitude error from t_k on; shape (n + 1, 4).
         miss_scale: 1 / tolerance of each state component at the arrival (0 where not enforced):
             D of the predicted miss in tolerance units (:func:`terminal_scales`); shape (4,).
         miss_gain: G_k of the tracking feedback ``du_k = -G_k m`` for a predicted miss m in
@@ -71,8 +66,6 @@ class FloorPlan:
     step_control_jacobian: np.ndarray
     sensitivity: np.ndarray
     control_sensitivity: np.ndarray
-    disturbance_sensitivity: np.ndarray
-    thrust_error_sensitivity: np.ndarray
     miss_scale: np.ndarray
     miss_gain: np.ndarray
     tracking_gain: np.ndarray
@@ -90,17 +83,12 @@ class FloorPlan:
         for k in range(n - 1, -1, -1):
             sensitivity[k] = sensitivity[k + 1] @ step_jacobian[k]
         control_sensitivity = np.einsum("kij,kjl->kil", sensitivity[1:], step_control_jacobian)
-        disturbance = np.zeros((n + 1, 4, 2))
-        disturbance[:n] = np.cumsum(control_sensitivity[::-1], axis=0)[::-1]
-        thrust_error = np.zeros((n + 1, 4))
-        thrust_error[:n] = np.cumsum(np.einsum("kij,kj->ki", control_sensitivity, thrust)[::-1], axis=0)[::-1]
         scale = 1.0 / terminal_scales(scenario, states[-1])
         miss_gain = tracking_gains(scale, control_sensitivity, throttle(thrust))
         tracking_gain = np.einsum("kij,kjl->kil", miss_gain, scale[None, :, None] * sensitivity[:n])
         return cls(times=times, states=states, thrust=thrust, delta_v=float(delta_v), step_jacobian=step_jacobian,
                    step_control_jacobian=step_control_jacobian, sensitivity=sensitivity,
-                   control_sensitivity=control_sensitivity, disturbance_sensitivity=disturbance,
-                   thrust_error_sensitivity=thrust_error, miss_scale=scale, miss_gain=miss_gain,
+                   control_sensitivity=control_sensitivity, miss_scale=scale, miss_gain=miss_gain,
                    tracking_gain=tracking_gain)
 
     def _grid_index(self, t, resolution: float) -> np.ndarray:
