@@ -1,5 +1,5 @@
 env_id: orbit_env/PaperGEO-v0
-seed: 2
+seed: 1
 n_timesteps: 1000000
 vec_env: batched
 n_envs: 256
@@ -19,6 +19,7 @@ ent_coef: 0.0
 normalize_observations: true
 normalize_rewards: false
 action_mode: floor_residual
+residual_base: tracking
 residual_scale: 0.1
 log_std_init: -4.0
 shaping_weight: 1.0

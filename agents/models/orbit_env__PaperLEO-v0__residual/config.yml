@@ -1,5 +1,5 @@
 env_id: orbit_env/PaperLEO-v0
-seed: 4
+seed: 0
 n_timesteps: 3000000
 vec_env: batched
 n_envs: 256
@@ -30,6 +30,7 @@ checkpoint_freq: 100000
 env_kwargs:
   control_step: 10.0
   terminal_weight: 0.1
+residual_base: tracking
 trained_on:
   kind: scenario
   name: paper-leo
