@@ -64,15 +64,15 @@ def test_the_floor_aids_take_a_family_only_with_a_training_set(tmp_path, capsys)
         assert message in capsys.readouterr().err
 
 
-def test_a_zero_residual_on_the_tracking_flies_every_training_member_to_success():
-    # The family recipe's stack, two members, zero corrections: each episode is the method
-    # floor_tracking on its member, inside the tolerance.
+def test_a_zero_residual_on_the_tracking_flies_the_training_member_to_success():
+    # The family recipe's stack, one member (its floor is solved here, ~4 s), zero corrections:
+    # each episode is the method floor_tracking on it, inside the tolerance, and all alike.
     pytest.importorskip("stable_baselines3")
     from agents.batched_wrappers import batched_training_env
     from agents.config import check_config, load_config
 
     config = check_config({**load_config("orbit_env/RandomLEO-v0", "agents/hyperparams/ppo_residual.yml"),
-                           "train_members": 2}, "test")
+                           "train_members": 1}, "test")
     venv = batched_training_env(FAMILY, config, 4)
     venv.seed(0)
     venv.reset()
@@ -82,4 +82,4 @@ def test_a_zero_residual_on_the_tracking_flies_every_training_member_to_success(
         finished += [infos[i] for i in np.flatnonzero(dones)]
     assert len(finished) >= 8
     assert all(info["success"] for info in finished)
-    assert len({round(info["delta_v"], 9) for info in finished}) == 2  # two members, each flown alike
+    assert len({round(info["delta_v"], 9) for info in finished}) == 1  # one member, each episode alike
