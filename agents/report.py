@@ -13,7 +13,7 @@ import json
 import statistics
 from pathlib import Path
 
-from orbit_env import ENV_IDS, SCENARIOS
+from orbit_env import ENV_IDS, SCENARIOS, ScenarioFamily
 
 
 def _scenario_id(env_id: str) -> str:
@@ -47,10 +47,20 @@ def summarize(folders: list[Path], best: bool = False) -> list[dict]:
     for folder in folders:
         config = read_run_config(folder)
         scenario_id = _scenario_id(config["env_id"])
-        # The id, not the Scenario: the policy flies it at the step it was trained on.
-        policy = PPOPolicy.from_run_folder(folder, scenario_id, best=best)
+        if isinstance(SCENARIOS[scenario_id], ScenarioFamily):
+            # A family's run is scored here on its checkpoint evaluations' task, the member of
+            # reset(seed=0) (its held-out test split: orbit-env evaluate --family ID --model RUN).
+            from agents.ppo import read_run
+            from agents.train import EvaluationTask
+
+            flown = EvaluationTask.for_run(config["env_id"], config, read_run(folder)[1]).scenario
+            policy = PPOPolicy.from_run_folder(folder, flown, best=best)
+            floor = fuel_optimal_floor(flown)
+        else:
+            # The id, not the Scenario: the policy flies it at the step it was trained on.
+            policy = PPOPolicy.from_run_folder(folder, scenario_id, best=best)
+            floor = fuel_optimal_floor(SCENARIOS[scenario_id])
         result = run_episode(policy, policy.scenario)
-        floor = fuel_optimal_floor(SCENARIOS[scenario_id])
         steps, seconds = read_training_time(folder)
         if best:
             evaluation = _best_evaluation(folder)

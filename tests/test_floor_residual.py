@@ -290,3 +290,13 @@ def test_the_shipped_family_residual_flies_held_out_members_within_the_issue_mar
         assert floor.from_cache
         assert result.success, (index, result.terminal_error)
         assert result.delta_v_km_s <= 1.10 * floor.delta_v
+
+
+def test_the_report_scores_a_family_run_on_its_checkpoint_task():
+    # agents.report (the seed tables, and a sweep's report.md) flies a family-trained run on the
+    # member its checkpoint evaluations fly, reset(seed=0)'s draw; it used to refuse the family id.
+    from agents.ppo import shipped_model_dir
+    from agents.report import summarize
+
+    (row,) = summarize([shipped_model_dir("random-leo", "residual")])
+    assert row["success"] and 1.0 <= row["ratio_to_floor"] <= 1.02
