@@ -55,7 +55,11 @@ def summarize(folders: list[Path], best: bool = False) -> list[dict]:
 
             flown = EvaluationTask.for_run(config["env_id"], config, read_run(folder)[1]).scenario
             policy = PPOPolicy.from_run_folder(folder, flown, best=best)
-            floor = fuel_optimal_floor(flown)
+            # A training member's floor is solved here (~5 s); a floor-aided policy has just solved
+            # it for its plan, which this reads instead of solving again.
+            from baselines.floor_plan import floor_plan
+
+            floor = floor_plan(flown).delta_v
         else:
             # The id, not the Scenario: the policy flies it at the step it was trained on.
             policy = PPOPolicy.from_run_folder(folder, scenario_id, best=best)
