@@ -27,8 +27,9 @@ from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
 from agents.floor_plan import floor_aids
 from baselines.floor_plan import floor_plan
-from agents.wrappers import (ACTION_MODES, check_residual_base, check_residual_scale, floor_residual_to_thrust,
-                             throttle_steering_to_thrust, tracked_base_thrust)
+from agents.wrappers import (ACTION_MODES, check_residual_base, check_residual_deadzone, check_residual_scale,
+                             floor_residual_to_thrust, residual_options, throttle_steering_to_thrust,
+                             tracked_base_thrust)
 from orbit_env import ScenarioFamily, decode_observation, get_scenario
 from orbit_env.vector import BatchedOrbitTransferEnv
 from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
@@ -95,6 +96,7 @@ class BatchedLearningAids(VecEnvWrapper):
             floor of each copy's scenario (:func:`baselines.floor_plan.floor_plan`).
         residual_base: what the residual corrects, one of :data:`agents.wrappers.RESIDUAL_BASES`
             (``"tracking"``: the floor-tracking thrust from each copy's last observation).
+        residual_deadzone: outputs within it of zero fly the base exactly.
 
     Rewards are the environment's (float64, from ``venv.last_rewards``) plus the shaping term,
     returned as float32, as a DummyVecEnv stores them. ``infos[i]["episode"]`` keeps the
@@ -105,7 +107,7 @@ class BatchedLearningAids(VecEnvWrapper):
     def __init__(self, venv: OrbitVecEnv, *, shaping_weight: float = 0.0, gamma: float = 0.99,
                  towards: str = "target", error_features: bool = False, predicted: bool = False,
                  plan: bool = False, action_mode: str = "cartesian", residual_scale: float = 0.1,
-                 residual_base: str = "plan"):
+                 residual_base: str = "plan", residual_deadzone: float = 0.0):
         if not isinstance(venv, OrbitVecEnv):
             raise BatchedAidsError(f"venv must be an agents.vec_env.OrbitVecEnv, got {type(venv).__name__}")
         if towards not in BATCHED_SHAPING_TARGETS:
@@ -127,6 +129,7 @@ class BatchedLearningAids(VecEnvWrapper):
         try:
             self.residual_scale = check_residual_scale(residual_scale)
             self.residual_base = check_residual_base(residual_base)
+            self.residual_deadzone = check_residual_deadzone(residual_deadzone)
         except ValueError as exc:
             raise BatchedAidsError(str(exc)) from None
         observation_space = venv.observation_space
@@ -157,7 +160,7 @@ class BatchedLearningAids(VecEnvWrapper):
             actions = throttle_steering_to_thrust(actions)
         elif self.action_mode == "floor_residual":
             actions = floor_residual_to_thrust(actions, self._planned_thrust(), self.residual_scale,
-                                               snap=self.residual_base == "plan")
+                                               snap=self.residual_base == "plan", deadzone=self.residual_deadzone)
         # Finished copies are reset inside the step: their terminal observations belong to the
         # scenarios they are flying now.
         self._before = self._parameters() if self.error_features else None
@@ -367,5 +370,4 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
                                towards=str(config.get("shaping_towards", "target")), error_features=features,
                                predicted=bool(config.get("predicted_miss_features", False)),
                                plan=bool(config.get("plan_miss_features", False)), action_mode=action_mode,
-                               residual_scale=float(config.get("residual_scale", 0.1)),
-                               residual_base=str(config.get("residual_base", "plan")))
+                               **{f"residual_{key}": value for key, value in residual_options(config).items()})

@@ -167,6 +167,7 @@ class PPOPolicy:
         action_mode: str = "cartesian",
         residual_scale: float = 0.1,
         residual_base: str = "plan",
+        residual_deadzone: float = 0.0,
         trained_on: TrainedOn | None = None,
         scenario: Scenario | None = None,
         observation_scale: ObservationScale | None = None,
@@ -182,7 +183,7 @@ class PPOPolicy:
                         f"the normalization statistics {vecnormalize_path}", control_step=control_step,
                         feature_scenario=feature_scenario, predicted_miss=predicted_miss, plan_miss=plan_miss,
                         action_mode=action_mode, residual_scale=residual_scale,
-                        residual_base=residual_base, trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
+                        residual_base=residual_base, residual_deadzone=residual_deadzone, trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
 
     @classmethod
     def from_model(cls, model, normalization=None, **options) -> "PPOPolicy":
@@ -198,7 +199,7 @@ class PPOPolicy:
     def _configure(self, model, normalization, model_label: str, normalization_label: str, *,
                    control_step: float | None = None, feature_scenario: Scenario | None = None,
                    predicted_miss: bool = False, plan_miss: bool = False, action_mode: str = "cartesian",
-                   residual_scale: float = 0.1, residual_base: str = "plan",
+                   residual_scale: float = 0.1, residual_base: str = "plan", residual_deadzone: float = 0.0,
                    trained_on: TrainedOn | None = None,
                    scenario: Scenario | None = None, observation_scale: ObservationScale | None = None) -> None:
         from agents.features import n_features
@@ -232,11 +233,12 @@ class PPOPolicy:
         self._flown_scale = ObservationScale.for_scenario(self.scenario) if self.scenario is not None else None
         self._training_scale = observation_scale or self._flown_scale
         self._rescale = self._flown_scale is not None and self._training_scale != self._flown_scale
-        from agents.wrappers import check_residual_base, check_residual_scale
+        from agents.wrappers import check_residual_base, check_residual_deadzone, check_residual_scale
 
         try:
             self.residual_scale = check_residual_scale(residual_scale)
             self.residual_base = check_residual_base(residual_base)
+            self.residual_deadzone = check_residual_deadzone(residual_deadzone)
         except ValueError as exc:
             raise ModelLoadError(str(exc)) from None
         self._plan = None
@@ -315,13 +317,16 @@ class PPOPolicy:
         elif planned is not None:
             from agents.wrappers import floor_residual_to_thrust
 
-            action = floor_residual_to_thrust(action, planned, self.residual_scale, snap=self.residual_base == "plan")
+            action = floor_residual_to_thrust(action, planned, self.residual_scale, snap=self.residual_base == "plan",
+                                              deadzone=self.residual_deadzone)
         return action, state
 
 
 def policy_options(config: dict, trained_on: TrainedOn, flown: Scenario) -> dict[str, Any]:
     """The :class:`PPOPolicy` keywords that fly ``flown`` as a run with ``config`` trained: its
     control step, error features, action mapping and (for a family) the family's observation scale."""
+    from agents.wrappers import residual_options
+
     training_scale = (ObservationScale.for_scenario(trained_on.registered_family())
                       if trained_on.kind == "family" else None)
     return {"control_step": trained_on.control_step,
@@ -329,8 +334,7 @@ def policy_options(config: dict, trained_on: TrainedOn, flown: Scenario) -> dict
             "predicted_miss": bool(config.get("predicted_miss_features", False)),
             "plan_miss": bool(config.get("plan_miss_features", False)),
             "action_mode": str(config.get("action_mode", "cartesian")),
-            "residual_scale": float(config.get("residual_scale", 0.1)),
-            "residual_base": str(config.get("residual_base", "plan")),
+            **{f"residual_{key}": value for key, value in residual_options(config).items()},
             "trained_on": trained_on, "scenario": flown, "observation_scale": training_scale}
 
 

@@ -60,7 +60,8 @@ TRAINED_AGENT = "trained_agent.json"
 #: Hyperparameters a trained agent's run and the new run must share: they fix the policy's inputs,
 #: outputs and network (the other hyperparameters may change, e.g. the environment's perturbations).
 TRAINED_AGENT_SHARED = ("policy", "net_arch", "use_sde", "error_features", "predicted_miss_features", "action_mode",
-                        "plan_miss_features", "residual_scale", "residual_base", "normalize_observations")
+                        "plan_miss_features", "residual_scale", "residual_base", "residual_deadzone",
+                        "normalize_observations")
 #: What ``--resume`` may change: how long to train, how fast to learn and how often to save.
 #: Everything else shapes the saved model, its rollouts, normalization or reward.
 RESUME_CHANGEABLE = ("n_timesteps", "learning_rate", "checkpoint_freq")
@@ -151,7 +152,7 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
 
     import orbit_env  # noqa: F401  (registers the ids)
     from agents.features import ErrorFeatures
-    from agents.wrappers import FloorResidualActions, TargetDistanceShaping, ThrottleSteeringActions
+    from agents.wrappers import FloorResidualActions, TargetDistanceShaping, ThrottleSteeringActions, residual_options
 
     env_kwargs = dict(config.get("env_kwargs", {}))
     if render_mode is not None:
@@ -172,8 +173,7 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
     if action_mode == "throttle_steering":
         env = ThrottleSteeringActions(env)
     elif action_mode == "floor_residual":
-        env = FloorResidualActions(env, scale=float(config.get("residual_scale", 0.1)),
-                                   base=str(config.get("residual_base", "plan")))
+        env = FloorResidualActions(env, **residual_options(config))
     return env
 
 

@@ -148,7 +148,7 @@ def check_residual_scale(scale) -> float:
     return float(scale)
 
 
-def floor_residual_to_thrust(action, planned, scale: float = 0.1, *, snap: bool = True):
+def floor_residual_to_thrust(action, planned, scale: float = 0.1, *, snap: bool = True, deadzone: float = 0.0):
     """Environment action for a policy action [a0, a1] that corrects the floor's plan.
 
     ``planned``: the minimum-fuel floor's thrust of the current step in units of the thrust
@@ -177,8 +177,18 @@ def floor_residual_to_thrust(action, planned, scale: float = 0.1, *, snap: bool 
     output is the base exactly (the snap would zero a coast's small feedback thrust, or turn a
     burn cut by 1e-4 back to full); a saturated burn's noise then lowers its mean throttle by
     ~0.4 sigma * 13.8 EPS (1e-4 at sigma e^-4).
+
+    ``deadzone`` (delta, in [0, 0.5)): each output is soft-thresholded first,
+    ``sign(a) max(|a| - delta, 0) / (1 - delta)``, so every output within delta of zero flies the
+    base exactly and +-1 still spans the full range. Why: the base is already fuel-optimal on the
+    nominal scenario, and a correction's cost is first order in a coast (the throttle is the ΔV);
+    a policy's mean wanders by the noise of its gradient (~0.005-0.03 on paper-geo), which costs
+    ~1e-4 km/s with no dead zone. The soft threshold is the proximal map of the L1 norm, the
+    shape a fuel (L1) cost gives a correction.
     """
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    if deadzone:
+        a = np.sign(a) * np.maximum(np.abs(a) - deadzone, 0.0) / (1.0 - deadzone)
     planned = np.asarray(planned, dtype=np.float64)
     eps = RESIDUAL_THROTTLE_EPS
     base = np.hypot(planned[..., 0], planned[..., 1])
@@ -191,6 +201,23 @@ def floor_residual_to_thrust(action, planned, scale: float = 0.1, *, snap: bool 
         throttle = np.clip(base + (throttle - q), 0.0, 1.0)
     steering = np.arctan2(planned[..., 0], planned[..., 1]) + math.pi * scale * a[..., 1]
     return np.stack([throttle * np.sin(steering), throttle * np.cos(steering)], axis=-1).astype(np.float32)
+
+
+def check_residual_deadzone(deadzone) -> float:
+    """``deadzone`` as a float if it is a number in [0, 0.5) (the floor residual's dead zone, in
+    units of the policy's output), else a ValueError naming it."""
+    if (isinstance(deadzone, bool) or not isinstance(deadzone, (int, float)) or not math.isfinite(deadzone)
+            or not 0.0 <= float(deadzone) < 0.5):
+        raise ValueError(f"residual_deadzone must be a number in [0, 0.5) (of the policy's output), got {deadzone!r}")
+    return float(deadzone)
+
+
+def residual_options(config) -> dict:
+    """The floor residual's mapping keywords of a run's ``config``: ``scale``, ``base`` and
+    ``deadzone`` (:func:`floor_residual_to_thrust`), with their defaults; the one place every
+    consumer (train.py's envs, the batched aids, the zoo, :class:`agents.ppo.PPOPolicy`) reads them."""
+    return {"scale": float(config.get("residual_scale", 0.1)), "base": str(config.get("residual_base", "plan")),
+            "deadzone": float(config.get("residual_deadzone", 0.0))}
 
 
 def check_residual_base(base) -> str:
@@ -225,12 +252,14 @@ class FloorResidualActions(gym.Wrapper):
         scale: the steering correction's authority, a fraction of pi.
         base: one of :data:`RESIDUAL_BASES`: the floor's planned thrust, or that thrust with the
             floor-tracking feedback from the last observation.
+        deadzone: outputs within it of zero fly the base exactly (:func:`floor_residual_to_thrust`).
     """
 
-    def __init__(self, env: gym.Env, scale: float = 0.1, base: str = "plan"):
+    def __init__(self, env: gym.Env, scale: float = 0.1, base: str = "plan", deadzone: float = 0.0):
         super().__init__(env)
         self.scale = check_residual_scale(scale)
         self.base = check_residual_base(base)
+        self.deadzone = check_residual_deadzone(deadzone)
         self._observation = None
 
     def reset(self, **kwargs):
@@ -256,4 +285,4 @@ class FloorResidualActions(gym.Wrapper):
 
             planned = tracked_base_thrust(plan, self._observation[:OBS_SIZE], env.observation_scale,
                                           env.scenario.target_state)
-        return floor_residual_to_thrust(action, planned, self.scale, snap=self.base == "plan")
+        return floor_residual_to_thrust(action, planned, self.scale, snap=self.base == "plan", deadzone=self.deadzone)

@@ -63,8 +63,9 @@ def zoo_entry(config: dict[str, Any]) -> dict[str, Any]:
         wrappers.append("agents.wrappers.ThrottleSteeringActions")
     elif action_mode == "floor_residual":
         # (The zoo starts from SB3's own initialization, not train.py's zeroed output layer.)
-        wrappers.append({"agents.wrappers.FloorResidualActions": {"scale": float(config.get("residual_scale", 0.1)),
-                                                                   "base": str(config.get("residual_base", "plan"))}})
+        from agents.wrappers import residual_options
+
+        wrappers.append({"agents.wrappers.FloorResidualActions": residual_options(config)})
     if wrappers:
         entry["env_wrapper"] = wrappers
     return entry

@@ -222,6 +222,58 @@ def test_the_floor_aids_are_validated(tmp_path, capsys):
         check_config({**config, "residual_base": "tracking"}, "test")
 
 
+def test_residual_deadzone_flies_the_base_within_it_and_keeps_the_full_range():
+    from agents.wrappers import FloorResidualActions, floor_residual_to_thrust
+
+    rng = np.random.default_rng(3)
+    planned = np.stack([rng.uniform(-0.5, 0.5, 64), rng.uniform(0.0, 0.8, 64)], axis=-1)
+    planned[:8] = 0.0  # coasts
+    for snap in (True, False):
+        base = floor_residual_to_thrust(np.zeros((64, 2)), planned, 0.1, snap=snap)
+        small = rng.uniform(-0.03, 0.03, (64, 2))
+        np.testing.assert_array_equal(floor_residual_to_thrust(small, planned, 0.1, snap=snap, deadzone=0.03), base)
+        # Without the dead zone the same small outputs move the thrust (so the test could fail).
+        assert np.abs(floor_residual_to_thrust(small, planned, 0.1, snap=snap) - base).max() > 1e-4
+        for full in (np.ones((64, 2)), -np.ones((64, 2))):
+            np.testing.assert_array_equal(floor_residual_to_thrust(full, planned, 0.1, snap=snap, deadzone=0.03),
+                                          floor_residual_to_thrust(full, planned, 0.1, snap=snap))
+        # Beyond it, the output is the plain mapping of the shrunk correction.
+        a = rng.uniform(-1.0, 1.0, (64, 2))
+        shrunk = np.sign(a) * np.maximum(np.abs(a) - 0.2, 0.0) / 0.8
+        np.testing.assert_allclose(floor_residual_to_thrust(a, planned, 0.1, snap=snap, deadzone=0.2),
+                                   floor_residual_to_thrust(shrunk, planned, 0.1, snap=snap), atol=1e-7)
+    for bad in (-0.1, 0.5, float("nan"), True):
+        with pytest.raises(ValueError, match="residual_deadzone must be a number in \\[0, 0.5\\)"):
+            FloorResidualActions(OrbitTransferEnv(GEO), deadzone=bad)
+    config = load_config("orbit_env/PaperGEO-v0")
+    with pytest.raises(ConfigError, match="residual_deadzone"):
+        apply_overrides({**config, **RESIDUAL}, ["residual_deadzone=0.5"])
+    with pytest.raises(ConfigError, match="residual_deadzone 0.03 needs action_mode: floor_residual"):
+        check_config({**config, "residual_deadzone": 0.03}, "test")
+
+
+def test_residual_deadzone_reaches_every_path_that_maps_actions():
+    # The single env's wrapper, the batched aids and PPOPolicy read it from the config.
+    from agents.batched_wrappers import BatchedLearningAids
+    from agents.ppo import policy_options
+    from agents.wrappers import FloorResidualActions
+
+    config = {**load_config("orbit_env/PaperGEO-v0"), **RESIDUAL, "residual_base": "tracking",
+              "residual_deadzone": 0.05}
+    env = make_env("orbit_env/PaperGEO-v0", config)
+    while not isinstance(env, FloorResidualActions):
+        env = env.env
+    assert env.deadzone == 0.05
+    venv = batched_training_env(GEO, {**config, "vec_env": "batched"}, 2)
+    while not isinstance(venv, BatchedLearningAids):
+        venv = venv.venv
+    assert venv.residual_deadzone == 0.05
+    from agents.provenance import TrainedOn
+
+    options = policy_options(config, TrainedOn.of(GEO), GEO)
+    assert options["residual_deadzone"] == 0.05
+
+
 @pytest.mark.parametrize("scenario_id", ["paper-leo", "paper-geo"])
 def test_each_shipped_residual_model_succeeds_within_the_issue_margin_of_the_floor(scenario_id):
     # The PPO issue's aim: <= 1.02 x the floor on paper-leo, <= 1.002 x on paper-geo (both met with
