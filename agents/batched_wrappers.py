@@ -27,7 +27,7 @@ from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
 from agents.floor_plan import floor_aids
 from baselines.floor_plan import floor_plan
-from agents.wrappers import (ACTION_MODES, check_residual_base, check_residual_deadzone, check_residual_scale,
+from agents.wrappers import (ACTION_MODES, FEEDBACK_BASES, check_residual_base, check_residual_deadzone, check_residual_scale,
                              floor_residual_to_thrust, residual_options, throttle_steering_to_thrust,
                              tracked_base_thrust)
 from orbit_env import ScenarioFamily, decode_observation, get_scenario
@@ -95,7 +95,8 @@ class BatchedLearningAids(VecEnvWrapper):
             a fraction of pi (:func:`agents.wrappers.floor_residual_to_thrust`); the plan is the
             floor of each copy's scenario (:func:`baselines.floor_plan.floor_plan`).
         residual_base: what the residual corrects, one of :data:`agents.wrappers.RESIDUAL_BASES`
-            (``"tracking"``: the floor-tracking thrust from each copy's last observation).
+            (``"tracking"``: the floor-tracking thrust from each copy's last observation;
+            ``"tracking_kf"``: one Kalman filter per copy, one scenario for all copies).
         residual_deadzone: outputs within it of zero fly the base exactly.
 
     Rewards are the environment's (float64, from ``venv.last_rewards``) plus the shaping term,
@@ -144,11 +145,14 @@ class BatchedLearningAids(VecEnvWrapper):
         self._before: _CopyParameters | None = None
         self._cached: _CopyParameters | None = None
         self._observations: np.ndarray | None = None  # the environment's own, as the copies last saw them
+        self._kalman = None  # with residual_base "tracking_kf": the filters (one per copy)
+        self._episode_starts = np.ones(venv.num_envs, dtype=bool)
 
     # -- the VecEnv protocol -------------------------------------------------------------------
     def reset(self) -> np.ndarray:
         observations = self.venv.reset()
         self._observations = observations
+        self._episode_starts[:] = True
         self._cached = None
         parameters = self._parameters()
         observations, _, potential = self._aids(observations, parameters, None, None)
@@ -160,7 +164,10 @@ class BatchedLearningAids(VecEnvWrapper):
             actions = throttle_steering_to_thrust(actions)
         elif self.action_mode == "floor_residual":
             actions = floor_residual_to_thrust(actions, self._planned_thrust(), self.residual_scale,
-                                               snap=self.residual_base == "plan", deadzone=self.residual_deadzone)
+                                               snap=self.residual_base not in FEEDBACK_BASES,
+                                               deadzone=self.residual_deadzone)
+            if self._kalman is not None:
+                self._kalman.record_commands(actions)
         # Finished copies are reset inside the step: their terminal observations belong to the
         # scenarios they are flying now.
         self._before = self._parameters() if self.error_features else None
@@ -169,6 +176,7 @@ class BatchedLearningAids(VecEnvWrapper):
     def step_wait(self) -> VecEnvStepReturn:
         observations, _, dones, infos = self.venv.step_wait()
         self._observations = observations
+        self._episode_starts = np.asarray(dones, dtype=bool).copy()
         rewards = np.asarray(self.venv.last_rewards, dtype=np.float64)
         done = np.flatnonzero(dones)
         terminal = np.array([infos[i]["terminal_observation"] for i in done.tolist()]) if done.size else None
@@ -190,6 +198,17 @@ class BatchedLearningAids(VecEnvWrapper):
         base = env.base_scenario
         tracking = self.residual_base == "tracking"
         scale = env.observation_scale
+        if self.residual_base == "tracking_kf":
+            if not (isinstance(base, Scenario) and all(s is base for s in env.scenarios)):
+                raise BatchedAidsError("residual_base 'tracking_kf' keeps one filter per copy of one scenario; "
+                                       "this env flies several (a family or per-copy starts): use 'tracking'")
+            if self._kalman is None:
+                from baselines.floor_kalman import FloorKalmanController
+
+                self._kalman = FloorKalmanController(base)
+            planned, _ = self._kalman.predict(self._observations, episode_start=self._episode_starts)
+            self._episode_starts[:] = False
+            return planned.astype(np.float64)
         if isinstance(base, Scenario) and all(s is base for s in env.scenarios):
             plan = floor_plan(base)
             if tracking:
@@ -340,6 +359,9 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
     members = config.get("train_members")
     if isinstance(get_scenario(scenario), ScenarioFamily):
         family = get_scenario(scenario)
+        if config.get("residual_base") == "tracking_kf":
+            raise BatchedAidsError(f"residual_base 'tracking_kf' keeps one filter per copy of one scenario; the family "
+                                   f"{family.name!r} flies many: use 'tracking'")
         needs_floor = floor_aids(config)
         if needs_floor and not members:
             # Solving a fresh member's floor at every episode (~5 s) is too slow: a finite set, solved first.

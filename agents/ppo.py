@@ -249,6 +249,11 @@ class PPOPolicy:
             from baselines.floor_plan import floor_plan
 
             self._plan = floor_plan(self.scenario)
+        self._kalman = None
+        if action_mode == "floor_residual" and self.residual_base == "tracking_kf":
+            from baselines.floor_kalman import FloorKalmanController
+
+            self._kalman = FloorKalmanController(self.scenario)  # one filter per batch slot, as predict sees them
 
     @classmethod
     def from_run_folder(cls, folder: str | Path, scenario: Scenario | str, *, best: bool = False,
@@ -291,7 +296,9 @@ class PPOPolicy:
         """Action(s) for raw observation(s) of shape (12,) or (n, 12) of the scenario flown."""
         obs = np.asarray(observation, dtype=np.float32)
         planned = None
-        if self._plan is not None and self.residual_base == "tracking":
+        if self._kalman is not None:
+            planned, _ = self._kalman.predict(obs, episode_start=episode_start)
+        elif self._plan is not None and self.residual_base == "tracking":
             from agents.wrappers import tracked_base_thrust
 
             planned = tracked_base_thrust(self._plan, obs, self._flown_scale, self.scenario.target_state)
@@ -317,8 +324,12 @@ class PPOPolicy:
         elif planned is not None:
             from agents.wrappers import floor_residual_to_thrust
 
-            action = floor_residual_to_thrust(action, planned, self.residual_scale, snap=self.residual_base == "plan",
-                                              deadzone=self.residual_deadzone)
+            from agents.wrappers import FEEDBACK_BASES
+
+            action = floor_residual_to_thrust(action, planned, self.residual_scale,
+                                              snap=self.residual_base not in FEEDBACK_BASES, deadzone=self.residual_deadzone)
+            if self._kalman is not None:
+                self._kalman.record_commands(action)
         return action, state
 
 

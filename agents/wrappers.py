@@ -96,8 +96,13 @@ ACTION_MODES = ("cartesian", "throttle_steering", "floor_residual")
 #: What a floor-residual action corrects: the floor's planned thrust of the step ("plan", flown
 #: open-loop when the correction is zero) or that thrust after the floor-tracking feedback
 #: (``"tracking"``, :meth:`baselines.floor_plan.FloorPlan.tracking_thrust` from the observed state,
-#: the method ``floor_tracking`` when the correction is zero).
-RESIDUAL_BASES = ("plan", "tracking")
+#: the method ``floor_tracking`` when the correction is zero), or the floor tracked on a Kalman
+#: filter's estimate (``"tracking_kf"``, :class:`baselines.floor_kalman.FloorKalmanController`, one
+#: filter per copy, told the corrected command; the method ``floor_tracking_kf`` when it is zero).
+RESIDUAL_BASES = ("plan", "tracking", "tracking_kf")
+#: The bases whose throttle takes any value in [0, 1] (a feedback's), so a zero output must fly
+#: them exactly (``snap=False`` in :func:`floor_residual_to_thrust`).
+FEEDBACK_BASES = ("tracking", "tracking_kf")
 
 
 def throttle_steering_to_thrust(action):
@@ -261,10 +266,13 @@ class FloorResidualActions(gym.Wrapper):
         self.base = check_residual_base(base)
         self.deadzone = check_residual_deadzone(deadzone)
         self._observation = None
+        self._kalman = None  # with base "tracking_kf": the filter of the scenario flown
+        self._episode_start = True
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._observation = obs
+        self._episode_start = True
         return obs, info
 
     def step(self, action):
@@ -278,11 +286,22 @@ class FloorResidualActions(gym.Wrapper):
 
         env = self.env.unwrapped
         plan = floor_plan(env.scenario)
+        from orbit_env.env import OBS_SIZE
+
         if self.base == "plan":
             planned = plan.thrust_at(env._t)
-        else:
-            from orbit_env.env import OBS_SIZE
-
+        elif self.base == "tracking":
             planned = tracked_base_thrust(plan, self._observation[:OBS_SIZE], env.observation_scale,
                                           env.scenario.target_state)
-        return floor_residual_to_thrust(action, planned, self.scale, snap=self.base == "plan", deadzone=self.deadzone)
+        else:
+            if self._kalman is None or self._kalman.scenario is not env.scenario:
+                from baselines.floor_kalman import FloorKalmanController
+
+                self._kalman = FloorKalmanController(env.scenario)
+            planned, _ = self._kalman.predict(self._observation[:OBS_SIZE], episode_start=self._episode_start)
+        self._episode_start = False
+        thrust = floor_residual_to_thrust(action, planned, self.scale, snap=self.base not in FEEDBACK_BASES,
+                                          deadzone=self.deadzone)
+        if self._kalman is not None and self.base == "tracking_kf":
+            self._kalman.record_commands(thrust)
+        return thrust

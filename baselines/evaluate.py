@@ -41,6 +41,7 @@ METHODS: dict[str, str] = {
     "sliding_mode_strict": "baselines.sliding_mode:StrictSlidingModeController",
     "fuel_optimal": "baselines.fuel_optimal:FuelOptimalController",
     "floor_tracking": "baselines.floor_plan:FloorTrackingController",
+    "floor_tracking_kf": "baselines.floor_kalman:FloorKalmanController",
 }
 #: The registered single scenarios (the paper's two); the families are evaluated with --family.
 PAPER_SCENARIOS = [name for name, s in SCENARIOS.items() if isinstance(s, Scenario)]

@@ -152,6 +152,78 @@ def test_zero_residual_on_the_tracking_base_flies_the_floor_tracking_method_on_e
     assert not np.isclose(reference["delta_v"], fuel_optimal_solution(GEO).delta_v, rtol=1e-6)
 
 
+def test_zero_residual_on_the_kalman_base_flies_floor_tracking_kf_under_model_error_on_every_path():
+    # residual_base: tracking_kf corrects the floor tracked on a Kalman filter (one per copy); a
+    # zero output is the method floor_tracking_kf. Flown under `realistic` (seeded), where the
+    # filter's estimates matter: copy i of the batched env draws as the single env reset with seed + i.
+    from baselines.floor_kalman import FloorKalmanController
+    from orbit_env.perturbations import PerturbedOrbitTransferEnv
+    from stable_baselines3 import PPO
+
+    from agents.ppo import PPOPolicy
+    from agents.train import zero_residual
+
+    config = check_config({**RESIDUAL, "residual_base": "tracking_kf",
+                           "env_kwargs": {**GEO_KWARGS, "perturbations": "realistic"}}, "test")
+    seed = 4
+    reference = []
+    for i in range(2):
+        result = run_episode(FloorKalmanController(GEO), GEO, env=PerturbedOrbitTransferEnv(GEO, perturbations="realistic"),
+                             seed=seed + i)
+        reference.append(result.delta_v_km_s)
+    assert reference[0] != reference[1]  # two draws, not one flight
+    wrapped = make_env("orbit_env/PaperGEO-v0", config, monitor=False)
+    wrapped.reset(seed=seed)
+    done = False
+    while not done:
+        _, _, terminated, truncated, info = wrapped.step(np.zeros(2, np.float32))
+        done = terminated or truncated
+    # The filter is told the float32 command the env gets, the method keeps its float64 one: ~1e-8.
+    assert info["delta_v"] == pytest.approx(reference[0], rel=1e-6)
+    venv = batched_training_env(GEO, config, 2)
+    venv.seed(seed)
+    venv.reset()
+    for _ in range(int(round(GEO.t_f / GEO.control_step))):
+        _, _, dones, infos = venv.step(np.zeros((2, 2), np.float32))
+    assert dones.all()
+    assert [i["delta_v"] for i in infos] == pytest.approx(reference, rel=1e-6)
+    model = PPO("MlpPolicy", make_env("orbit_env/PaperGEO-v0", config), seed=0, device="cpu")
+    zero_residual(model)
+    policy = PPOPolicy.from_model(model, action_mode="floor_residual", residual_base="tracking_kf", scenario=GEO,
+                                  control_step=GEO.control_step)
+    flown = run_episode(policy, GEO, env=PerturbedOrbitTransferEnv(GEO, perturbations="realistic"), seed=seed)
+    assert flown.delta_v_km_s == pytest.approx(reference[0], rel=1e-6)
+    # one filter per copy of one scenario: a family is refused with the error family's message
+    with pytest.raises(BatchedAidsError, match="residual_base 'tracking_kf' keeps one filter per copy of one scenario; "
+                                               "the family 'random-leo' flies many"):
+        batched_training_env("random-leo", {**config, "env_kwargs": {}}, 2)
+
+
+def test_the_kalman_base_is_told_the_corrected_command():
+    # A constant steering correction on the nominal flight: told it, the filter sees no pointing
+    # error; not told (the second method: record_commands disabled), it reads the correction as one.
+    from agents.wrappers import FloorResidualActions
+    from baselines.floor_kalman import FloorKalmanController
+
+    estimates = {}
+    for told in (True, False):
+        env = FloorResidualActions(OrbitTransferEnv(GEO), base="tracking_kf")
+        env.reset(seed=0)
+        env.action(np.zeros(2, np.float32))  # builds the filter
+        if not told:
+            env._kalman.record_commands = lambda actions: None
+        env.reset(seed=0)
+        done = False
+        while not done:
+            _, _, terminated, truncated, _ = env.step(np.array([0.0, 0.02], np.float32))
+            done = terminated or truncated
+        estimates[told] = env._kalman.filters.mean[0, 7]  # pointing, rad
+        assert isinstance(env._kalman, FloorKalmanController)
+    steering = np.pi * 0.1 * 0.02  # the correction: 0.36 degree
+    assert abs(estimates[True]) < 0.01 * steering
+    assert abs(estimates[False]) > 0.3 * steering
+
+
 def test_residual_actions_correct_the_plan_in_throttle_logit_and_steering():
     from agents.wrappers import floor_residual_to_thrust
 
@@ -214,7 +286,7 @@ def test_the_floor_aids_are_validated(tmp_path, capsys):
     for bad in (0.0, float("nan"), 1.5, "0.1"):
         with pytest.raises(ValueError, match="residual_scale must be a number in \\(0, 1\\]"):
             FloorResidualActions(OrbitTransferEnv(GEO), scale=bad)
-    with pytest.raises(ValueError, match="residual_base must be one of \\('plan', 'tracking'\\), got 'feedback'"):
+    with pytest.raises(ValueError, match="residual_base must be one of \\('plan', 'tracking', 'tracking_kf'\\), got 'feedback'"):
         FloorResidualActions(OrbitTransferEnv(GEO), base="feedback")
     with pytest.raises(ConfigError, match="residual_base"):
         apply_overrides(config, ["residual_base=feedback"])

@@ -263,9 +263,10 @@ def test_theta_free_floor_is_at_most_the_enforced_one():
 def _comparison_cases():
     for name in sorted(ALL):
         for method in METHODS:
-            # (floor_tracking flies the floor itself, to the float32 rounding of its actions,
-            # which can land 1e-9 below it: tests/test_floor_tracking.py compares the two)
-            if method not in ("impulsive", "fuel_optimal", "floor_tracking"):
+            # (floor_tracking and floor_tracking_kf fly the floor itself, to the float32 rounding
+            # of their actions, which can land 1e-9 below it: tests/test_floor_tracking.py and
+            # tests/test_floor_kalman.py compare them with it)
+            if method not in ("impulsive", "fuel_optimal", "floor_tracking", "floor_tracking_kf"):
                 yield name, method
 
 
