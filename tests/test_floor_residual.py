@@ -347,9 +347,10 @@ def test_residual_deadzone_reaches_every_path_that_maps_actions():
 
 
 @pytest.mark.parametrize("scenario_id", ["paper-leo", "paper-geo"])
-def test_each_shipped_residual_model_succeeds_within_the_issue_margin_of_the_floor(scenario_id):
-    # The PPO issue's aim: <= 1.02 x the floor on paper-leo, <= 1.002 x on paper-geo (both met with
-    # room to spare: 1.0005 and 0.9999 x). The plan comes from the model's folder, not a solve.
+def test_each_shipped_residual_model_succeeds_within_the_issue_margin_of_the_floor(scenario_id, paper_episode):
+    # The PPO issue's aim: <= 1.02 x the floor on paper-leo, <= 1.002 x on paper-geo, and no more
+    # than the strict sliding mode (measured 1.0005 x and 1.0000 x; paper-geo's strict sliding mode
+    # is 1.00001 x). The plan comes from the model's folder, not a solve.
     from agents.floor_plan import PLAN_FILE
     from agents.ppo import shipped_model_dir, shipped_residual_policy
 
@@ -359,6 +360,7 @@ def test_each_shipped_residual_model_succeeds_within_the_issue_margin_of_the_flo
     floor = fuel_optimal_solution(SCENARIOS[scenario_id]).delta_v
     assert result.success, result.terminal_error
     assert result.delta_v_km_s <= {"paper-leo": 1.02, "paper-geo": 1.002}[scenario_id] * floor
+    assert result.delta_v_km_s <= paper_episode("sliding_mode_strict", scenario_id, "strict").delta_v_km_s
 
 
 def test_a_saved_plan_is_loaded_only_for_its_own_scenario(tmp_path):

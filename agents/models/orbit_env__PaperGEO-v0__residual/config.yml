@@ -1,5 +1,5 @@
 env_id: orbit_env/PaperGEO-v0
-seed: 1
+seed: 0
 n_timesteps: 1000000
 vec_env: batched
 n_envs: 256
@@ -21,6 +21,7 @@ normalize_rewards: false
 action_mode: floor_residual
 residual_base: tracking
 residual_scale: 0.1
+residual_deadzone: 0.05
 log_std_init: -4.0
 shaping_weight: 1.0
 shaping_towards: plan
