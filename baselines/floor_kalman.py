@@ -16,15 +16,19 @@ plan's own, :class:`~baselines.floor_plan.FloorPlan`). Its state, at grid time t
   paper-leo's orbit: 0.0135);
 * eta: the thruster's magnitude error (applied / commanded - 1: a bias, or the acceleration bound
   rising as propellant is spent);
-* psi: the thruster's pointing error, rad (counter-clockwise, radial towards circumferential).
+* psi: the thruster's pointing error, rad (counter-clockwise, radial towards circumferential);
+* kappa: the propellant rate thrust_limit / (I_sp g0), 1/s (0 for the paper's constant
+  acceleration bound): a thruster of constant force on a spacecraft losing mass delivers an
+  acceleration that rises as d(1 + eta)/dt = (1 + eta)^2 kappa |c| (the rocket equation).
 
 A command c (units of thrust_limit) is applied as (1 + eta) R(psi) c ~ c + eta c + psi J c
 (J the quarter turn), so over step k, with A_k, E_k the plan's step Jacobians and u_k its thrust,
 
     dx_{k+1} = A_k dx_k + E_k ((1 + eta) c_k + psi J c_k + d - u_k),
 
-linear in the filter's state for the known command (the Jacobian columns E_k c_k and E_k J c_k).
-d, eta and psi are random walks. The navigation solution measures x_k + v with the noise of
+linear in the filter's state for the known command (the Jacobian columns E_k c_k and E_k J c_k),
+and eta_{k+1} = eta_k + (1 + eta_k)^2 kappa |c_k| dt (linearized about the estimate). d, eta and
+psi are random walks, kappa a constant. The navigation solution measures x_k + v with the noise of
 :data:`NAVIGATION_SIGMA`. A missed-thrust event (the command not applied at all) is a second
 hypothesis for each step, ``c_k`` replaced by 0; the filter takes it when its innovation is the
 likelier by more than :data:`MISSED_THRUST_PRIOR` (a multiple-model test of two models), so a
@@ -55,6 +59,7 @@ import numpy as np
 from baselines.base import ReferenceController, observed_states
 from baselines.floor_plan import FloorPlan, floor_plan, throttle
 from orbit_env import Scenario, decode_observation
+from orbit_env.constants import G0
 
 #: Navigation 1-sigma the filter assumes: position km and velocity km/s per inertial axis (GPS-grade
 #: navigation in low orbit, the ``realistic`` preset's 10 m and 10 mm/s).
@@ -65,10 +70,15 @@ THRUSTER_NOISE = (0.005, math.radians(0.1))
 #: Initial 1-sigma of the disturbance acceleration (units of thrust_limit), the magnitude error
 #: and the pointing error (rad).
 INITIAL_SIGMA = (0.02, 0.05, math.radians(1.0))
+#: The lowest specific impulse the filter allows for, s (a monopropellant thruster's ~200 s): the
+#: 1-sigma of the propellant rate kappa = thrust_limit / (I_sp g0) is that of this I_sp, its mean 0
+#: (the paper's constant acceleration bound).
+LOWEST_SPECIFIC_IMPULSE_S = 200.0
 #: Random-walk intensities, per square root of a second: disturbance (units of thrust_limit),
-#: magnitude error (fraction; fast enough to follow an acceleration bound that rises 60 % over a
-#: 200 s burn), pointing error (rad).
-RANDOM_WALK = (1.0e-4, 3.0e-3, 1.0e-4)
+#: magnitude error (fraction), pointing error (rad).
+RANDOM_WALK = (1.0e-4, 3.0e-4, 1.0e-4)
+#: The filter's state: [dx (4), d_r, d_theta, eta, psi, kappa].
+N_STATE = 9
 #: Prior odds against a step's thrust having been missed, as a difference of normalized
 #: innovation squares: 2 ln(99), a missed step taken to be a 1-in-100 event.
 MISSED_THRUST_PRIOR = 2.0 * math.log(99.0)
@@ -88,8 +98,8 @@ class FilterBank:
     """The estimates of n copies (batch slots), each at the grid time of its step ``step``.
 
     Attributes:
-        mean: (n, 8) the mean of [dx (4), d_r, d_theta, eta, psi] (module docstring).
-        covariance: (n, 8, 8) its covariance.
+        mean: (n, 9) the mean of [dx (4), d_r, d_theta, eta, psi, kappa] (module docstring).
+        covariance: (n, 9, 9) its covariance.
         step: (n,) the grid index the estimate is at.
         command: (n, 2) the command given at that step (units of thrust_limit).
         commanded: (n,) whether a command has been given since the episode began.
@@ -107,7 +117,7 @@ class FilterBank:
 
     @classmethod
     def empty(cls, n: int) -> "FilterBank":
-        return cls(np.zeros((n, 8)), np.zeros((n, 8, 8)), np.zeros(n, dtype=np.int64), np.zeros((n, 2)),
+        return cls(np.zeros((n, N_STATE)), np.zeros((n, N_STATE, N_STATE)), np.zeros(n, dtype=np.int64), np.zeros((n, 2)),
                    np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64), np.ones(n))
 
 
@@ -149,11 +159,12 @@ class FloorKalmanController(ReferenceController):
         r = float(np.mean(plan.states[:, 0]))
         position, velocity = NAVIGATION_SIGMA
         self._measurement_noise = np.diag([position**2, (position / r) ** 2, velocity**2, (velocity / r) ** 2])
-        self._initial_covariance = np.zeros((8, 8))
+        self._initial_covariance = np.zeros((N_STATE, N_STATE))
         self._initial_covariance[:4, :4] = self._measurement_noise
         self._initial_covariance[4:6, 4:6] = np.eye(2) * INITIAL_SIGMA[0] ** 2
         self._initial_covariance[6, 6] = INITIAL_SIGMA[1] ** 2
         self._initial_covariance[7, 7] = INITIAL_SIGMA[2] ** 2
+        self._initial_covariance[8, 8] = (self.scenario.thrust_limit / (LOWEST_SPECIFIC_IMPULSE_S * G0)) ** 2
         self.filters: FilterBank | None = None
 
     # -- SB3 predictor shape (one filter per slot, on arrays) -----------------------------------
@@ -218,7 +229,7 @@ class FloorKalmanController(ReferenceController):
 
     # -- the filter ----------------------------------------------------------------------------
     def _predict(self, rows: np.ndarray, applied: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Means (m, 8) and covariances (m, 8, 8) of filters ``rows`` at their next grid time, the
+        """Means (m, 9) and covariances (m, 9, 9) of filters ``rows`` at their next grid time, the
         last command applied or (``applied`` False) missed."""
         plan, bank = self.plan, self.filters
         k = bank.step[rows]
@@ -226,21 +237,28 @@ class FloorKalmanController(ReferenceController):
         c = bank.command[rows] if applied else np.zeros((len(rows), 2))
         turned = c @ _QUARTER_TURN.T
         mean = bank.mean[rows]
-        dx, d, eta, psi = mean[:, :4], mean[:, 4:6], mean[:, 6:7], mean[:, 7:8]
-        transition = np.broadcast_to(np.eye(8), (len(rows), 8, 8)).copy()
+        dx, d, eta, psi, kappa = mean[:, :4], mean[:, 4:6], mean[:, 6:7], mean[:, 7:8], mean[:, 8:9]
+        dt = (plan.times[k + 1] - plan.times[k])[:, None]
+        transition = np.broadcast_to(np.eye(N_STATE), (len(rows), N_STATE, N_STATE)).copy()
         transition[:, :4, :4] = a
         transition[:, :4, 4:6] = e
         transition[:, :4, 6] = np.einsum("mij,mj->mi", e, c)
         transition[:, :4, 7] = np.einsum("mij,mj->mi", e, turned)
+        # The propellant spent over the step raises the acceleration a = F / m:
+        # d(1 + eta)/dt = (1 + eta)^2 kappa |c| (the rocket equation at the delivered (1 + eta) |c|).
+        burn = np.hypot(c[:, 0], c[:, 1])[:, None] * dt
+        transition[:, 6, 6] = (1.0 + 2.0 * (1.0 + eta) * kappa * burn)[:, 0]
+        transition[:, 6, 8] = ((1.0 + eta) ** 2 * burn)[:, 0]
         predicted = mean.copy()
         predicted[:, :4] = (np.einsum("mij,mj->mi", a, dx)
                             + np.einsum("mij,mj->mi", e, (1.0 + eta) * c + psi * turned + d - plan.thrust[k]))
-        dt = plan.times[k + 1] - plan.times[k]
+        predicted[:, 6:7] = eta + (1.0 + eta) ** 2 * kappa * burn
+        dt = dt[:, 0]
         magnitude, pointing = THRUSTER_NOISE
         # The thruster's per-step noise: along the command (magnitude) and across it (pointing).
         along = np.einsum("mij,mj->mi", e, magnitude * c)
         across = np.einsum("mij,mj->mi", e, pointing * turned)
-        noise = np.zeros((len(rows), 8, 8))
+        noise = np.zeros((len(rows), N_STATE, N_STATE))
         noise[:, :4, :4] = (along[:, :, None] * along[:, None, :] + across[:, :, None] * across[:, None, :]
                             + 1e-6 * self._measurement_noise)  # and a floor for the linearization
         walk_d, walk_eta, walk_psi = RANDOM_WALK
@@ -277,7 +295,7 @@ class FloorKalmanController(ReferenceController):
         # sensor than the design assumed) scales the variance up until it does again.
         bank.noise_scale[rows] = np.clip(bank.noise_scale[rows] * (1.0 + NOISE_MATCHING_RATE * (score / 4.0 - 1.0)),
                                          1.0, MAX_NOISE_SCALE)
-        gain = np.linalg.solve(innovation_covariance, covariance[:, :4, :]).transpose(0, 2, 1)  # P H^T S^-1, (m, 8, 4)
+        gain = np.linalg.solve(innovation_covariance, covariance[:, :4, :]).transpose(0, 2, 1)  # P H^T S^-1, (m, 9, 4)
         bank.mean[rows] = mean + np.einsum("mij,mj->mi", gain, innovation)
         updated = covariance - gain @ covariance[:, :4, :]
         bank.covariance[rows] = 0.5 * (updated + updated.transpose(0, 2, 1))
@@ -286,7 +304,7 @@ class FloorKalmanController(ReferenceController):
     # -- the control ---------------------------------------------------------------------------
     def _command(self, mean: np.ndarray, step: np.ndarray) -> np.ndarray:
         """The tracked, compensated command (n, 2), units of thrust_limit, magnitude <= 1, of
-        each slot's step ``step`` for its estimate ``mean`` (n, 8)."""
+        each slot's step ``step`` for its estimate ``mean`` (n, 9)."""
         plan = self.plan
         dx, d, eta, psi = mean[:, :4], mean[:, 4:6], mean[:, 6], mean[:, 7]
         predicted = (np.einsum("nij,nj->ni", plan.sensitivity[step], dx)

@@ -18,6 +18,7 @@ from baselines.floor_plan import FloorTrackingController, throttle
 from baselines.fuel_optimal import fuel_optimal_solution
 from baselines.harness import run_episode
 from orbit_env import SCENARIOS
+from orbit_env.constants import G0
 from orbit_env.perturbations import PerturbationConfig, PerturbedOrbitTransferEnv, j2_radial_acceleration
 
 #: The paper scenarios at their registered steps: their floors are cached, so nothing is solved here.
@@ -88,6 +89,24 @@ def test_the_j2_acceleration_is_estimated_within_the_range_the_orbit_spans():
     floor = fuel_optimal_solution(LEO).delta_v
     tracked, _, _ = _fly(LEO, PerturbationConfig(j2=True), seed=0, controller_type=FloorTrackingController)
     assert result.delta_v_km_s < 1.05 * floor < tracked.delta_v_km_s
+
+
+def test_a_finite_propellant_s_rising_acceleration_is_estimated_by_the_rocket_equation():
+    # A constant force on a spacecraft losing mass: the acceleration rises by (1 + eta)^2 kappa |c|
+    # per second, kappa = thrust_limit / (I_sp g0), 1.6 x over paper-geo's burn at 300 s. On the
+    # 1 s grid, with the magnitude error alone as a random walk, the filter lagged a step behind
+    # and the burn over-delivered by ~4 m/s (0 of 10 draws); with kappa estimated it delivers the plan.
+    scenario = GEO.replace(control_step=1.0)
+    config = PerturbationConfig(specific_impulse_s=300.0, propellant_budget=1.5)
+    result, controller, env = _fly(scenario, config, seed=0)
+    memory = _estimate(controller)
+    kappa = GEO.thrust_limit / (300.0 * G0)
+    assert memory.mean[8] == pytest.approx(kappa, rel=0.05)
+    # the acceleration factor at the end: m_0 / m of the environment's rocket equation
+    assert 1.0 + memory.mean[6] == pytest.approx(1.0 / env._model.mass_ratio, rel=0.01)
+    assert 1.0 / env._model.mass_ratio > 1.5
+    assert result.success
+    assert result.delta_v_km_s == pytest.approx(fuel_optimal_solution(scenario).delta_v, rel=2e-4)
 
 
 def test_a_missed_thrust_window_is_taken_as_missed_thrust_not_as_a_weak_thruster():
