@@ -29,11 +29,12 @@ orbit_env/PaperLEO-v0:
   # at 1.02 x the floor on this 10 s grid, the plain tracking 1 %.
   residual_base: tracking_kf
   residual_scale: 0.1
-  # The dead zone (residual_deadzone): without it the throttle output wandered to +-0.1 (trained
-  # twice, learning rates 3e-4 and 1e-4), which at the filter's small thrusts in the coasts
-  # (a logit step of 1.4 quadruples a throttle of 0.01) cost 1.067 and 1.078 x the floor (the
-  # filter alone: 1.020 x) and missed by ~2.7 m/s in every `realistic` draw; within +-0.05 the
-  # base flies exactly (docs/perturbations.md, "The robust PPO").
+  # The dead zone (residual_deadzone): without it the throttle output wandered to +-0.1 (seed 0,
+  # learning rates 3e-4 and 1e-4 on the filter before its propellant rate, 3e-4 after), which at
+  # the filter's small thrusts in the coasts (a logit step of 1.4 quadruples a throttle of 0.01)
+  # cost 1.067, 1.078 and 1.064 x the floor (the filter alone: 1.020 x) and missed by 2.3-2.7 m/s
+  # in every `realistic` draw; within +-0.05 the base flies exactly (docs/perturbations.md,
+  # "The robust PPO").
   residual_deadzone: 0.05
   log_std_init: -4.0
   shaping_weight: 1.0
