@@ -27,7 +27,8 @@ from agents.errors import ModelLoadError, ScenarioMismatchError
 from agents.provenance import TrainedOn, trained_on_from_run_config
 
 __all__ = ["MODELS_DIR", "ModelLoadError", "PPOPolicy", "ScenarioMismatchError", "ShippedPolicies", "policy_options",
-           "shipped_model_dir", "shipped_policy", "shipped_realistic_policy", "shipped_residual_policy"]
+           "shipped_model_dir", "shipped_policy", "shipped_realistic_policy", "shipped_residual_policy",
+           "shipped_robust_policy"]
 
 MODELS_DIR = Path(__file__).with_name("models")
 #: The fingerprint of the scenario each shipped model was trained on, as registered when it was
@@ -394,7 +395,9 @@ class ShippedPolicies:
     :class:`PPOPolicy` of the model shipped for it; with ``variant`` ("realistic": the method
     ``ppo_realistic``, :data:`shipped_realistic_policy`) the model trained under that perturbation
     preset, shipped beside it; "residual": the method ``ppo_residual``, :data:`shipped_residual_policy`,
-    the model of the floor-residual recipe.
+    the model of the floor-residual recipe; "robust": the method ``ppo_robust``,
+    :data:`shipped_robust_policy`, the residual on the Kalman-filtered floor tracking trained under
+    ``realistic`` (``agents/hyperparams/ppo_robust.yml``).
 
     ``scenario`` is a registry id (flown at the model's control step) or a Scenario, which must
     be the one the model was trained on, at its control step (``scenario_for_protocol`` gives it);
@@ -467,6 +470,9 @@ shipped_realistic_policy = ShippedPolicies("realistic")
 #: The entry point ``ppo_residual``: the models that correct the floor's plan
 #: (``agents/hyperparams/ppo_residual.yml``).
 shipped_residual_policy = ShippedPolicies("residual")
+#: The entry point ``ppo_robust``: the residual on the floor tracked with a Kalman filter, trained
+#: under the ``realistic`` perturbations (``agents/hyperparams/ppo_robust.yml``).
+shipped_robust_policy = ShippedPolicies("robust")
 
 
 def _registry_name(scenario: Scenario | ScenarioFamily | str) -> str:

@@ -144,3 +144,19 @@ def test_the_command_never_exceeds_the_bound_and_a_seeded_flight_repeats():
         assert np.max(np.hypot(*np.array(controller.commands).T)) <= 1.0 + 1e-7  # float32
         runs.append((result.delta_v_km_s, _estimate(controller).mean.tolist()))
     assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("scenario_id", ["paper-leo", "paper-geo"])
+def test_each_shipped_robust_model_meets_the_robustness_aim_under_realistic(scenario_id):
+    # The robustness issue's aim for the robust PPO: >= 95 % of the draws of `realistic` within
+    # 5 % of the floor's ΔV (measured on 100 draws: docs/perturbations.md). Here 20 draws of
+    # another root seed, so the test is not the table it checks: at most one miss (a 95 % method
+    # misses two or more of 20 with probability 0.26; 99-100 % as measured, 0.017 or 0).
+    pytest.importorskip("stable_baselines3")
+    from agents.ppo import shipped_robust_policy
+    from baselines.monte_carlo import monte_carlo
+
+    scenario = shipped_robust_policy.scenario_for_protocol(SCENARIOS[scenario_id], "strict")
+    result = monte_carlo("ppo_robust", scenario, "realistic", draws=20, seed=7)
+    assert result.success_rate >= 19 / 20, result.line()
+    assert result.delta_v_median_km_s <= 1.05 * fuel_optimal_solution(SCENARIOS[scenario_id]).delta_v, result.line()
