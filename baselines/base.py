@@ -73,16 +73,8 @@ class ReferenceController:
         per batch slot), and ``deterministic`` is accepted for SB3 compatibility: every
         reference method is deterministic.
         """
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        batch = obs.reshape(1, -1) if single else obs
-        decoded = decode_observation(batch, self.observation_scale)
-        states = observed_states(batch, decoded, self.scenario.target_state)
-        n = batch.shape[0]
-        if episode_start is None:
-            starts = np.zeros(n, dtype=bool)
-        else:
-            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,))
+        single, decoded, states, starts = self._read(observation, episode_start)
+        n = len(states)
         if len(self._memory) != n:
             self._memory = [None] * n
             starts = np.ones(n, dtype=bool)
@@ -94,6 +86,20 @@ class ReferenceController:
             thrust = np.asarray(self._thrust(x, t, self._memory[i]), dtype=np.float64)
             actions[i] = self._normalize(thrust)
         return (actions[0] if single else actions), state
+
+    def _read(self, observation, episode_start):
+        """What :meth:`predict` reads from its arguments: whether one observation came (not a
+        batch), the decoded observations, the polar states (n, 4) they carry
+        (:func:`observed_states`) and which slots start an episode (n,), a writable copy."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        batch = obs.reshape(1, -1) if single else obs
+        decoded = decode_observation(batch, self.observation_scale)
+        states = observed_states(batch, decoded, self.scenario.target_state)
+        n = batch.shape[0]
+        starts = (np.zeros(n, dtype=bool) if episode_start is None
+                  else np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,)).copy())
+        return single, decoded, states, starts
 
     def reset(self) -> None:
         """Forget every episode's memory."""

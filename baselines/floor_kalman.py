@@ -56,9 +56,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baselines.base import ReferenceController, observed_states
+from baselines.base import ReferenceController
 from baselines.floor_plan import FloorPlan, floor_plan, throttle
-from orbit_env import Scenario, decode_observation
+from orbit_env import Scenario
 from orbit_env.constants import G0
 
 #: Navigation 1-sigma the filter assumes: position km and velocity km/s per inertial axis (GPS-grade
@@ -171,14 +171,8 @@ class FloorKalmanController(ReferenceController):
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         """Normalized thrust action(s) for observation(s) of shape (12,) or (n, 12); as
         :meth:`ReferenceController.predict` (``episode_start`` restarts those slots' filters)."""
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        batch = obs.reshape(1, -1) if single else obs
-        decoded = decode_observation(batch, self.observation_scale)
-        states = observed_states(batch, decoded, self.scenario.target_state)
-        n = batch.shape[0]
-        starts = (np.zeros(n, dtype=bool) if episode_start is None
-                  else np.broadcast_to(np.asarray(episode_start, dtype=bool).reshape(-1), (n,)).copy())
+        single, decoded, states, starts = self._read(observation, episode_start)
+        n = len(states)
         if self.filters is None or len(self.filters.step) != n:
             self.filters = FilterBank.empty(n)
             starts[:] = True
