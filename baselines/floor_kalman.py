@@ -12,8 +12,8 @@ taken into account.
 plan's own, :class:`~baselines.floor_plan.FloorPlan`). Its state, at grid time t_k:
 
 * dx (4): the deviation from the floor's state x_k (km, rad, km/s, rad/s);
-* d (2): a constant disturbance acceleration [d_r, d_theta], in units of thrust_limit (J2 in
-  paper-leo's orbit: 0.0135);
+* d (2): a constant disturbance acceleration [d_r, d_theta], in units of thrust_limit (J2 over
+  paper-leo's radii: -0.013 to -0.009, radial);
 * eta: the thruster's magnitude error (applied / commanded - 1: a bias, or the acceleration bound
   rising as propellant is spent);
 * psi: the thruster's pointing error, rad (counter-clockwise, radial towards circumferential);
@@ -29,8 +29,10 @@ A command c (units of thrust_limit) is applied as (1 + eta) R(psi) c ~ c + eta c
 linear in the filter's state for the known command (the Jacobian columns E_k c_k and E_k J c_k),
 and eta_{k+1} = eta_k + (1 + eta_k)^2 kappa |c_k| dt (linearized about the estimate). d, eta and
 psi are random walks, kappa a constant. The navigation solution measures x_k + v with the noise of
-:data:`NAVIGATION_SIGMA`. A missed-thrust event (the command not applied at all) is a second
-hypothesis for each step, ``c_k`` replaced by 0; the filter takes it when its innovation is the
+:data:`NAVIGATION_SIGMA`, its variance scaled by the innovations' mean normalized square (covariance
+matching, :data:`NOISE_MATCHING_RATE`), never below the design value, so that a worse sensor is
+believed less. A missed-thrust event (the command not applied at all) is a second hypothesis for
+each step with a nonzero command, ``c_k`` replaced by 0; the filter takes it when its innovation is the
 likelier by more than :data:`MISSED_THRUST_PRIOR` (a multiple-model test of two models), so a
 missed window moves the deviation, which the feedback then corrects, and not the thruster's
 estimated magnitude.
@@ -39,12 +41,16 @@ estimated magnitude.
 D (S_k dx + H_k d + min(eta, 0) T_k), with H_k = sum_{j >= k} C_j the arrival's sensitivity to a
 constant acceleration over the steps left and T_k = sum over the saturated steps left of C_j u_j
 (the part of a weak thruster's shortfall no command can make up), and the corrected thrust
-v = u_k - G_k m is commanded as R(-psi) v / (1 + eta), within the bound: the thruster then
+v = u_k - G_k miss is commanded as R(-psi) v / (1 + eta), within the bound: the thruster then
 delivers the planned acceleration, and the floor's ΔV, however strong it is.
 
 The filter's constants are design assumptions, as a navigation and control engineer sets them
 from the sensors' and the thruster's data sheets (here the ``realistic`` preset's 1-sigma values,
 docs/perturbations.md), not read from the environment's perturbation configuration.
+
+Whatever chooses a command other than this controller's (a policy correcting it: ``agents``'
+residual base ``tracking_kf``) must report it with :meth:`FloorKalmanController.record_commands`
+after each :meth:`~FloorKalmanController.predict`, or the filter predicts with the wrong command.
 
 Units: s, km, rad, km/s, rad/s; thrust in units of the scenario's ``thrust_limit``.
 """

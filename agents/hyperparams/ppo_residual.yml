@@ -69,7 +69,7 @@ orbit_env/PaperGEO-v0:
   residual_scale: 0.1
   # A dead zone on the policy's output (residual_deadzone): within 0.05 of zero it flies the base
   # exactly, and the base (the tracking) is already the floor here. Without it the policy's mean
-  # wanders by its gradient noise and each seed paid up to 1.1e-4 km/s; swept over 5 seeds
+  # wanders by its gradient noise and the seeds paid 1.6e-4 to 8.1e-4 km/s; swept over 5 seeds
   # (docs/ppo.md): 0.03 left 2 of 5 above sliding_mode_strict, 0.05 and 0.1 none.
   residual_deadzone: 0.05
   log_std_init: -4.0

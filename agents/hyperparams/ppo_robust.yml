@@ -71,7 +71,7 @@ orbit_env/PaperGEO-v0:
   # The dead zone as on paper-leo. Without it (swept, 5 seeds: docs/sweeps/geo-robust-nodeadzone-seeds-0-4.md)
   # the learned correction paid under `realistic` (100 % of 100 draws at 0.9999-1.0002 x the
   # nominal floor, the filter alone 1.0015 x on this 1 s grid) but missed the nominal model on 3
-  # of 5 seeds (0.85-1.22 m/s at t_f): it learned the rising acceleration every training draw has.
+  # of 5 seeds (1.00-1.22 m/s at t_f): it learned the rising acceleration every training draw has.
   residual_deadzone: 0.05
   log_std_init: -4.0
   shaping_weight: 1.0
