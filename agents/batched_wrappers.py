@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn, VecEnvWrapper
 
+from orbit_env import kepler
 from orbit_env.kepler import coast_batch
 from agents.features import feature_space, signed_log, tolerance_errors
 from agents.curriculum import PartWayStarts
@@ -61,6 +62,20 @@ class _CopyParameters:
     @property
     def along_track(self):
         return bool(self.enforced[1]) if self.enforced.ndim == 1 else self.enforced[:, 1]
+
+    def kernel_rows(self) -> tuple[np.ndarray, ...]:
+        """(target, enforced, position tolerance, velocity tolerance, along-track weight), each
+        with one contiguous row per copy, as the compiled kernel takes them; made once."""
+        rows = getattr(self, "_kernel_rows", None)
+        if rows is None:
+            n = len(self.scenarios)
+            enforced = np.ascontiguousarray(np.broadcast_to(self.enforced, (n, 4)))
+            rows = self._kernel_rows = (
+                np.ascontiguousarray(self.target, dtype=np.float64), enforced,
+                np.ascontiguousarray(np.broadcast_to(np.asarray(self.position_tolerance, dtype=np.float64), (n,))),
+                np.ascontiguousarray(np.broadcast_to(np.asarray(self.velocity_tolerance, dtype=np.float64), (n,))),
+                enforced[:, 1].astype(np.float64))
+        return rows
 
     def rows(self, index: np.ndarray) -> "_CopyParameters":
         out = object.__new__(_CopyParameters)
@@ -146,6 +161,7 @@ class BatchedLearningAids(VecEnvWrapper):
         self._cached: _CopyParameters | None = None
         self._observations: np.ndarray | None = None  # the environment's own, as the copies last saw them
         self._kalman = None  # with residual_base "tracking_kf": the filters (one per copy)
+        self._kernel = None  # agents._aids_numba where the compiled aids apply, False where not (decided at first use)
         self._episode_starts = np.ones(venv.num_envs, dtype=bool)
 
     # -- the VecEnv protocol -------------------------------------------------------------------
@@ -251,6 +267,54 @@ class BatchedLearningAids(VecEnvWrapper):
               done: np.ndarray | None):
         """Observations (and terminal observations) with their features, and the potential Phi.
 
+        By the compiled kernel (:mod:`agents._aids_numba`) where it applies: the environment on
+        its Numba backend, no plan features; the few terminal observations of a step then take
+        the NumPy path. Everywhere else, and on a step where some coast needs the RK4 fallback,
+        all of it by the NumPy path.
+        """
+        compiled = self._compiled_aids(observations, parameters)
+        if compiled is None:
+            return self._numpy_aids(observations, parameters, terminal, done)
+        observations, potential = compiled
+        if self.error_features and terminal is not None and done is not None and done.size:
+            terminal = self._numpy_aids(terminal, self._before.rows(done), None, None, shaping=False)[0]
+        return observations, terminal, potential
+
+    def _compiled_aids(self, observations: np.ndarray, parameters: _CopyParameters):
+        """(observations with features, potential) by the compiled kernel, or None where it does not apply."""
+        env = self.batched
+        if self._kernel is None:
+            applies = env.backend == "numba" and not self.plan and (self.error_features or self.shaping_weight)
+            if applies:
+                from agents import _aids_numba
+
+                self._kernel = _aids_numba
+            else:
+                self._kernel = False
+        kernel = self._kernel
+        if not kernel:
+            return None
+        n = self.num_envs
+        shaping = (kernel.SHAPING_NONE if not self.shaping_weight else
+                   kernel.SHAPING_COAST if self.towards == "coast" else kernel.SHAPING_TARGET)
+        target, enforced, position_tolerance, velocity_tolerance, along_weight = parameters.kernel_rows()
+        scale = env.observation_scale
+        raw = np.empty((n, 8))
+        potential = np.empty(n)
+        out = np.empty((n, self.observation_space.shape[0]), dtype=np.float32)
+        ok = kernel.aids_rows(env._x, env._t, env._t_f, np.ascontiguousarray(observations), target, enforced,
+                              position_tolerance, velocity_tolerance, along_weight, scale.length, scale.speed,
+                              scale.time, scale.horizon, env._mu, shaping,
+                              -self.shaping_weight * env.terminal_weight, self.error_features, self.predicted,
+                              kepler._KEPLER_TOL, kepler._KEPLER_MAX_ITER, kepler._PARABOLIC_TOL, raw, potential, out)
+        if not ok:
+            return None
+        return (out if self.error_features else observations), potential
+
+    def _numpy_aids(self, observations: np.ndarray, parameters: _CopyParameters, terminal: np.ndarray | None,
+                    done: np.ndarray | None, *, shaping: bool = True):
+        """:meth:`_aids` on arrays (with ``shaping=False``: the features of ``observations`` only).
+
         One Kepler call coasts the rows of every purpose: the copies' states to their t_f (for
         the shaping), the observed states to the observed t_f and the terminal observations' states
         (for the predicted-miss features).
@@ -259,8 +323,9 @@ class BatchedLearningAids(VecEnvWrapper):
         env = self.batched
         rows, durations, scenarios = [], [], []
         state = None
-        shaping_coast = bool(self.shaping_weight) and self.towards == "coast"
-        if self.shaping_weight:
+        shaping_weight = self.shaping_weight if shaping else 0.0
+        shaping_coast = bool(shaping_weight) and self.towards == "coast"
+        if shaping_weight:
             state = env._x.T.copy()
         if shaping_coast:
             rows.append(state)
@@ -284,7 +349,7 @@ class BatchedLearningAids(VecEnvWrapper):
             coasted = coast_batch(np.concatenate(rows), np.concatenate(durations), env._mu, scenarios)
         offset = 0
         potential = np.zeros(n)
-        if self.shaping_weight:
+        if shaping_weight:
             if shaping_coast:
                 potential = self._potential_of(state, coasted[:n], parameters)
                 offset = n

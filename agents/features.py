@@ -48,21 +48,21 @@ def tolerance_errors(state: np.ndarray, target: np.ndarray, position_tolerance, 
     km/s) and ``along_track`` (whether the polar angle is enforced) are one scenario's values or
     arrays of the leading shape, one per row (the copies of a batched environment).
     """
-    d_theta = state[..., 1] - target[..., 1]
-    if isinstance(along_track, (bool, np.bool_)):
-        along = target[..., 0] * d_theta if along_track else np.zeros_like(d_theta)
-    else:
-        along = np.where(along_track, target[..., 0] * d_theta, 0.0)
-    circumferential = state[..., 0] * state[..., 3] - target[..., 0] * target[..., 3]
-    return np.stack(
-        [
-            (state[..., 0] - target[..., 0]) / position_tolerance,
-            along / position_tolerance,
-            (state[..., 2] - target[..., 2]) / velocity_tolerance,
-            circumferential / velocity_tolerance,
-        ],
-        axis=-1,
-    )
+    entries = tolerance_error_entries(np.moveaxis(state, -1, 0), np.moveaxis(target, -1, 0), position_tolerance,
+                                      velocity_tolerance, np.asarray(along_track, dtype=np.float64))
+    return np.stack(entries, axis=-1)
+
+
+def tolerance_error_entries(s, g, position_tolerance, velocity_tolerance, along_weight) -> tuple:
+    """The four entries of :func:`tolerance_errors` for a state ``s`` and target ``g`` given as
+    4 entries each (plain floats, a compiled kernel's rows, or arrays of many rows).
+
+    ``along_weight`` is 1.0 where the polar angle is enforced and 0.0 where it is free (the
+    along-track error is then 0). Arithmetic only, so one formula serves arrays and kernels.
+    """
+    along = g[0] * (s[1] - g[1]) * along_weight
+    return ((s[0] - g[0]) / position_tolerance, along / position_tolerance, (s[2] - g[2]) / velocity_tolerance,
+            (s[0] * s[3] - g[0] * g[3]) / velocity_tolerance)
 
 
 def signed_log(raw: np.ndarray) -> np.ndarray:

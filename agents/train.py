@@ -178,11 +178,12 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
 
 
 def _normalized(venv, config: dict[str, Any]):
-    """``venv`` in a VecNormalize when the config normalizes observations or rewards."""
-    from stable_baselines3.common.vec_env import VecNormalize
+    """``venv`` in a VecNormalize when the config normalizes observations or rewards (its
+    compiled form :class:`agents.normalization.BatchedVecNormalize`: the same numbers, faster)."""
+    from agents.normalization import BatchedVecNormalize
 
     if config.get("normalize_observations", False) or config.get("normalize_rewards", False):
-        venv = VecNormalize(
+        venv = BatchedVecNormalize(
             venv,
             norm_obs=bool(config.get("normalize_observations", False)),
             norm_reward=bool(config.get("normalize_rewards", False)),
@@ -738,6 +739,7 @@ def _resumed_model(plan: RunPlan, n_envs: int, clock: WallClock):
     """The checkpointed model and its environments (normalization restored), reseeded; sets the clock's past."""
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from agents.normalization import compiled_normalization
     from agents.ppo import load_normalization, load_sb3_model
 
     run_dir, config = plan.run_dir, plan.config
@@ -756,7 +758,7 @@ def _resumed_model(plan: RunPlan, n_envs: int, clock: WallClock):
         except (ValueError, AssertionError, AttributeError) as exc:
             raise ModelLoadError(f"the normalization statistics {folder / manifest['vecnormalize']} do not fit "
                                  f"the environment: {exc}") from exc
-        venv = statistics
+        venv = compiled_normalization(statistics)
     model = load_sb3_model(folder / manifest["model"], env=venv, device="cpu",
                            tensorboard_log=str(run_dir / "tb"), custom_objects=learning_rate_schedules(config))
     model.set_random_seed(seed)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numba
 
-from orbit_env import dynamics
+from orbit_env import dynamics, env
 from orbit_env.array_forms import rebind_globals
 
 # "numpy" error model: a division by zero gives inf/nan (and then a "crash" end) as in NumPy,
@@ -62,3 +62,35 @@ def physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, s
         thrust[0, i] = u_r
         thrust[1, i] = u_theta
         spent[i] = thrust_magnitude(u_r, u_theta) * dt
+
+
+end_code = numba.njit(**_JIT)(env.end_code)
+observation_entries = numba.njit(**_JIT)(env._observation_entries)
+
+
+@numba.njit(**_JIT)
+def step_and_observe(state, actions, duration, thrust_limit, max_step, mu, thrust, spent, step_index, n_steps,
+                     escape_radius, speed_sq, theta_low, theta_high, target, t, t_f, length, speed, time, horizon,
+                     codes, observations):
+    """:func:`physics_step`, then each copy's end code and observation (the single environment's
+    ``end_code`` and ``_observation_entries``): the batched step's per-copy work in one call.
+
+    Args (besides physics_step's):
+        step_index: each copy's control steps taken, this one included; ``n_steps`` its episode's
+            number of steps (the last one ends it), shape (n,).
+        escape_radius: km, (n,); ``speed_sq`` (km^2/s^2), ``theta_low``, ``theta_high`` (rad): the
+            observation box.
+        target: the targets, (4, n); ``t`` the times after this step and ``t_f`` the transfer
+            times, s, (n,); ``length`` .. ``horizon``: the observation scale (km, km/s, s, s).
+        codes: out, (n,) int64: the end codes (orbit_env.env.END_REASONS).
+        observations: out, (n, 12) float32.
+    """
+    physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, spent)
+    for i in range(actions.shape[0]):
+        x = (state[0, i], state[1, i], state[2, i], state[3, i])
+        codes[i] = end_code(x[0], x[1], x[2], x[3], step_index[i] >= n_steps[i], escape_radius[i], speed_sq,
+                            theta_low, theta_high)
+        entries = observation_entries(x, (target[0, i], target[1, i], target[2, i], target[3, i]), t[i], t_f[i],
+                                      length, speed, time, horizon)
+        for k in range(12):
+            observations[i, k] = entries[k]

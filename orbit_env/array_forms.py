@@ -20,3 +20,23 @@ def rebind_globals(function, **replaced):
     namespace = dict(function.__globals__)
     namespace.update(replaced)
     return types.FunctionType(function.__code__, namespace, function.__name__, function.__defaults__)
+
+
+def njit_chain(namespace: dict, names, *, cache: bool = True) -> dict:
+    """Numba-compile the functions ``names`` of a module's ``namespace`` (its ``globals()``).
+
+    Each is compiled from its own code with the functions before it in ``names`` (the ones it
+    calls) pointing at their compiled versions; returns the namespace holding the compiled
+    functions. "numpy" error model: a division by zero or an overflow gives inf / NaN, which the
+    kernels' own checks catch, instead of raising inside the loop. ``cache`` keeps the
+    compilation on disk; Numba checks only the defining file for changes, so a kernel that calls
+    functions of other modules must not be cached.
+    """
+    import numba
+
+    compiled = dict(namespace)
+    for name in names:
+        function = namespace[name]
+        clone = types.FunctionType(function.__code__, compiled, name, function.__defaults__)
+        compiled[name] = numba.njit(error_model="numpy", cache=cache)(clone)
+    return compiled

@@ -12,6 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from orbit_env import errors
+from orbit_env.array_forms import rebind_globals
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import limit_thrust, rk4_zoh, substeps_for, thrust_magnitude
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
@@ -98,28 +99,55 @@ class DecodedObservation:
         return np.asarray(exact_target, dtype=float) + self.error
 
 
-def _observation_entries(state, target, t, t_f, scale: ObservationScale, cos=math.cos, sin=math.sin) -> tuple:
-    """The 12 observation entries in float64, before the float32 cast.
+def _observation_entries(state, target, t, t_f, length, speed, time, horizon) -> tuple:
+    """The 12 observation entries in float64, before the float32 cast; the scale's ``length``
+    (km), ``speed`` (km/s), ``time`` and ``horizon`` (s) as plain floats.
 
-    One formula for both paths: plain floats with ``math.cos``/``math.sin`` (the single
-    environment) or arrays of shape (n,) with ``np.cos``/``np.sin`` (the batched environment), so
-    the two agree bit for bit.
+    One formula for every path: plain floats with ``math`` (the single environment, and the
+    batched environment's compiled kernel) or arrays of shape (n,) through
+    :data:`_observation_entries_on_arrays` (``math`` bound to NumPy), so they agree bit for bit.
     """
     r, theta, r_dot, theta_dot = state
     rt, thetat, r_dott, theta_dott = target
-    length, speed, time = scale.length, scale.speed, scale.time
     d_theta = theta - thetat
     return (
         r / length, theta, r_dot / speed, theta_dot * time,
         (r - rt) / length, d_theta, (r_dot - r_dott) / speed, (theta_dot - theta_dott) * time,
-        cos(d_theta), sin(d_theta),
-        t / scale.horizon, (t_f - t) / scale.horizon,
+        math.cos(d_theta), math.sin(d_theta),
+        t / horizon, (t_f - t) / horizon,
     )
+
+
+_observation_entries_on_arrays = rebind_globals(_observation_entries, math=np)
+
+
+#: Why an episode ends, by code (:func:`end_code`); "" for one still running.
+END_REASONS = ("", "final_time", "crash", "escape", "out_of_bounds")
+
+
+def end_code(r, theta, r_dot, theta_dot, past_final_step, escape_radius, speed_sq, theta_low, theta_high) -> int:
+    """Why the episode of state [r, theta, r_dot, theta_dot] (km, rad, km/s, rad/s) ends, as an
+    index into :data:`END_REASONS` (0: it goes on); the first that applies of a crash (also a NaN
+    radius), an escape beyond ``escape_radius`` (km), leaving the observation box (speed^2 above
+    ``speed_sq`` km^2/s^2, theta outside [theta_low, theta_high] rad), the last control step.
+    Plain floats: the single environment's test, compiled into the batched kernel."""
+    if not r > R_EARTH:  # also catches a NaN radius
+        return 2
+    if r > escape_radius:
+        return 3
+    # Written so that a NaN speed counts as outside (the batched kernel relies on every
+    # non-finite state ending its episode).
+    if not r_dot * r_dot + (r * theta_dot) ** 2 <= speed_sq or not theta_low <= theta <= theta_high:
+        return 4
+    if past_final_step:
+        return 1
+    return 0
 
 
 def encode_observation(state, target, t: float, t_f: float, scale: ObservationScale) -> np.ndarray:
     """Normalized float32 observation of a polar state and target (km, rad, km/s, rad/s) at t (s)."""
-    return np.array(_observation_entries(state, target, t, t_f, scale), dtype=np.float32)
+    return np.array(_observation_entries(state, target, t, t_f, scale.length, scale.speed, scale.time, scale.horizon),
+                    dtype=np.float32)
 
 
 def encode_observations(states, targets, t, t_f, scale: ObservationScale, out: np.ndarray | None = None) -> np.ndarray:
@@ -136,7 +164,8 @@ def encode_observations(states, targets, t, t_f, scale: ObservationScale, out: n
 
     Each row equals ``encode_observation`` of that copy exactly (same operations in float64).
     """
-    entries = _observation_entries(states, targets, t, t_f, scale, np.cos, np.sin)
+    entries = _observation_entries_on_arrays(states, targets, t, t_f, scale.length, scale.speed, scale.time,
+                                             scale.horizon)
     # Rows of a (12, n) float64 block, then one cast of its transpose: faster than writing the
     # float32 columns one by one.
     block = np.empty((OBS_SIZE, np.shape(t)[0]))
@@ -159,17 +188,23 @@ def decode_observation(observation, scale: ObservationScale) -> DecodedObservati
         raise OrbitEnvInputError(f"an observation has {OBS_SIZE} entries, got shape {obs.shape}")
     if not isinstance(scale, ObservationScale):
         raise OrbitEnvInputError(f"scale must be an ObservationScale; got {errors.describe(scale)}")
-    length, speed, time = scale.length, scale.speed, scale.time
-    state = np.stack(
-        [obs[..., 0] * length, obs[..., 1], obs[..., 2] * speed, obs[..., 3] / time], axis=-1
-    )
-    error = np.stack(
-        [obs[..., 4] * length, obs[..., 5], obs[..., 6] * speed, obs[..., 7] / time], axis=-1
-    )
-    t = obs[..., 10] * scale.horizon
-    return DecodedObservation(
-        state=state, target=state - error, error=error, t=t, t_f=t + obs[..., 11] * scale.horizon
-    )
+    state, error, t, t_f = _decoded_entries(np.moveaxis(obs, -1, 0), scale.length, scale.speed, scale.time, scale.horizon)
+    state, error = np.stack(state, axis=-1), np.stack(error, axis=-1)
+    return DecodedObservation(state=state, target=state - error, error=error, t=t, t_f=t_f)
+
+
+def _decoded_entries(o, length: float, speed: float, time: float, horizon: float) -> tuple:
+    """``(state, error, t, t_f)`` of one observation's entries ``o[0..11]`` (km, rad, km/s,
+    rad/s, s; state and error as 4-tuples), in float64.
+
+    Arithmetic only: ``o`` is a row (plain floats, or a compiled kernel's row) or the entries of
+    many observations as arrays, ``np.moveaxis(obs, -1, 0)``; one formula for both, the inverse
+    of :func:`_observation_entries`.
+    """
+    state = (o[0] * length, o[1] * 1.0, o[2] * speed, o[3] / time)
+    error = (o[4] * length, o[5] * 1.0, o[6] * speed, o[7] / time)
+    t = o[10] * horizon
+    return state, error, t, t + o[11] * horizon
 
 
 class OrbitTransferEnv(gym.Env):
@@ -417,17 +452,10 @@ class OrbitTransferEnv(gym.Env):
         return observation
 
     def _end_reason(self) -> str | None:
-        r, theta, r_dot, theta_dot = self._x
-        if not r > R_EARTH:  # also catches a NaN radius
-            return "crash"
-        if r > self._escape_radius:
-            return "escape"
-        if (r_dot * r_dot + (r * theta_dot) ** 2 > self._bounds.speed_sq
-                or not self._bounds.theta_low <= theta <= self._bounds.theta_high):
-            return "out_of_bounds"
-        if self._step_index >= len(self._times):
-            return "final_time"
-        return None
+        bounds = self._bounds
+        code = end_code(*self._x, self._step_index >= len(self._times), self._escape_radius, bounds.speed_sq,
+                        bounds.theta_low, bounds.theta_high)
+        return END_REASONS[code] or None
 
     def _observation(self) -> np.ndarray:
         return encode_observation(self._x, self._target, self._t, self.scenario.t_f, self.observation_scale)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orbit_env import errors
-from orbit_env.array_forms import rebind_globals
+from orbit_env.array_forms import njit_chain, rebind_globals
 from orbit_env.constants import MU_EARTH
 
 #: Newton iterations on Kepler's equation stop once the correction is below this (rad).
@@ -400,74 +400,89 @@ def kepler_propagate_batch(states, durations, mu: float) -> tuple[np.ndarray, np
     return out, ok
 
 
+def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic_tolerance):
+    """One polar state coasted for ``t`` s by the scalar function's own arithmetic, unchecked.
+
+    Returns ``(ok, r, theta, r_dot, theta_dot)``: ``ok`` False (and NaN) where
+    :func:`kepler_propagate` would refuse the state (non-finite, r <= 0, zero angular momentum,
+    near-parabolic, a hyperbolic anomaly out of atanh's domain, no convergence, a non-finite
+    result). Plain floats; compiled by Numba into the row kernels that call it.
+    """
+    nan = math.nan
+    if not (math.isfinite(r) and math.isfinite(theta) and math.isfinite(r_dot) and math.isfinite(theta_dot)
+            and math.isfinite(t) and r > 0.0):
+        return False, nan, nan, nan, nan
+    h = r * r * theta_dot
+    if h == 0.0:
+        return False, nan, nan, nan, nan
+    energy = 0.5 * (r_dot * r_dot + (r * theta_dot) * (r * theta_dot)) - mu / r
+    p = h * h / mu
+    e_cos = p / r - 1.0
+    e_sin = r_dot * abs(h) / mu
+    e = math.hypot(e_cos, e_sin)
+    nu0 = math.atan2(e_sin, e_cos)
+    if not (math.isfinite(energy) and math.isfinite(p) and math.isfinite(e)) or energy == 0.0:
+        return False, nan, nan, nan, nan
+    if abs(1.0 - e) < parabolic_tolerance:
+        return False, nan, nan, nan, nan
+    two_pi = 2.0 * math.pi
+    a = -mu / (2.0 * energy)
+    direction = 1.0 if h > 0.0 else -1.0
+    converged = False
+    if e < 1.0:
+        mean_motion = math.sqrt(mu / (a * a * a))
+        E0 = 2.0 * math.atan2(math.sqrt(1.0 - e) * math.sin(nu0 / 2), math.sqrt(1.0 + e) * math.cos(nu0 / 2))
+        M = (E0 - e * math.sin(E0)) + mean_motion * t
+        revolutions = np.round(M / two_pi)
+        M = M - two_pi * revolutions
+        E = M + e * math.sin(M) if e < 0.8 else math.pi * np.sign(M)
+        for _ in range(max_iter):
+            step = (E - e * math.sin(E) - M) / (1.0 - e * math.cos(E))
+            E = E - step
+            if abs(step) < tolerance * max(1.0, abs(E)):
+                converged = True
+                break
+        nu = 2.0 * math.atan2(math.sqrt(1.0 + e) * math.sin(E / 2), math.sqrt(1.0 - e) * math.cos(E / 2))
+        nu = nu + two_pi * revolutions
+    else:
+        mean_motion = math.sqrt(mu / ((-a) * (-a) * (-a)))
+        argument = math.sqrt((e - 1.0) / (e + 1.0)) * math.tan(nu0 / 2)
+        if not abs(argument) < 1.0:
+            return False, nan, nan, nan, nan
+        F0 = 2.0 * math.atanh(argument)
+        M = (e * math.sinh(F0) - F0) + mean_motion * t
+        F = math.asinh(M / e)
+        for _ in range(max_iter):
+            step = (e * math.sinh(F) - F - M) / (e * math.cosh(F) - 1.0)
+            F = F - step
+            if abs(step) < tolerance * max(1.0, abs(F)):
+                converged = True
+                break
+        nu = 2.0 * math.atan(math.sqrt((e + 1.0) / (e - 1.0)) * math.tanh(F / 2))
+    if not converged:
+        return False, nan, nan, nan, nan
+    radius = p / (1.0 + e * math.cos(nu))
+    row = (radius, theta + direction * (nu - nu0), (mu / abs(h)) * e * math.sin(nu), h / (radius * radius))
+    if not (math.isfinite(row[0]) and math.isfinite(row[1]) and math.isfinite(row[2]) and math.isfinite(row[3])):
+        return False, nan, nan, nan, nan
+    return True, row[0], row[1], row[2], row[3]
+
+
 def _coast_rows(states, durations, mu, out, ok, tolerance, max_iter, parabolic_tolerance):
-    """Row by row, the scalar function's own arithmetic (the kernel Numba compiles, when it is installed).
+    """:func:`_coast_row` for every row (the kernel Numba compiles, when it is installed).
 
     Fills ``out`` (n, 4) and ``ok`` (n,) as :func:`kepler_propagate_batch` returns them. The
     solver's constants come in as arguments, so a cached compilation never holds stale ones.
     """
-    two_pi = 2.0 * math.pi
     for i in range(states.shape[0]):
-        ok[i] = False
-        out[i, 0] = out[i, 1] = out[i, 2] = out[i, 3] = math.nan
-        r, theta, r_dot, theta_dot = states[i, 0], states[i, 1], states[i, 2], states[i, 3]
-        t = durations[i]
-        if not (math.isfinite(r) and math.isfinite(theta) and math.isfinite(r_dot) and math.isfinite(theta_dot)
-                and math.isfinite(t) and r > 0.0):
-            continue
-        h = r * r * theta_dot
-        if h == 0.0:
-            continue
-        energy = 0.5 * (r_dot * r_dot + (r * theta_dot) * (r * theta_dot)) - mu / r
-        p = h * h / mu
-        e_cos = p / r - 1.0
-        e_sin = r_dot * abs(h) / mu
-        e = math.hypot(e_cos, e_sin)
-        nu0 = math.atan2(e_sin, e_cos)
-        if not (math.isfinite(energy) and math.isfinite(p) and math.isfinite(e)) or energy == 0.0:
-            continue
-        if abs(1.0 - e) < parabolic_tolerance:
-            continue
-        a = -mu / (2.0 * energy)
-        direction = 1.0 if h > 0.0 else -1.0
-        converged = False
-        if e < 1.0:
-            mean_motion = math.sqrt(mu / (a * a * a))
-            E0 = 2.0 * math.atan2(math.sqrt(1.0 - e) * math.sin(nu0 / 2), math.sqrt(1.0 + e) * math.cos(nu0 / 2))
-            M = (E0 - e * math.sin(E0)) + mean_motion * t
-            revolutions = np.round(M / two_pi)
-            M = M - two_pi * revolutions
-            E = M + e * math.sin(M) if e < 0.8 else math.pi * np.sign(M)
-            for _ in range(max_iter):
-                step = (E - e * math.sin(E) - M) / (1.0 - e * math.cos(E))
-                E = E - step
-                if abs(step) < tolerance * max(1.0, abs(E)):
-                    converged = True
-                    break
-            nu = 2.0 * math.atan2(math.sqrt(1.0 + e) * math.sin(E / 2), math.sqrt(1.0 - e) * math.cos(E / 2))
-            nu = nu + two_pi * revolutions
-        else:
-            mean_motion = math.sqrt(mu / ((-a) * (-a) * (-a)))
-            argument = math.sqrt((e - 1.0) / (e + 1.0)) * math.tan(nu0 / 2)
-            if not abs(argument) < 1.0:
-                continue
-            F0 = 2.0 * math.atanh(argument)
-            M = (e * math.sinh(F0) - F0) + mean_motion * t
-            F = math.asinh(M / e)
-            for _ in range(max_iter):
-                step = (e * math.sinh(F) - F - M) / (e * math.cosh(F) - 1.0)
-                F = F - step
-                if abs(step) < tolerance * max(1.0, abs(F)):
-                    converged = True
-                    break
-            nu = 2.0 * math.atan(math.sqrt((e + 1.0) / (e - 1.0)) * math.tanh(F / 2))
-        if not converged:
-            continue
-        radius = p / (1.0 + e * math.cos(nu))
-        row = (radius, theta + direction * (nu - nu0), (mu / abs(h)) * e * math.sin(nu), h / (radius * radius))
-        if math.isfinite(row[0]) and math.isfinite(row[1]) and math.isfinite(row[2]) and math.isfinite(row[3]):
-            out[i, 0], out[i, 1], out[i, 2], out[i, 3] = row
-            ok[i] = True
+        ok[i], out[i, 0], out[i, 1], out[i, 2], out[i, 3] = _coast_row(
+            states[i, 0], states[i, 1], states[i, 2], states[i, 3], durations[i], mu, tolerance, max_iter,
+            parabolic_tolerance)
+
+
+#: The row kernels' functions in the order they are compiled (each calls only those before it);
+#: other kernels that coast (agents' learning aids) compile ``_coast_row`` from here too.
+KERNEL_FUNCTIONS = ("_coast_row", "_coast_rows")
 
 
 def _compiled_coast_rows():
@@ -475,14 +490,14 @@ def _compiled_coast_rows():
     global _COMPILED
     if _COMPILED is None:
         try:
-            import numba
+            import numba  # noqa: F401
         except ImportError:
             _COMPILED = False
         else:
             # "numpy" error model: a division by zero gives inf/nan (a rejected row), not an exception.
             # Cached on disk (the first compilation takes seconds): the kernel reads nothing from
             # other modules, so Numba's check of this file's timestamp is enough.
-            _COMPILED = numba.njit(error_model="numpy", cache=True)(_coast_rows)
+            _COMPILED = njit_chain(globals(), KERNEL_FUNCTIONS)["_coast_rows"]
     return _COMPILED or None
 
 

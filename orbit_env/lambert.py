@@ -65,12 +65,12 @@ loop can carry on, and each front turns a code into a :class:`LambertError` nami
 from __future__ import annotations
 
 import math
-import types
 from dataclasses import dataclass
 
 import numpy as np
 
 from orbit_env import errors
+from orbit_env.array_forms import njit_chain
 from orbit_env.constants import MU_EARTH
 
 __all__ = ["BRANCHES", "LambertBatchSolution", "LambertError", "LambertSolution", "lambert", "lambert_batch"]
@@ -599,11 +599,7 @@ def _compiled_rows():
         except ImportError:
             _COMPILED_ROWS = False
         else:
-            namespace = dict(globals())
-            for name in _KERNEL_FUNCTIONS:
-                function = globals()[name]
-                clone = types.FunctionType(function.__code__, namespace, name, function.__defaults__)
-                namespace[name] = numba.njit(error_model="numpy", cache=True)(clone)
+            namespace = njit_chain(globals(), _KERNEL_FUNCTIONS)
             _COMPILED_ROWS = namespace["_solve_rows"]
     return _COMPILED_ROWS or None
 

@@ -32,7 +32,8 @@ from orbit_env import dynamics, errors
 from orbit_env.array_forms import rebind_globals
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import rk4_zoh
-from orbit_env.env import OrbitTransferEnv, clip_start_observations, encode_observations, fuel_reference, terminal_reward
+from orbit_env.env import (END_REASONS, OrbitTransferEnv, clip_start_observations, encode_observations, fuel_reference,
+                           terminal_reward)
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
 from orbit_env.perturbations import (
     PerturbationConfig, PerturbationModel, navigation_solutions, perturbation_config, rk4_zoh_j2,
@@ -45,8 +46,6 @@ __all__ = ["BACKENDS", "END_REASONS", "PERTURBED_INFO_KEYS", "BatchedOrbitTransf
 #: (s; a polar state, or None for the reference's x_d(t0)) or None for the scenario's own start.
 EpisodeStarts = Callable[[Scenario, np.random.Generator], "tuple[float, Sequence[float] | None] | None"]
 
-#: ``info["end_reason"]`` values, in code order; "" for a copy still running.
-END_REASONS = ("", "final_time", "crash", "escape", "out_of_bounds")
 _RUNNING, _FINAL_TIME, _CRASH, _ESCAPE, _OUT_OF_BOUNDS = range(len(END_REASONS))
 _END_REASON_ARRAY = np.array(END_REASONS)
 #: Entries of ``info["terminal_error"]``, as in :meth:`orbit_env.scenarios.TerminalError.as_dict`.
@@ -285,6 +284,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._target = np.zeros((4, n))
         self._t = np.zeros(n)
         self._step_index = np.zeros(n, dtype=np.int64)
+        self._grid: np.ndarray | bool | None = None  # the one time grid of all copies, when they share it
         self._t_f = np.ones(n)
         self._t_end = np.ones(n)
         self._n_before = np.ones(n)
@@ -354,11 +354,14 @@ class BatchedOrbitTransferEnv(VectorEnv):
         n = self.num_envs
         a = _as_actions(actions, n)
 
-        t_next = step_end_times(self._step_index, self._control_step, self._t_f, self._t_end,
-                                self._n_before, self._n_after)
+        t_next = self._step_end_times()
         duration = t_next - self._t
+        fused = self.backend == "numba" and self._models is None
         with np.errstate(all="ignore"):  # a diverging copy ends (see _end_codes) and is reported below
-            if self._models is None:
+            if fused:  # physics, end codes and observations in one compiled call
+                thrust, spent, codes, observations = self._compiled_step(a, duration, t_next)
+                u_r, u_theta = thrust
+            elif self._models is None:
                 u_r, u_theta, spent = self._physics_step(self._x, a, duration, self._thrust_limit, self._max_step,
                                                          self._mu)
             else:
@@ -366,10 +369,11 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._t = t_next
         self._step_index += 1
         self._delta_v = self._delta_v + spent
-        self._thrust = np.stack((u_r, u_theta))
+        self._thrust = thrust if fused else np.stack((u_r, u_theta))
         reward_fuel = -spent / self._dv_ref
 
-        codes = self._end_codes()
+        if not fused:
+            codes = self._end_codes()
         terminated = codes != _RUNNING
         done = np.flatnonzero(terminated)
         if done.size:
@@ -379,7 +383,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
                 self._diverged(done[~finite])
         if self._navigation_x is not None:
             self._navigate(np.arange(n))
-        observations = self._observations()
+        if not fused:
+            observations = self._observations()
         if self._navigation_x is not None:  # a noisy solution may leave the box: clipped, as there
             observations = np.clip(observations, self.single_observation_space.low, self.single_observation_space.high)
         reward_terminal = np.zeros(n)
@@ -531,6 +536,25 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._thrust[:, indices] = 0.0
         for i, scenario in zip(indices.tolist(), scenarios * len(indices) if len(scenarios) == 1 else scenarios):
             self.scenarios[i] = scenario
+        self._grid = None  # the copies' time grids may differ now (see _step_end_times)
+
+    def _step_end_times(self) -> np.ndarray:
+        """Each copy's end time of its next control step, s (:func:`step_end_times`).
+
+        While every copy flies the same grid (one scenario), the grid is tabulated once by the
+        same function and looked up, instead of computed anew each step."""
+        if self._grid is None:
+            same = (self._t_f == self._t_f[0]).all() and (self._t_end == self._t_end[0]).all()
+            if same:
+                steps = np.arange(int(self._n_steps[0]))
+                self._grid = step_end_times(steps, self._control_step, self._t_f[0], self._t_end[0],
+                                            self._n_before[0], self._n_after[0])
+            else:
+                self._grid = False
+        if self._grid is False:
+            return step_end_times(self._step_index, self._control_step, self._t_f, self._t_end,
+                                  self._n_before, self._n_after)
+        return self._grid[np.minimum(self._step_index, len(self._grid) - 1)]
 
     def _end_codes(self) -> np.ndarray:
         """The single environment's ``_end_reason`` for every copy, as codes into END_REASONS."""
@@ -555,6 +579,24 @@ class BatchedOrbitTransferEnv(VectorEnv):
             self._models[i].start_episode(self.scenarios[i], self._thrust_limit)
         if self._navigation_x is not None:
             self._navigate(indices)
+
+    def _compiled_step(self, actions: np.ndarray, duration: np.ndarray, t_next: np.ndarray):
+        """The nominal step by the Numba kernel, in place on the state: the applied thrust (2, n)
+        and the spent delta-V as the backends return them, the end codes (as :meth:`_end_codes`) and the observations (as
+        :meth:`_observations`) after it."""
+        from orbit_env._vector_numba import step_and_observe
+
+        n = self.num_envs
+        thrust = np.empty((2, n))
+        spent = np.empty(n)
+        codes = np.empty(n, dtype=np.int64)
+        observations = np.empty((n, 12), dtype=np.float32)
+        bounds, scale = self._bounds, self.observation_scale
+        step_and_observe(self._x, np.ascontiguousarray(actions), duration, self._thrust_limit, self._max_step, self._mu,
+                         thrust, spent, self._step_index + 1, self._n_steps, self._escape_radius, bounds.speed_sq,
+                         bounds.theta_low, bounds.theta_high, self._target, t_next, self._t_f, scale.length,
+                         scale.speed, scale.time, scale.horizon, codes, observations)
+        return thrust, spent, codes, observations
 
     def _perturbed_physics_step(self, actions: np.ndarray, t_next: np.ndarray, duration: np.ndarray):
         """The perturbed step for every copy, in place on the state: (u_r, u_theta, spent) as the backends'."""

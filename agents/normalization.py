@@ -1,0 +1,179 @@
+"""Observation normalization for the batched stack: SB3's VecNormalize in one compiled call a step.
+
+:class:`BatchedVecNormalize` is a :class:`stable_baselines3.common.vec_env.VecNormalize` whose
+training step (update the running statistics of the observations and returns, normalize, clip)
+runs as one Numba kernel instead of ~40 NumPy calls (~0.2 ms a step at 256 copies, as much as the
+batched physics). It reproduces SB3's arithmetic operation by operation, so its statistics and
+normalized observations equal VecNormalize's bit for bit (tests/test_normalization.py checks it
+against VecNormalize itself): NumPy's float32 mean and variance over the copies (row by row,
+in float32), the float64 parallel-variance update of ``RunningMeanStd.update_from_moments``, and
+for the (n,) returns NumPy's pairwise summation. It saves as a plain VecNormalize, so a run's
+``vecnormalize.pkl`` loads with SB3 alone. Without Numba, or for anything but a Box observation,
+it is VecNormalize.
+"""
+
+from __future__ import annotations
+
+import inspect
+import pickle
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+
+#: NumPy's pairwise summation works on blocks of this many elements (numpy/_core/src/umath/loops_utils.h).
+_PAIRWISE_BLOCK = 128
+
+
+def _pairwise_sum(a, start, n):
+    """``np.add.reduce`` of the float64 ``a[start:start + n]``, in NumPy's order (pairwise, unrolled by 8)."""
+    if n < 8:
+        total = 0.0
+        for i in range(n):
+            total += a[start + i]
+        return total
+    if n <= _PAIRWISE_BLOCK:
+        r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
+        r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[start + i]
+            r1 += a[start + i + 1]
+            r2 += a[start + i + 2]
+            r3 += a[start + i + 3]
+            r4 += a[start + i + 4]
+            r5 += a[start + i + 5]
+            r6 += a[start + i + 6]
+            r7 += a[start + i + 7]
+            i += 8
+        total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            total += a[start + i]
+            i += 1
+        return total
+    half = n // 2
+    half -= half % 8
+    return _pairwise_sum(a, start, half) + _pairwise_sum(a, start + half, n - half)
+
+
+def _moments_update(mean, var, count, batch_mean, batch_var_times_count, batch_count):
+    """``RunningMeanStd.update_from_moments``'s arithmetic for one entry, float64; the caller
+    forms ``batch_var * batch_count`` in the precision NumPy does (float32 for observations)."""
+    delta = batch_mean - mean
+    total = count + batch_count
+    new_mean = mean + delta * batch_count / total
+    m_2 = var * count + batch_var_times_count + delta * delta * count * batch_count / (count + batch_count)
+    return new_mean, m_2 / (count + batch_count)
+
+
+def _training_step(obs, mean, var, count, returns, rewards, gamma, ret_mean, ret_var, ret_count, epsilon,
+                   clip_obs, update_obs, squares, out):
+    """One training step of VecNormalize on a Box observation; returns the returns' new statistics.
+
+    Updates ``mean``, ``var`` (the observation statistics, float64 (d,)) and ``returns`` in place
+    (when ``update_obs``: the observation statistics, counted ``count``), writes the normalized,
+    clipped observations into ``out`` (float32 (n, d)); ``squares`` is scratch (n,).
+    """
+    n, d = obs.shape
+    if update_obs:
+        nf = np.float32(n)
+        for j in range(d):
+            # np.mean / np.var over axis 0 of float32 rows: sums in float32, row by row.
+            total = np.float32(0.0)
+            for i in range(n):
+                total += obs[i, j]
+            batch_mean = np.float32(total / nf)
+            total = np.float32(0.0)
+            for i in range(n):
+                deviation = obs[i, j] - batch_mean
+                total += deviation * deviation
+            batch_var = np.float32(total / nf)
+            # batch_var * batch_count: a float32 array times a Python int stays float32 in NumPy.
+            mean[j], var[j] = _moments_update(mean[j], var[j], count, np.float64(batch_mean),
+                                              np.float64(batch_var * nf), n)
+    for j in range(d):
+        scale = np.sqrt(var[j] + epsilon)
+        for i in range(n):
+            value = (obs[i, j] - mean[j]) / scale
+            out[i, j] = min(max(value, -clip_obs), clip_obs)
+    for i in range(n):
+        returns[i] = returns[i] * gamma + rewards[i]
+    batch_mean = _pairwise_sum(returns, 0, n) / n
+    for i in range(n):
+        squares[i] = (returns[i] - batch_mean) * (returns[i] - batch_mean)
+    batch_var = _pairwise_sum(squares, 0, n) / n
+    ret_mean, ret_var = _moments_update(ret_mean, ret_var, ret_count, batch_mean, batch_var * n, n)
+    return ret_mean, ret_var
+
+
+_KERNEL = None
+
+
+def _kernel():
+    """:func:`_training_step` compiled by Numba (once per process), or None without Numba."""
+    global _KERNEL
+    if _KERNEL is None:
+        try:
+            from orbit_env.array_forms import njit_chain
+
+            # Not cached on disk: Numba's cache mishandles the recursive _pairwise_sum (a crash seen on reload).
+            names = ("_pairwise_sum", "_moments_update", "_training_step")
+            _KERNEL = njit_chain(globals(), names, cache=False)["_training_step"]
+        except ImportError:
+            _KERNEL = False
+    return _KERNEL or None
+
+
+class BatchedVecNormalize(VecNormalize):
+    """VecNormalize with its training step compiled (the same numbers; see the module docstring).
+
+    Takes VecNormalize's arguments. Evaluation (``training=False``), dict observations and a
+    machine without Numba run VecNormalize's own step.
+    """
+
+    def step_wait(self) -> VecEnvStepReturn:
+        kernel = _kernel()
+        if kernel is None or not self.training or isinstance(self.obs_rms, dict):
+            return super().step_wait()
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self.old_obs = obs
+        self.old_reward = rewards
+        observations = np.ascontiguousarray(obs, dtype=np.float32) if self.norm_obs else None
+        n = len(rewards)
+        mean, var = self.obs_rms.mean.copy(), self.obs_rms.var.copy()
+        out = np.empty(observations.shape if observations is not None else (n, 0), dtype=np.float32)
+        returns = np.array(self.returns, dtype=np.float64)
+        ret = self.ret_rms
+        ret_mean, ret_var = kernel(observations if observations is not None else out, mean, var, float(self.obs_rms.count),
+                                   returns, np.asarray(rewards), float(self.gamma), float(ret.mean), float(ret.var),
+                                   float(ret.count), float(self.epsilon), float(self.clip_obs), self.norm_obs,
+                                   np.empty(n), out)
+        if self.norm_obs:  # new arrays, as RunningMeanStd.update makes
+            self.obs_rms.mean, self.obs_rms.var, self.obs_rms.count = mean, var, n + self.obs_rms.count
+            obs = out
+        ret.mean, ret.var, ret.count = np.float64(ret_mean), np.float64(ret_var), n + ret.count
+        self.returns = returns
+        rewards = self.normalize_reward(rewards)
+        finished = [i for i in np.flatnonzero(dones).tolist() if "terminal_observation" in infos[i]]
+        if finished:  # element-wise, so one call for all of them gives each its own numbers
+            terminal = self.normalize_obs(np.array([infos[i]["terminal_observation"] for i in finished]))
+            for row, index in enumerate(finished):
+                infos[index]["terminal_observation"] = terminal[row]
+        self.returns[dones] = 0
+        return obs, rewards, dones, infos
+
+    def save(self, save_path: str) -> None:
+        """Save as a plain VecNormalize (loads with ``VecNormalize.load``, no orbit-env needed)."""
+        plain = VecNormalize.__new__(VecNormalize)
+        plain.__dict__.update(self.__dict__)  # VecNormalize's __getstate__ leaves out the environment
+        with open(save_path, "wb") as file_handler:
+            pickle.dump(plain, file_handler)
+
+
+def compiled_normalization(statistics: VecNormalize) -> BatchedVecNormalize:
+    """A loaded VecNormalize (``VecNormalize.load``, e.g. to resume a run) as a BatchedVecNormalize
+    with the same statistics, settings and wrapped environment."""
+    fast = BatchedVecNormalize.__new__(BatchedVecNormalize)
+    fast.__dict__.update(statistics.__dict__)
+    fast.class_attributes = dict(inspect.getmembers(BatchedVecNormalize))
+    return fast
