@@ -194,7 +194,7 @@ class BatchedLearningAids(VecEnvWrapper):
         self._observations = observations
         self._episode_starts = np.asarray(dones, dtype=bool).copy()
         rewards = np.asarray(self.venv.last_rewards, dtype=np.float64)
-        done = np.flatnonzero(dones)
+        done = np.flatnonzero(dones) if dones.any() else np.zeros(0, dtype=np.int64)
         terminal = np.array([infos[i]["terminal_observation"] for i in done.tolist()]) if done.size else None
         observations, terminal, potential = self._aids(observations, self._parameters(), terminal, done)
         if self.shaping_weight:

@@ -154,7 +154,7 @@ class BatchedVecNormalize(VecNormalize):
         ret.mean, ret.var, ret.count = np.float64(ret_mean), np.float64(ret_var), n + ret.count
         self.returns = returns
         rewards = self.normalize_reward(rewards)
-        finished = [i for i in np.flatnonzero(dones).tolist() if "terminal_observation" in infos[i]]
+        finished = [i for i in np.flatnonzero(dones).tolist() if "terminal_observation" in infos[i]] if dones.any() else []
         if finished:  # element-wise, so one call for all of them gives each its own numbers
             terminal = self.normalize_obs(np.array([infos[i]["terminal_observation"] for i in finished]))
             for row, index in enumerate(finished):

@@ -102,7 +102,7 @@ class OrbitVecEnv(VecEnv):
         seeds = self._seeds if any(seed is not None for seed in self._seeds) else None
         options = self._reset_options_for_batch()
         observations, info = self.env.reset(seed=seeds, options=options)
-        self.reset_infos = self._copy_infos(info, range(self.num_envs)) if self.full_info else [{} for _ in range(self.num_envs)]
+        self.reset_infos = self._copy_infos(info, np.arange(self.num_envs)) if self.full_info else [{} for _ in range(self.num_envs)]
         self._reset_seeds()
         self._reset_options()
         self._episode_returns[:] = 0.0
@@ -122,7 +122,7 @@ class OrbitVecEnv(VecEnv):
         observations, rewards, terminated, truncated, info = self.env.step(actions)
         dones = terminated | truncated
         n = self.num_envs
-        infos = self._copy_infos(info, range(n)) if self.full_info else [{} for _ in range(n)]
+        infos = self._copy_infos(info, np.arange(n)) if self.full_info else [{} for _ in range(n)]
         self._episode_returns += rewards
         self._episode_lengths += 1
         if self._render_mode is not None:
@@ -130,24 +130,33 @@ class OrbitVecEnv(VecEnv):
                 self._paths[i].append(np.array(info["state"][i], dtype=float))
                 self._last_thrust[i] = info["thrust"][i]
         if dones.any():
-            done = np.flatnonzero(dones).tolist()
+            index = np.flatnonzero(dones)
+            done = index.tolist()
             if not self.full_info:
-                for i, entries in zip(done, self._copy_infos(info, done)):
+                for i, entries in zip(done, self._copy_infos(info, index)):
                     infos[i] = entries
-            errors = info["terminal_error"]
-            for i in done:
+            # Each column gathered once for all finished copies, then read as Python values.
+            final_obs = info["final_obs"][index]
+            errors = {key: values[index].tolist() for key, values in info["terminal_error"].items()}
+            truncated_only = (truncated[index] & ~terminated[index]).tolist()
+            reasons = info["end_reason"][index].tolist()
+            successes = info["success"][index].tolist()
+            returns = self._episode_returns[index].tolist()
+            lengths = self._episode_lengths[index].tolist()
+            elapsed = round(time.time() - self._t_start, 6)
+            for k, i in enumerate(done):
                 entry = infos[i]
-                entry["terminal_observation"] = info["final_obs"][i]
-                entry["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                entry["end_reason"] = str(info["end_reason"][i])
-                entry["terminal_error"] = {key: float(values[i]) for key, values in errors.items()}
-                entry["success"] = entry["is_success"] = bool(info["success"][i])
+                entry["terminal_observation"] = final_obs[k]
+                entry["TimeLimit.truncated"] = bool(truncated_only[k])
+                entry["end_reason"] = str(reasons[k])
+                entry["terminal_error"] = {key: float(values[k]) for key, values in errors.items()}
+                entry["success"] = entry["is_success"] = bool(successes[k])
                 # As SB3's Monitor: the episode's return, length and the time since creation.
-                entry["episode"] = {"r": round(float(self._episode_returns[i]), 6), "l": int(self._episode_lengths[i]),
-                                    "t": round(time.time() - self._t_start, 6)}
-                self._episode_returns[i] = 0.0
-                self._episode_lengths[i] = 0
-                if self._render_mode is not None:
+                entry["episode"] = {"r": round(returns[k], 6), "l": int(lengths[k]), "t": elapsed}
+            self._episode_returns[index] = 0.0
+            self._episode_lengths[index] = 0
+            if self._render_mode is not None:
+                for i in done:
                     self._start_path(i)
         # The float64 rewards, before SB3's float32: wrappers that add to them do so at full precision.
         self.last_rewards = rewards
@@ -218,9 +227,12 @@ class OrbitVecEnv(VecEnv):
 
     @staticmethod
     def _copy_infos(info: dict[str, Any], indices) -> list[dict[str, Any]]:
-        """The step entries of the batched info, one dict per copy in ``indices``."""
-        columns = [(key, info[key]) for key in (*STEP_INFO_KEYS, *PERTURBED_INFO_KEYS) if key in info]
-        out = []
-        for i in indices:
-            out.append({key: (values[i].copy() if values.ndim > 1 else values[i].item()) for key, values in columns})
-        return out
+        """The step entries of the batched info, one dict per copy in ``indices`` (rows: copies of
+        the batched arrays; scalars: Python numbers)."""
+        index = np.asarray(indices, dtype=np.int64)
+        columns = []
+        for key in (*STEP_INFO_KEYS, *PERTURBED_INFO_KEYS):
+            if key in info:
+                values = np.asarray(info[key])[index]  # a fresh array: its rows belong to no one else
+                columns.append((key, list(values) if values.ndim > 1 else values.tolist()))
+        return [{key: column[k] for key, column in columns} for k in range(len(index))]

@@ -252,7 +252,7 @@ class Scenario(EpisodeSettings):
             position_km=position,
             velocity_km_s=velocity,
             components=components,
-            success=position <= self.position_tolerance and velocity <= self.velocity_tolerance,
+            success=bool(within_tolerances(self, position, velocity)),
         )
 
     def step_end_times(self) -> list[float]:
@@ -291,6 +291,11 @@ class Scenario(EpisodeSettings):
     def replace(self, **changes) -> "Scenario":
         """A validated copy with some fields changed (``dataclasses.replace``)."""
         return _replace(self, **changes)
+
+
+def within_tolerances(scenario: Scenario, position_km, velocity_km_s):
+    """Whether terminal errors (km, km/s; floats or arrays) meet ``scenario``'s success tolerances."""
+    return (position_km <= scenario.position_tolerance) & (velocity_km_s <= scenario.velocity_tolerance)
 
 
 def terminal_penalty(position_km, velocity_km_s, position_tolerance, velocity_tolerance):

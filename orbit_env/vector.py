@@ -21,6 +21,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Callable, Sequence
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,8 @@ from orbit_env.errors import OrbitEnvInputError, ResetNeeded
 from orbit_env.perturbations import (
     PerturbationConfig, PerturbationModel, navigation_solutions, perturbation_config, rk4_zoh_j2,
 )
-from orbit_env.scenarios import Scenario, ScenarioFamily, ScenarioLike, _polar_state
+from orbit_env.scenarios import (Scenario, ScenarioFamily, ScenarioLike, _polar_state, state_distance_batch,
+                                 within_tolerances)
 
 __all__ = ["BACKENDS", "END_REASONS", "PERTURBED_INFO_KEYS", "BatchedOrbitTransferEnv", "EpisodeStarts", "numba_available"]
 
@@ -48,6 +50,8 @@ EpisodeStarts = Callable[[Scenario, np.random.Generator], "tuple[float, Sequence
 
 _RUNNING, _FINAL_TIME, _CRASH, _ESCAPE, _OUT_OF_BOUNDS = range(len(END_REASONS))
 _END_REASON_ARRAY = np.array(END_REASONS)
+_NONE = np.zeros(0, dtype=np.int64)  # no copy (read only)
+_NONE.flags.writeable = False
 #: Entries of ``info["terminal_error"]``, as in :meth:`orbit_env.scenarios.TerminalError.as_dict`.
 _TERMINAL_ERROR_KEYS = ("position_km", "velocity_km_s", "r_km", "theta_rad", "r_dot_km_s", "theta_dot_rad_s")
 #: Entries ``info`` adds when perturbations are on (the single perturbed environment's).
@@ -159,6 +163,9 @@ def _physics_step_numba(state, actions, duration, thrust_limit, max_step, mu):
     spent = np.empty(n)
     physics_step(state, np.ascontiguousarray(actions), duration, thrust_limit, max_step, mu, thrust, spent)
     return thrust[0], thrust[1], spent
+
+
+_step_and_observe = None  # orbit_env._vector_numba.step_and_observe, imported (and compiled) at first use
 
 
 def _resolve_backend(backend: str) -> str:
@@ -375,7 +382,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
         if not fused:
             codes = self._end_codes()
         terminated = codes != _RUNNING
-        done = np.flatnonzero(terminated)
+        done = np.flatnonzero(terminated) if terminated.any() else _NONE
         if done.size:
             # Every non-finite state ends its episode (_end_codes), so checking the ended copies is enough.
             finite = np.isfinite(self._x[:, done]).all(axis=0)
@@ -392,19 +399,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
             info = self._info(reward_fuel, reward_terminal)
             return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
 
-        terminal_errors = np.full((len(_TERMINAL_ERROR_KEYS), n), np.nan)
-        success = np.zeros(n, dtype=bool)
-        for i in done.tolist():
-            scenario = self.scenarios[i]
-            try:  # float ** 2 raises OverflowError for a state gone huge
-                error = scenario.terminal_error(self._x[:, i])
-                reward_terminal[i] = terminal_reward(scenario, error, self.terminal_weight)
-            except OverflowError:
-                reward_terminal[i] = math.inf
-            if not math.isfinite(reward_terminal[i]):
-                self._diverged(np.array([i]))
-            terminal_errors[:, i] = list(error.as_dict().values())
-            success[i] = error.success
+        terminal_errors, success = self._terminal_errors(done, reward_terminal)
         # As in the single environment: an early end may leave the box, so clip its observation.
         early = np.flatnonzero(terminated & (codes != _FINAL_TIME))
         if early.size and self._navigation_x is None:  # (with navigation every observation is clipped)
@@ -536,7 +531,9 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._thrust[:, indices] = 0.0
         for i, scenario in zip(indices.tolist(), scenarios * len(indices) if len(scenarios) == 1 else scenarios):
             self.scenarios[i] = scenario
-        self._grid = None  # the copies' time grids may differ now (see _step_end_times)
+        if self._grid is not None and not (isinstance(self._grid, np.ndarray) and (t_f == self._grid_key[0]).all()
+                                           and (t_end == self._grid_key[1]).all()):
+            self._grid = None  # the copies' time grids may differ now (see _step_end_times)
 
     def _step_end_times(self) -> np.ndarray:
         """Each copy's end time of its next control step, s (:func:`step_end_times`).
@@ -549,12 +546,14 @@ class BatchedOrbitTransferEnv(VectorEnv):
                 steps = np.arange(int(self._n_steps[0]))
                 self._grid = step_end_times(steps, self._control_step, self._t_f[0], self._t_end[0],
                                             self._n_before[0], self._n_after[0])
+                self._grid_key = (self._t_f[0], self._t_end[0])
             else:
                 self._grid = False
         if self._grid is False:
             return step_end_times(self._step_index, self._control_step, self._t_f, self._t_end,
                                   self._n_before, self._n_after)
-        return self._grid[np.minimum(self._step_index, len(self._grid) - 1)]
+        # A copy past its last step has ended and been reset, so every index is on the grid.
+        return self._grid[self._step_index]
 
     def _end_codes(self) -> np.ndarray:
         """The single environment's ``_end_reason`` for every copy, as codes into END_REASONS."""
@@ -580,19 +579,49 @@ class BatchedOrbitTransferEnv(VectorEnv):
         if self._navigation_x is not None:
             self._navigate(indices)
 
+    def _terminal_errors(self, done: np.ndarray, reward_terminal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The terminal errors (rows in _TERMINAL_ERROR_KEYS' order, (6, n), NaN for copies not
+        in ``done``) and successes (n,) of the copies ``done``, their terminal rewards written into
+        ``reward_terminal``: :meth:`Scenario.terminal_error` and ``terminal_reward`` on the rows of
+        each scenario at once (``state_distance_batch`` is ``state_distance``'s array form)."""
+        n = self.num_envs
+        terminal_errors = np.full((len(_TERMINAL_ERROR_KEYS), n), np.nan)
+        success = np.zeros(n, dtype=bool)
+        groups: dict[int, tuple[Scenario, list[int]]] = {}
+        for i in done.tolist():
+            groups.setdefault(id(self.scenarios[i]), (self.scenarios[i], []))[1].append(i)
+        for scenario, rows in groups.values():
+            rows = np.array(rows)
+            state = self._x[:, rows].T
+            target = np.asarray(scenario.target_state, dtype=np.float64)
+            enforced = np.asarray(scenario.enforced, dtype=bool)
+            with np.errstate(over="ignore", invalid="ignore"):  # a state gone huge: an infinite reward, below
+                position, velocity = state_distance_batch(state, target, enforced)
+                reward = terminal_reward(scenario, SimpleNamespace(position_km=position, velocity_km_s=velocity),
+                                         self.terminal_weight)
+            if not np.isfinite(reward).all():
+                self._diverged(rows[~np.isfinite(reward)])
+            reward_terminal[rows] = reward
+            terminal_errors[0, rows] = position
+            terminal_errors[1, rows] = velocity
+            terminal_errors[2:, rows] = np.where(enforced, state - target, 0.0).T
+            success[rows] = within_tolerances(scenario, position, velocity)
+        return terminal_errors, success
+
     def _compiled_step(self, actions: np.ndarray, duration: np.ndarray, t_next: np.ndarray):
         """The nominal step by the Numba kernel, in place on the state: the applied thrust (2, n)
         and the spent delta-V as the backends return them, the end codes (as :meth:`_end_codes`) and the observations (as
         :meth:`_observations`) after it."""
-        from orbit_env._vector_numba import step_and_observe
-
+        global _step_and_observe
+        if _step_and_observe is None:
+            from orbit_env._vector_numba import step_and_observe as _step_and_observe
         n = self.num_envs
         thrust = np.empty((2, n))
         spent = np.empty(n)
         codes = np.empty(n, dtype=np.int64)
         observations = np.empty((n, 12), dtype=np.float32)
         bounds, scale = self._bounds, self.observation_scale
-        step_and_observe(self._x, np.ascontiguousarray(actions), duration, self._thrust_limit, self._max_step, self._mu,
+        _step_and_observe(self._x, np.ascontiguousarray(actions), duration, self._thrust_limit, self._max_step, self._mu,
                          thrust, spent, self._step_index + 1, self._n_steps, self._escape_radius, bounds.speed_sq,
                          bounds.theta_low, bounds.theta_high, self._target, t_next, self._t_f, scale.length,
                          scale.speed, scale.time, scale.horizon, codes, observations)
