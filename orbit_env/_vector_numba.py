@@ -1,9 +1,10 @@
 """Numba kernel of the batched environment's physics (optional: imported only when Numba is).
 
-The kernel runs the single environment's own code: :func:`orbit_env.dynamics.rk4_zoh`,
-``equations_of_motion``, ``thrust_magnitude``, ``limit_thrust`` and ``substeps_for`` are compiled
-from their Python source (their globals pointed at compiled helpers), so the physics is not written
-again (the NumPy backend in ``orbit_env.vector`` runs the same code on arrays). Numba does not
+The kernel runs the single environment's own code: :func:`orbit_env.dynamics.rk4_zoh`'s pieces
+``rk4_coefficients`` and ``rk4_substep``, ``equations_of_motion``, ``thrust_magnitude``,
+``limit_thrust`` and ``substeps_for``, and ``orbit_env.env``'s ``end_code`` and
+``_observation_entries``, are compiled from their Python source (their globals pointed at
+compiled helpers), so the physics is not written again (the NumPy backend in ``orbit_env.vector`` runs the same code on arrays). Numba does not
 contract a*b + c into fused multiply-adds without ``fastmath``, so results equal CPython's and
 NumPy's bit for bit.
 """
@@ -11,6 +12,7 @@ NumPy's bit for bit.
 from __future__ import annotations
 
 import numba
+import numpy as np
 
 from orbit_env import dynamics, env
 from orbit_env.array_forms import rebind_globals
@@ -28,7 +30,8 @@ def _compile(function, **globals_replaced):
 
 thrust_magnitude = _compile(dynamics.thrust_magnitude)
 equations_of_motion = _compile(dynamics.equations_of_motion)
-rk4_zoh = _compile(dynamics.rk4_zoh, equations_of_motion=equations_of_motion)
+rk4_coefficients = _compile(dynamics.rk4_coefficients)
+rk4_substep = _compile(dynamics.rk4_substep, equations_of_motion=equations_of_motion)
 limit_thrust = _compile(dynamics.limit_thrust, thrust_magnitude=thrust_magnitude)
 substeps_for = _compile(dynamics.substeps_for)
 
@@ -36,6 +39,11 @@ substeps_for = _compile(dynamics.substeps_for)
 @numba.njit(**_JIT)
 def physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, spent):
     """One control step of every copy: the single environment's step, copy by copy.
+
+    Each copy's thrust is limited and held, and its state advanced by ``rk4_zoh``'s sub-steps
+    (``rk4_coefficients``, then ``substeps_for(dt, max_step)`` times ``rk4_substep``), taken
+    sub-step by sub-step across all copies: the inner loop runs over the copies, which the
+    compiler vectorizes (the same operations per copy, so the same bits).
 
     Args:
         state: polar states, shape (4, n), km, rad, km/s, rad/s; updated in place.
@@ -47,21 +55,27 @@ def physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, s
         thrust: out, the applied [u_r, u_theta], shape (2, n), km/s^2.
         spent: out, delta-V of the step, shape (n,), km/s.
     """
-    for i in range(actions.shape[0]):
+    n = actions.shape[0]
+    substeps = np.empty(n, dtype=np.int64)
+    h = np.empty(n)
+    half = np.empty(n)
+    sixth = np.empty(n)
+    most = 0
+    for i in range(n):
         a_r, a_theta = limit_thrust(actions[i, 0], actions[i, 1], 1.0)
-        u_r = a_r * thrust_limit
-        u_theta = a_theta * thrust_limit
-        dt = duration[i]
-        r, theta, r_dot, theta_dot = rk4_zoh(
-            state[0, i], state[1, i], state[2, i], state[3, i], u_r, u_theta, dt, substeps_for(dt, max_step), mu
-        )
-        state[0, i] = r
-        state[1, i] = theta
-        state[2, i] = r_dot
-        state[3, i] = theta_dot
-        thrust[0, i] = u_r
-        thrust[1, i] = u_theta
-        spent[i] = thrust_magnitude(u_r, u_theta) * dt
+        thrust[0, i] = a_r * thrust_limit
+        thrust[1, i] = a_theta * thrust_limit
+        substeps[i] = substeps_for(duration[i], max_step)
+        h[i], half[i], sixth[i] = rk4_coefficients(duration[i], substeps[i])
+        most = max(most, substeps[i])
+    for k in range(most):
+        for i in range(n):
+            if k < substeps[i]:
+                state[0, i], state[1, i], state[2, i], state[3, i] = rk4_substep(
+                    state[0, i], state[1, i], state[2, i], state[3, i], thrust[0, i], thrust[1, i], h[i], half[i],
+                    sixth[i], mu)
+    for i in range(n):
+        spent[i] = thrust_magnitude(thrust[0, i], thrust[1, i]) * duration[i]
 
 
 end_code = numba.njit(**_JIT)(env.end_code)

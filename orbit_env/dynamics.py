@@ -113,30 +113,39 @@ def feedback_linearizing_thrust(r, r_dot, theta_dot, r_ddot, theta_ddot, mu):
     return r_ddot - f_r, r * (theta_ddot - f_theta)
 
 
+def rk4_coefficients(duration, n_substeps):
+    """``(h, h / 2, h / 6)`` of ``n_substeps`` equal RK4 sub-steps over ``duration`` s."""
+    h = duration / n_substeps
+    return h, 0.5 * h, h / 6.0
+
+
+def rk4_substep(r, theta, r_dot, theta_dot, u_r, u_theta, h, half, sixth, mu):
+    """One classical RK4 step of ``h`` s (``half``, ``sixth``: h / 2, h / 6, from
+    :func:`rk4_coefficients`) under constant polar thrust; returns the new ``(r, theta, r_dot,
+    theta_dot)``. Arithmetic only: floats, arrays, and the batched kernel's lanes."""
+    a1, b1, c1, d1 = equations_of_motion(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
+    a2, b2, c2, d2 = equations_of_motion(
+        r + half * a1, theta + half * b1, r_dot + half * c1, theta_dot + half * d1, u_r, u_theta, mu
+    )
+    a3, b3, c3, d3 = equations_of_motion(
+        r + half * a2, theta + half * b2, r_dot + half * c2, theta_dot + half * d2, u_r, u_theta, mu
+    )
+    a4, b4, c4, d4 = equations_of_motion(
+        r + h * a3, theta + h * b3, r_dot + h * c3, theta_dot + h * d3, u_r, u_theta, mu
+    )
+    return (r + sixth * (a1 + 2.0 * (a2 + a3) + a4), theta + sixth * (b1 + 2.0 * (b2 + b3) + b4),
+            r_dot + sixth * (c1 + 2.0 * (c2 + c3) + c4), theta_dot + sixth * (d1 + 2.0 * (d2 + d3) + d4))
+
+
 def rk4_zoh(r, theta, r_dot, theta_dot, u_r, u_theta, duration, n_substeps, mu):
     """Advance a polar state by ``duration`` s under constant polar thrust, with RK4.
 
-    Plain floats in and out (km, rad, km/s, rad/s; thrust km/s^2); ``n_substeps`` equal RK4 steps.
-    Returns the new ``(r, theta, r_dot, theta_dot)``.
+    Plain floats in and out (km, rad, km/s, rad/s; thrust km/s^2); ``n_substeps`` equal RK4 steps
+    (:func:`rk4_substep`). Returns the new ``(r, theta, r_dot, theta_dot)``.
     """
-    h = duration / n_substeps
-    half = 0.5 * h
-    sixth = h / 6.0
+    h, half, sixth = rk4_coefficients(duration, n_substeps)
     for _ in range(n_substeps):
-        a1, b1, c1, d1 = equations_of_motion(r, theta, r_dot, theta_dot, u_r, u_theta, mu)
-        a2, b2, c2, d2 = equations_of_motion(
-            r + half * a1, theta + half * b1, r_dot + half * c1, theta_dot + half * d1, u_r, u_theta, mu
-        )
-        a3, b3, c3, d3 = equations_of_motion(
-            r + half * a2, theta + half * b2, r_dot + half * c2, theta_dot + half * d2, u_r, u_theta, mu
-        )
-        a4, b4, c4, d4 = equations_of_motion(
-            r + h * a3, theta + h * b3, r_dot + h * c3, theta_dot + h * d3, u_r, u_theta, mu
-        )
-        r += sixth * (a1 + 2.0 * (a2 + a3) + a4)
-        theta += sixth * (b1 + 2.0 * (b2 + b3) + b4)
-        r_dot += sixth * (c1 + 2.0 * (c2 + c3) + c4)
-        theta_dot += sixth * (d1 + 2.0 * (d2 + d3) + d4)
+        r, theta, r_dot, theta_dot = rk4_substep(r, theta, r_dot, theta_dot, u_r, u_theta, h, half, sixth, mu)
     return r, theta, r_dot, theta_dot
 
 

@@ -154,17 +154,6 @@ def _integrate(state, u_r, u_theta, duration, max_step, mu, rk4) -> np.ndarray:
     return thrust_magnitude(u_r, u_theta) * duration
 
 
-def _physics_step_numba(state, actions, duration, thrust_limit, max_step, mu):
-    """The same step as :func:`_physics_step_numpy`, by the compiled kernel."""
-    from orbit_env._vector_numba import physics_step
-
-    n = actions.shape[0]
-    thrust = np.empty((2, n))
-    spent = np.empty(n)
-    physics_step(state, np.ascontiguousarray(actions), duration, thrust_limit, max_step, mu, thrust, spent)
-    return thrust[0], thrust[1], spent
-
-
 _step_and_observe = None  # orbit_env._vector_numba.step_and_observe, imported (and compiled) at first use
 
 
@@ -271,7 +260,6 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self.observation_scale = template.observation_scale
         self._bounds = template._bounds
         self.backend = _resolve_backend(backend)
-        self._physics_step = _physics_step_numba if self.backend == "numba" else _physics_step_numpy
         self.num_envs = num_envs
         self.single_observation_space = template.observation_space
         self.single_action_space = template.action_space
@@ -369,8 +357,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
                 thrust, spent, codes, observations = self._compiled_step(a, duration, t_next)
                 u_r, u_theta = thrust
             elif self._models is None:
-                u_r, u_theta, spent = self._physics_step(self._x, a, duration, self._thrust_limit, self._max_step,
-                                                         self._mu)
+                u_r, u_theta, spent = _physics_step_numpy(self._x, a, duration, self._thrust_limit, self._max_step,
+                                                          self._mu)
             else:
                 u_r, u_theta, spent = self._perturbed_physics_step(a, t_next, duration)
         self._t = t_next
