@@ -76,25 +76,32 @@ def _training_step(obs, mean, var, count, returns, rewards, gamma, ret_mean, ret
     """
     n, d = obs.shape
     if update_obs:
+        # np.mean / np.var over axis 0 of float32 rows: each column summed in float32, row after
+        # row (the loops run over the columns innermost, in the same order per column).
         nf = np.float32(n)
-        for j in range(d):
-            # np.mean / np.var over axis 0 of float32 rows: sums in float32, row by row.
-            total = np.float32(0.0)
-            for i in range(n):
-                total += obs[i, j]
-            batch_mean = np.float32(total / nf)
-            total = np.float32(0.0)
-            for i in range(n):
-                deviation = obs[i, j] - batch_mean
-                total += deviation * deviation
-            batch_var = np.float32(total / nf)
-            # batch_var * batch_count: a float32 array times a Python int stays float32 in NumPy.
-            mean[j], var[j] = _moments_update(mean[j], var[j], count, np.float64(batch_mean),
-                                              np.float64(batch_var * nf), n)
-    for j in range(d):
-        scale = np.sqrt(var[j] + epsilon)
+        total = np.zeros(d, dtype=np.float32)
         for i in range(n):
-            value = (obs[i, j] - mean[j]) / scale
+            for j in range(d):
+                total[j] += obs[i, j]
+        batch_mean = np.empty(d, dtype=np.float32)
+        for j in range(d):
+            batch_mean[j] = np.float32(total[j] / nf)
+            total[j] = np.float32(0.0)
+        for i in range(n):
+            for j in range(d):
+                deviation = obs[i, j] - batch_mean[j]
+                total[j] += deviation * deviation
+        for j in range(d):
+            batch_var = np.float32(total[j] / nf)
+            # batch_var * batch_count: a float32 array times a Python int stays float32 in NumPy.
+            mean[j], var[j] = _moments_update(mean[j], var[j], count, np.float64(batch_mean[j]),
+                                              np.float64(batch_var * nf), n)
+    scale = np.empty(d)
+    for j in range(d):
+        scale[j] = np.sqrt(var[j] + epsilon)
+    for i in range(n):
+        for j in range(d):
+            value = (obs[i, j] - mean[j]) / scale[j]
             out[i, j] = min(max(value, -clip_obs), clip_obs)
     for i in range(n):
         returns[i] = returns[i] * gamma + rewards[i]
