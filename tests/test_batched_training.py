@@ -175,3 +175,67 @@ def test_start_part_way_trains_on_batched_copies_that_enter_part_way():
         check_config({**config, "start_part_way": 2.0}, "test")
     with pytest.raises(BatchedAidsError, match="start_along 'floor' needs a single scenario"):
         make_vec_env("orbit_env/RandomLEO-v0", {**config, "start_along": "floor"}, 2, seed=0)
+
+
+_COMPILED_CASES = {
+    "paper-leo recipe (coast shaping, predicted misses)": ("paper-leo", {"recipe": "orbit_env/PaperLEO-v0"}),
+    "paper-geo, shaping towards the target": ("paper-geo", {"recipe": "orbit_env/PaperGEO-v0", "shaping_towards": "target"}),
+    "paper-geo, features only": ("paper-geo", {"error_features": True}),
+    "random-leo family, coast shaping": ("random-leo", {"error_features": True, "predicted_miss_features": True,
+                                                         "shaping_weight": 1.0, "shaping_towards": "coast"}),
+}
+
+
+@pytest.mark.parametrize("case", list(_COMPILED_CASES))
+def test_the_compiled_aids_equal_the_numpy_aids_bit_for_bit(case):
+    pytest.importorskip("numba")
+    from agents.batched_wrappers import batched_training_env
+
+    scenario, options = _COMPILED_CASES[case]
+    options = dict(options)
+    recipe = options.pop("recipe", None)
+    config = {**(load_config(recipe) if recipe else {}), **options}
+    aids = batched_training_env(scenario, config, 32)
+    aids.reset()
+    rng = np.random.default_rng(SEED)
+    compared = 0
+    for _ in range(150):
+        aids.step_async(rng.uniform(-1, 1, (32, 2)).astype(np.float32))
+        observations, _, _, _ = aids.venv.step_wait()
+        parameters = aids._parameters()
+        compiled = aids._compiled_aids(observations, parameters)
+        assert compiled is not None  # the kernel applies to every case here
+        expected, _, potential = aids._numpy_aids(observations, parameters, None, None)
+        assert np.array_equal(compiled[0], expected) and compiled[0].dtype == np.float32
+        assert np.array_equal(compiled[1], potential)
+        compared += 1
+    assert compared == 150
+
+
+def test_the_compiled_aids_hand_a_coast_kepler_refuses_to_the_numpy_path():
+    pytest.importorskip("numba")
+    from agents.batched_wrappers import batched_training_env
+
+    aids = batched_training_env("paper-leo", load_config("orbit_env/PaperLEO-v0"), 4)
+    observations = aids.reset()
+    env = aids.batched
+    # Copy 1 on a parabola (e = 1 to round-off): Kepler's equation is refused there, RK4 coasts it.
+    r = env._x[0, 1]
+    env._x[2, 1], env._x[3, 1] = 0.0, np.sqrt(2.0 * MU_EARTH / r) / r
+    observations = env._observations()
+    assert aids._compiled_aids(observations, aids._parameters()) is None
+    with_features, _, potential = aids._aids(observations, aids._parameters(), None, None)
+    assert np.isfinite(with_features).all() and np.isfinite(potential).all()
+    assert aids.observation_space.contains(with_features[0]) and with_features.shape == (4, aids.observation_space.shape[0])
+
+
+def test_the_compiled_aids_are_not_used_where_they_do_not_apply():
+    from agents.batched_wrappers import batched_training_env
+
+    config = {**load_config("orbit_env/PaperLEO-v0"), "shaping_towards": "plan", "plan_miss_features": True}
+    aids = batched_training_env("paper-leo", config, 4)
+    observations = aids.reset()
+    assert aids._compiled_aids(observations, aids._parameters()) is None  # the plan's aids: NumPy only
+    numpy_only = batched_training_env("paper-leo", load_config("orbit_env/PaperLEO-v0"), 4, backend="numpy")
+    observations = numpy_only.reset()
+    assert numpy_only._compiled_aids(observations, numpy_only._parameters()) is None
