@@ -162,6 +162,8 @@ class BatchedLearningAids(VecEnvWrapper):
         self._observations: np.ndarray | None = None  # the environment's own, as the copies last saw them
         self._kalman = None  # with residual_base "tracking_kf": the filters (one per copy)
         self._kernel = None  # agents._aids_numba where the compiled aids apply, False where not (decided at first use)
+        self._raw: np.ndarray | None = None
+        self._width = self.observation_space.shape[0]
         self._episode_starts = np.ones(venv.num_envs, dtype=bool)
 
     # -- the VecEnv protocol -------------------------------------------------------------------
@@ -192,7 +194,8 @@ class BatchedLearningAids(VecEnvWrapper):
     def step_wait(self) -> VecEnvStepReturn:
         observations, _, dones, infos = self.venv.step_wait()
         self._observations = observations
-        self._episode_starts = np.asarray(dones, dtype=bool).copy()
+        if self._kalman is not None:  # its filters restart where an episode did
+            self._episode_starts = np.asarray(dones, dtype=bool).copy()
         rewards = np.asarray(self.venv.last_rewards, dtype=np.float64)
         done = np.flatnonzero(dones) if dones.any() else np.zeros(0, dtype=np.int64)
         terminal = np.array([infos[i]["terminal_observation"] for i in done.tolist()]) if done.size else None
@@ -299,9 +302,11 @@ class BatchedLearningAids(VecEnvWrapper):
                    kernel.SHAPING_COAST if self.towards == "coast" else kernel.SHAPING_TARGET)
         target, enforced, position_tolerance, velocity_tolerance, along_weight = parameters.kernel_rows()
         scale = env.observation_scale
-        raw = np.empty((n, 8))
+        if self._raw is None or len(self._raw) != n:
+            self._raw = np.empty((n, 8))  # scratch, reused
+        raw = self._raw
         potential = np.empty(n)
-        out = np.empty((n, self.observation_space.shape[0]), dtype=np.float32)
+        out = np.empty((n, self._width), dtype=np.float32)
         ok = kernel.aids_rows(env._x, env._t, env._t_f, np.ascontiguousarray(observations), target, enforced,
                               position_tolerance, velocity_tolerance, along_weight, scale.length, scale.speed,
                               scale.time, scale.horizon, env._mu, shaping,

@@ -352,15 +352,16 @@ class BatchedOrbitTransferEnv(VectorEnv):
         t_next = self._step_end_times()
         duration = t_next - self._t
         fused = self.backend == "numba" and self._models is None
-        with np.errstate(all="ignore"):  # a diverging copy ends (see _end_codes) and is reported below
-            if fused:  # physics, end codes and observations in one compiled call
-                thrust, spent, codes, observations = self._compiled_step(a, duration, t_next)
-                u_r, u_theta = thrust
-            elif self._models is None:
-                u_r, u_theta, spent = _physics_step_numpy(self._x, a, duration, self._thrust_limit, self._max_step,
-                                                          self._mu)
-            else:
-                u_r, u_theta, spent = self._perturbed_physics_step(a, t_next, duration)
+        if fused:  # physics, end codes and observations in one compiled call (it warns of nothing)
+            thrust, spent, codes, observations = self._compiled_step(a, duration, t_next)
+            u_r, u_theta = thrust
+        else:
+            with np.errstate(all="ignore"):  # a diverging copy ends (see _end_codes) and is reported below
+                if self._models is None:
+                    u_r, u_theta, spent = _physics_step_numpy(self._x, a, duration, self._thrust_limit,
+                                                              self._max_step, self._mu)
+                else:
+                    u_r, u_theta, spent = self._perturbed_physics_step(a, t_next, duration)
         self._t = t_next
         self._step_index += 1
         self._delta_v = self._delta_v + spent
