@@ -16,32 +16,28 @@ rather than NumPy's, so results agree with the NumPy path to round-off (tests/te
 
 from __future__ import annotations
 
+import sys
+
 import numba
 
+from agents import features
 from agents.features import signed_log, tolerance_error_entries
-from orbit_env import kepler
-from orbit_env.array_forms import njit_chain
+from orbit_env import constants, env, kepler, scenarios
+from orbit_env.array_forms import njit_chain, numba_cache_keyed_on
 from orbit_env.env import _decoded_entries
 from orbit_env.scenarios import _polar_distance, terminal_penalty
 
 #: What the potential measures: nothing, the coast to t_f, the target with the polar angle free.
 SHAPING_NONE, SHAPING_COAST, SHAPING_TARGET = 0, 1, 2
 
-# The kernel calls functions of other modules, so it is not cached on disk (Numba would not see
-# their edits); the leaves are compiled here, once per process (~2 s in all).
-_coast_row = njit_chain(vars(kepler), ("_coast_row",), cache=False)["_coast_row"]
-_JIT = {"error_model": "numpy"}
-_decoded = numba.njit(**_JIT)(_decoded_entries)
-_errors = numba.njit(**_JIT)(tolerance_error_entries)
-_distance = numba.njit(**_JIT)(_polar_distance)
-_penalty = numba.njit(**_JIT)(terminal_penalty)
-_signed_log = numba.njit(**_JIT)(signed_log)
+# Cached on disk in a folder keyed on every module the kernel is compiled from
+# (orbit_env.array_forms.numba_cache_keyed_on): Numba alone checks only each function's own file.
+_JIT = {"error_model": "numpy", "cache": True}
 
 
-@numba.njit(**_JIT)
-def aids_rows(x, t, t_f, obs, target, enforced, position_tolerance, velocity_tolerance, along_weight,
-              length, speed, time, horizon, mu, shaping, potential_weight, features, predicted,
-              kepler_tolerance, kepler_max_iter, parabolic_tolerance, raw, potential, out):
+def _aids_rows(x, t, t_f, obs, target, enforced, position_tolerance, velocity_tolerance, along_weight,
+               length, speed, time, horizon, mu, shaping, potential_weight, features, predicted,
+               kepler_tolerance, kepler_max_iter, parabolic_tolerance, raw, potential, out):
     """The potential and the observations with their features of every copy; False if a coast
     needs the fallback.
 
@@ -115,3 +111,13 @@ def aids_rows(x, t, t_f, obs, target, enforced, position_tolerance, velocity_tol
             for k in range(columns):
                 out[i, width + k] = squashed[i, k]
     return True
+
+
+with numba_cache_keyed_on(constants, env, features, kepler, scenarios, sys.modules[__name__]):
+    _coast_row = njit_chain(vars(kepler), ("_coast_row",))["_coast_row"]
+    _decoded = numba.njit(**_JIT)(_decoded_entries)
+    _errors = numba.njit(**_JIT)(tolerance_error_entries)
+    _distance = numba.njit(**_JIT)(_polar_distance)
+    _penalty = numba.njit(**_JIT)(terminal_penalty)
+    _signed_log = numba.njit(**_JIT)(signed_log)
+    aids_rows = numba.njit(**_JIT)(_aids_rows)

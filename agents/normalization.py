@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import inspect
 import pickle
+import sys
 
 import numpy as np
 from stable_baselines3.common.vec_env import VecNormalize
@@ -25,35 +26,74 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 _PAIRWISE_BLOCK = 128
 
 
-def _pairwise_sum(a, start, n):
-    """``np.add.reduce`` of the float64 ``a[start:start + n]``, in NumPy's order (pairwise, unrolled by 8)."""
+def _block_sum(a, start, n):
+    """NumPy's sum of a block of at most 128 float64 elements ``a[start:start + n]``: in order
+    below 8, else eight interleaved partial sums combined pairwise, then the rest in order."""
     if n < 8:
         total = 0.0
         for i in range(n):
             total += a[start + i]
         return total
-    if n <= _PAIRWISE_BLOCK:
-        r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
-        r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
-        i = 8
-        while i < n - (n % 8):
-            r0 += a[start + i]
-            r1 += a[start + i + 1]
-            r2 += a[start + i + 2]
-            r3 += a[start + i + 3]
-            r4 += a[start + i + 4]
-            r5 += a[start + i + 5]
-            r6 += a[start + i + 6]
-            r7 += a[start + i + 7]
-            i += 8
-        total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            total += a[start + i]
-            i += 1
-        return total
+    r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
+    r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[start + i]
+        r1 += a[start + i + 1]
+        r2 += a[start + i + 2]
+        r3 += a[start + i + 3]
+        r4 += a[start + i + 4]
+        r5 += a[start + i + 5]
+        r6 += a[start + i + 6]
+        r7 += a[start + i + 7]
+        i += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        total += a[start + i]
+        i += 1
+    return total
+
+
+def _first_half(n):
+    """Where NumPy splits a sum of n > 128 elements: half of n, rounded down to a multiple of 8."""
     half = n // 2
-    half -= half % 8
-    return _pairwise_sum(a, start, half) + _pairwise_sum(a, start + half, n - half)
+    return half - half % 8
+
+
+def _pairwise_sum(a, start, n):
+    """``np.add.reduce`` of the float64 ``a[start:start + n]``, in NumPy's order.
+
+    NumPy halves the range until blocks of at most 128 (:func:`_block_sum`) and adds the two
+    halves' sums; the same tree is walked here with an explicit stack (Numba's on-disk cache does
+    not hold recursive functions).
+    """
+    if n <= _PAIRWISE_BLOCK:
+        return _block_sum(a, start, n)
+    starts = np.empty(64, dtype=np.int64)
+    counts = np.empty(64, dtype=np.int64)
+    phase = np.zeros(64, dtype=np.int64)  # 1: its first half is being summed; 2: its second
+    first = np.empty(64)
+    depth = 0
+    starts[0], counts[0] = start, n
+    while True:
+        if counts[depth] > _PAIRWISE_BLOCK:  # split: sum the first half first
+            phase[depth] = 1
+            starts[depth + 1], counts[depth + 1] = starts[depth], _first_half(counts[depth])
+            depth += 1
+            continue
+        value = _block_sum(a, starts[depth], counts[depth])
+        while True:  # hand the finished sum up
+            depth -= 1
+            if depth < 0:
+                return value
+            if phase[depth] == 1:  # now the second half
+                first[depth] = value
+                phase[depth] = 2
+                half = _first_half(counts[depth])
+                starts[depth + 1], counts[depth + 1] = starts[depth] + half, counts[depth] - half
+                depth += 1
+                break
+            value = first[depth] + value
 
 
 def _moments_update(mean, var, count, batch_mean, batch_var_times_count, batch_count):
@@ -117,17 +157,22 @@ _KERNEL = None
 
 
 def _kernel():
-    """:func:`_training_step` compiled by Numba (once per process), or None without Numba."""
+    """:func:`_training_step` compiled by Numba (once, then from the on-disk cache), or None without Numba."""
     global _KERNEL
     if _KERNEL is None:
         try:
-            from orbit_env.array_forms import njit_chain
-
-            # Not cached on disk: Numba's cache mishandles the recursive _pairwise_sum (a crash seen on reload).
-            names = ("_pairwise_sum", "_moments_update", "_training_step")
-            _KERNEL = njit_chain(globals(), names, cache=False)["_training_step"]
+            from orbit_env.array_forms import njit_chain, numba_cache_keyed_on
         except ImportError:
             _KERNEL = False
+        else:
+            try:
+                import numba  # noqa: F401
+            except ImportError:
+                _KERNEL = False
+            else:
+                with numba_cache_keyed_on(sys.modules[__name__]):
+                    names = ("_block_sum", "_first_half", "_pairwise_sum", "_moments_update", "_training_step")
+                    _KERNEL = njit_chain(globals(), names)["_training_step"]
     return _KERNEL or None
 
 

@@ -11,16 +11,19 @@ NumPy's bit for bit.
 
 from __future__ import annotations
 
+import sys
+
 import numba
 import numpy as np
 
-from orbit_env import dynamics, env
-from orbit_env.array_forms import rebind_globals
+from orbit_env import constants, dynamics, env
+from orbit_env.array_forms import numba_cache_keyed_on, rebind_globals
 
 # "numpy" error model: a division by zero gives inf/nan (and then a "crash" end) as in NumPy,
-# instead of raising inside the loop. No cache=True: Numba checks only the caller's own file for
-# changes, so a cached kernel would keep running an old dynamics.py after it was edited.
-_JIT = {"error_model": "numpy"}
+# instead of raising inside the loop. Cached on disk in a folder keyed on every module the kernel
+# is compiled from (orbit_env.array_forms.numba_cache_keyed_on): Numba alone would check only
+# each function's own file, and a kernel could keep running an old dynamics.py after an edit.
+_JIT = {"error_model": "numpy", "cache": True}
 
 
 def _compile(function, **globals_replaced):
@@ -28,16 +31,7 @@ def _compile(function, **globals_replaced):
     return numba.njit(**_JIT)(rebind_globals(function, **globals_replaced))
 
 
-thrust_magnitude = _compile(dynamics.thrust_magnitude)
-equations_of_motion = _compile(dynamics.equations_of_motion)
-rk4_coefficients = _compile(dynamics.rk4_coefficients)
-rk4_substep = _compile(dynamics.rk4_substep, equations_of_motion=equations_of_motion)
-limit_thrust = _compile(dynamics.limit_thrust, thrust_magnitude=thrust_magnitude)
-substeps_for = _compile(dynamics.substeps_for)
-
-
-@numba.njit(**_JIT)
-def physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, spent):
+def _physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, spent):
     """One control step of every copy: the single environment's step, copy by copy.
 
     Each copy's thrust is limited and held, and its state advanced by ``rk4_zoh``'s sub-steps
@@ -78,12 +72,7 @@ def physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, s
         spent[i] = thrust_magnitude(thrust[0, i], thrust[1, i]) * duration[i]
 
 
-end_code = numba.njit(**_JIT)(env.end_code)
-observation_entries = numba.njit(**_JIT)(env._observation_entries)
-
-
-@numba.njit(**_JIT)
-def step_and_observe(state, actions, duration, thrust_limit, max_step, mu, thrust, spent, step_index, n_steps,
+def _step_and_observe(state, actions, duration, thrust_limit, max_step, mu, thrust, spent, step_index, n_steps,
                      escape_radius, speed_sq, theta_low, theta_high, target, t, t_f, length, speed, time, horizon,
                      codes, observations):
     """:func:`physics_step`, then each copy's end code and observation (the single environment's
@@ -108,3 +97,16 @@ def step_and_observe(state, actions, duration, thrust_limit, max_step, mu, thrus
                                       length, speed, time, horizon)
         for k in range(12):
             observations[i, k] = entries[k]
+
+
+with numba_cache_keyed_on(constants, dynamics, env, sys.modules[__name__]):
+    thrust_magnitude = _compile(dynamics.thrust_magnitude)
+    equations_of_motion = _compile(dynamics.equations_of_motion)
+    rk4_coefficients = _compile(dynamics.rk4_coefficients)
+    rk4_substep = _compile(dynamics.rk4_substep, equations_of_motion=equations_of_motion)
+    limit_thrust = _compile(dynamics.limit_thrust, thrust_magnitude=thrust_magnitude)
+    substeps_for = _compile(dynamics.substeps_for)
+    end_code = _compile(env.end_code)
+    observation_entries = _compile(env._observation_entries)
+    physics_step = numba.njit(**_JIT)(_physics_step)
+    step_and_observe = numba.njit(**_JIT)(_step_and_observe)

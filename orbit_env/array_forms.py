@@ -8,6 +8,9 @@ helpers give Numba's kernel (:mod:`orbit_env._vector_numba`).
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import os
 import types
 
 
@@ -40,3 +43,27 @@ def njit_chain(namespace: dict, names, *, cache: bool = True) -> dict:
         clone = types.FunctionType(function.__code__, compiled, name, function.__defaults__)
         compiled[name] = numba.njit(error_model="numpy", cache=cache)(clone)
     return compiled
+
+
+@contextlib.contextmanager
+def numba_cache_keyed_on(*modules):
+    """Numba functions made with ``cache=True`` inside this block keep their compiled code in a
+    folder named by a hash of ``modules``' source files (and Numba's version).
+
+    Numba checks only the file that defines a cached function for changes; a kernel that calls
+    functions of other modules would otherwise keep running their old code after an edit. List
+    every module whose code the kernels compile. Without a writable cache folder, nothing is cached.
+    """
+    import numba
+
+    digest = hashlib.sha256(numba.__version__.encode())
+    for module in modules:
+        with open(module.__file__, "rb") as handle:
+            digest.update(handle.read())
+    root = numba.config.CACHE_DIR or os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    before = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = os.path.join(root, "orbit-env-numba", digest.hexdigest()[:20])
+    try:
+        yield
+    finally:
+        numba.config.CACHE_DIR = before

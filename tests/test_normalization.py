@@ -57,7 +57,7 @@ class RandomSteps(VecEnv):
 
 
 def test_numpys_pairwise_summation_is_reproduced_exactly():
-    pairwise = njit_chain(vars(normalization), ("_pairwise_sum",), cache=False)["_pairwise_sum"]
+    pairwise = njit_chain(vars(normalization), ("_block_sum", "_first_half", "_pairwise_sum"), cache=False)["_pairwise_sum"]
     rng = np.random.default_rng(0)
     for n in [*range(1, 260), 511, 1000, 4097]:
         values = rng.normal(size=n) * 10.0 ** rng.uniform(-4, 4, n)
