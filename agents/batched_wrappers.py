@@ -79,6 +79,9 @@ class _CopyParameters:
 
     def rows(self, index: np.ndarray) -> "_CopyParameters":
         out = object.__new__(_CopyParameters)
+        kept = getattr(self, "_kernel_rows", None)
+        if kept is not None:
+            out._kernel_rows = tuple(column[index] for column in kept)
         out.scenarios = [self.scenarios[i] for i in index.tolist()]
         out.target = self.target[index]
         if self.enforced.ndim == 1:
@@ -280,11 +283,15 @@ class BatchedLearningAids(VecEnvWrapper):
             return self._numpy_aids(observations, parameters, terminal, done)
         observations, potential = compiled
         if self.error_features and terminal is not None and done is not None and done.size:
-            terminal = self._numpy_aids(terminal, self._before.rows(done), None, None, shaping=False)[0]
+            before = self._before.rows(done)
+            features = self._compiled_aids(terminal, before, shaping=False)
+            terminal = (features[0] if features is not None else
+                        self._numpy_aids(terminal, before, None, None, shaping=False)[0])
         return observations, terminal, potential
 
-    def _compiled_aids(self, observations: np.ndarray, parameters: _CopyParameters):
-        """(observations with features, potential) by the compiled kernel, or None where it does not apply."""
+    def _compiled_aids(self, observations: np.ndarray, parameters: _CopyParameters, *, shaping: bool = True):
+        """(observations with features, potential) by the compiled kernel, or None where it does not apply
+        (with ``shaping=False``: the features of ``observations``, rows of ``parameters``, alone)."""
         env = self.batched
         if self._kernel is None:
             applies = env.backend == "numba" and not self.plan and (self.error_features or self.shaping_weight)
@@ -297,14 +304,14 @@ class BatchedLearningAids(VecEnvWrapper):
         kernel = self._kernel
         if not kernel:
             return None
-        n = self.num_envs
-        shaping = (kernel.SHAPING_NONE if not self.shaping_weight else
+        n = len(observations)
+        shaping = (kernel.SHAPING_NONE if not (self.shaping_weight and shaping) else
                    kernel.SHAPING_COAST if self.towards == "coast" else kernel.SHAPING_TARGET)
         target, enforced, position_tolerance, velocity_tolerance, along_weight = parameters.kernel_rows()
         scale = env.observation_scale
-        if self._raw is None or len(self._raw) != n:
+        if self._raw is None or len(self._raw) < n:
             self._raw = np.empty((n, 8))  # scratch, reused
-        raw = self._raw
+        raw = self._raw[:n]
         potential = np.empty(n)
         out = np.empty((n, self._width), dtype=np.float32)
         ok = kernel.aids_rows(env._x, env._t, env._t_f, np.ascontiguousarray(observations), target, enforced,

@@ -408,15 +408,19 @@ def bench_ppo(scenario_id: str, batched_envs: int, rollout: int, rollouts: int, 
 
 
 def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int = 256, n_steps: int = 64,
-                            batch_size: int = 4096, n_epochs: int = 4, rollouts: int = 3) -> list[dict[str, Any]]:
+                            batch_size: int = 4096, n_epochs: int = 4, rollouts: int | None = None,
+                            warm_up: bool = True) -> list[dict[str, Any]]:
     """PPO env-steps/s during learn() on ``train.py``'s stack with ``vec_env: batched``.
 
     The environment stack ``train.py`` builds from the YAML entry of the scenario's id (shaping,
     error features, control step, normalization) on one OrbitVecEnv of ``num_envs`` copies, with
     the large-batch PPO settings the batched env is for (``n_steps`` a rollout per copy,
-    ``batch_size``, ``n_epochs``), 1 torch thread, ``rollouts`` updates after one warm-up update
-    (Numba's first compilation). ``env_share`` is the fraction of learn()'s wall time spent in the
-    VecEnv's ``step`` (normalization, shaping, features and the physics).
+    ``batch_size``, ``n_epochs``), 1 torch thread. With ``warm_up``, first as many updates as
+    one episode lasts (every copy's first episode ends in them: the kernels' and the end-of-episode
+    paths' first calls); then ``rollouts`` updates (default: enough for one more whole episode, so
+    that its last step, where every copy finishes, is in the measurement). ``env_share`` is the
+    fraction of learn()'s wall time spent in the VecEnv's ``step`` (normalization, shaping,
+    features and the physics).
     """
     try:
         import torch
@@ -461,7 +465,12 @@ def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int 
                     gamma=float(config.get("gamma", 0.99)), policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64]))},
                     device="cpu", seed=0, verbose=0)
         per_rollout = n_steps * num_envs
-        model.learn(total_timesteps=per_rollout, progress_bar=False)  # warm-up: Numba compiles
+        env.reset()  # (learn() resets again)
+        episode = int(np.max(env.get_attr("_n_steps")[0]))  # control steps of the longest episode
+        per_episode = -(-episode // n_steps)  # updates that cover one episode
+        rollouts = per_episode + 1 if rollouts is None else rollouts
+        if warm_up:
+            model.learn(total_timesteps=per_rollout * per_episode, progress_bar=False)
         env.seconds = 0.0
         steps_before = model.num_timesteps
         start = time.perf_counter()
@@ -474,7 +483,8 @@ def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int 
     return [_with_ratio({
         "vec_env": f"train.py stack, batched, for {env_id} (N={num_envs})", "num_envs": num_envs, "torch_threads": 1,
         "n_steps": n_steps, "n_epochs": n_epochs, "batch_size": batch_size, "env_steps": steps, "seconds": elapsed,
-        "env_steps_per_s": steps / elapsed, "env_seconds": env.seconds, "env_share": env.seconds / elapsed,
+        "episode_steps": episode, "env_steps_per_s": steps / elapsed, "env_seconds": env.seconds,
+        "env_share": env.seconds / elapsed,
     }, "env_steps_per_s", baseline)]
 
 
@@ -553,7 +563,7 @@ def main(argv: list[str] | None = None) -> int:
 
     report["ppo"] = bench_ppo(args.scenario, 16 if quick else 64, 32 if quick else 2048, 2, baseline)
     report["ppo"] += bench_ppo_batched_stack(args.scenario, baseline, **(
-        {"num_envs": 16, "n_steps": 8, "batch_size": 64, "n_epochs": 1, "rollouts": 1} if quick else {}))
+        {"num_envs": 16, "n_steps": 8, "batch_size": 64, "n_epochs": 1, "rollouts": 1, "warm_up": False} if quick else {}))
     _print_rows("PPO learn(), MlpPolicy 64x64 (env-steps/s)", report["ppo"], "env_steps_per_s",
                 lambda r: f"{r.get('vec_env')} torch threads={r.get('torch_threads')}")
 

@@ -99,6 +99,18 @@ def _step_and_observe(state, actions, duration, thrust_limit, max_step, mu, thru
             observations[i, k] = entries[k]
 
 
+def _observe(state, target, t, t_f, index, length, speed, time, horizon, observations):
+    """The observations (``_observation_entries``, float32) of copies ``index`` into rows 0.. of
+    ``observations`` (len(index), 12); the other arguments as :func:`step_and_observe`'s."""
+    for row in range(index.shape[0]):
+        i = index[row]
+        entries = observation_entries((state[0, i], state[1, i], state[2, i], state[3, i]),
+                                      (target[0, i], target[1, i], target[2, i], target[3, i]), t[i], t_f[i],
+                                      length, speed, time, horizon)
+        for k in range(12):
+            observations[row, k] = entries[k]
+
+
 with numba_cache_keyed_on(constants, dynamics, env, sys.modules[__name__]):
     thrust_magnitude = _compile(dynamics.thrust_magnitude)
     equations_of_motion = _compile(dynamics.equations_of_motion)
@@ -110,3 +122,4 @@ with numba_cache_keyed_on(constants, dynamics, env, sys.modules[__name__]):
     observation_entries = _compile(env._observation_entries)
     physics_step = numba.njit(**_JIT)(_physics_step)
     step_and_observe = numba.njit(**_JIT)(_step_and_observe)
+    observe = numba.njit(**_JIT)(_observe)

@@ -51,6 +51,9 @@ EpisodeStarts = Callable[[Scenario, np.random.Generator], "tuple[float, Sequence
 _RUNNING, _FINAL_TIME, _CRASH, _ESCAPE, _OUT_OF_BOUNDS = range(len(END_REASONS))
 _END_REASON_ARRAY = np.array(END_REASONS)
 _NONE = np.zeros(0, dtype=np.int64)  # no copy (read only)
+#: Up to this many finished copies, their terminal errors are computed one by one (array calls
+#: cost more than the scalar functions for so few).
+_FEW = 16
 _NONE.flags.writeable = False
 #: Entries of ``info["terminal_error"]``, as in :meth:`orbit_env.scenarios.TerminalError.as_dict`.
 _TERMINAL_ERROR_KEYS = ("position_km", "velocity_km_s", "r_km", "theta_rad", "r_dot_km_s", "theta_dot_rad_s")
@@ -280,6 +283,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._t = np.zeros(n)
         self._step_index = np.zeros(n, dtype=np.int64)
         self._grid: np.ndarray | bool | None = None  # the one time grid of all copies, when they share it
+        self._kept_values: tuple | None = None  # (scenario, its _episode_values_of)
         self._t_f = np.ones(n)
         self._t_end = np.ones(n)
         self._n_before = np.ones(n)
@@ -500,11 +504,10 @@ class BatchedOrbitTransferEnv(VectorEnv):
         if not indices.size:
             return
         # Per-copy values gathered first, then one array assignment each (not one per copy).
-        t_f = np.array([s.t_f for s in scenarios])
-        t_end = np.array([s.t_end for s in scenarios])
-        n_before, n_after = step_counts(self._control_step, t_f, t_end)
-        self._x[:, indices] = np.array([s.initial_state for s in scenarios]).T
-        self._target[:, indices] = np.array([s.target_state for s in scenarios]).T
+        values = self._episode_values(scenarios[0]) if len(scenarios) == 1 else self._episode_values_of(scenarios)
+        initial, target, t_f, t_end, n_before, n_after, dv_ref, escape_radius = values
+        self._x[:, indices] = initial
+        self._target[:, indices] = target
         self._t[indices] = 0.0
         self._step_index[indices] = 0
         self._t_f[indices] = t_f
@@ -512,10 +515,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._n_before[indices] = n_before
         self._n_after[indices] = n_after
         self._n_steps[indices] = (n_before + n_after).astype(np.int64)
-        self._dv_ref[indices] = [fuel_reference(s) for s in scenarios]
-        # The escape radius the observation bounds were built for caps each copy's (as in the
-        # single environment).
-        self._escape_radius[indices] = [min(s.escape_radius, self._bounds.escape_radius) for s in scenarios]
+        self._dv_ref[indices] = dv_ref
+        self._escape_radius[indices] = escape_radius
         self._delta_v[indices] = 0.0
         self._thrust[:, indices] = 0.0
         for i, scenario in zip(indices.tolist(), scenarios * len(indices) if len(scenarios) == 1 else scenarios):
@@ -523,6 +524,25 @@ class BatchedOrbitTransferEnv(VectorEnv):
         if self._grid is not None and not (isinstance(self._grid, np.ndarray) and (t_f == self._grid_key[0]).all()
                                            and (t_end == self._grid_key[1]).all()):
             self._grid = None  # the copies' time grids may differ now (see _step_end_times)
+
+    def _episode_values_of(self, scenarios: list[Scenario]) -> tuple:
+        """What an episode of each of ``scenarios`` starts with, as columns: the initial states and
+        targets (4, k), t_f, t_end, the steps before and after t_f, dv_ref and the escape radius (k,)."""
+        t_f = np.array([s.t_f for s in scenarios])
+        t_end = np.array([s.t_end for s in scenarios])
+        n_before, n_after = step_counts(self._control_step, t_f, t_end)
+        # The escape radius the observation bounds were built for caps each copy's (as in the
+        # single environment).
+        return (np.array([s.initial_state for s in scenarios]).T, np.array([s.target_state for s in scenarios]).T,
+                t_f, t_end, n_before, n_after, np.array([fuel_reference(s) for s in scenarios]),
+                np.array([min(s.escape_radius, self._bounds.escape_radius) for s in scenarios]))
+
+    def _episode_values(self, scenario: Scenario) -> tuple:
+        """:meth:`_episode_values_of` one scenario, kept (every reset of a single scenario needs it)."""
+        kept = self._kept_values
+        if kept is None or kept[0] is not scenario:
+            kept = self._kept_values = (scenario, self._episode_values_of([scenario]))
+        return kept[1]
 
     def _step_end_times(self) -> np.ndarray:
         """Each copy's end time of its next control step, s (:func:`step_end_times`).
@@ -576,6 +596,19 @@ class BatchedOrbitTransferEnv(VectorEnv):
         n = self.num_envs
         terminal_errors = np.full((len(_TERMINAL_ERROR_KEYS), n), np.nan)
         success = np.zeros(n, dtype=bool)
+        if done.size <= _FEW:  # a few copies: the scalar functions are faster than array calls
+            for i in done.tolist():
+                scenario = self.scenarios[i]
+                try:  # float ** 2 raises OverflowError for a state gone huge
+                    error = scenario.terminal_error(self._x[:, i])
+                    reward_terminal[i] = terminal_reward(scenario, error, self.terminal_weight)
+                except OverflowError:
+                    reward_terminal[i] = math.inf
+                if not math.isfinite(reward_terminal[i]):
+                    self._diverged(np.array([i]))
+                terminal_errors[:, i] = list(error.as_dict().values())
+                success[i] = error.success
+            return terminal_errors, success
         groups: dict[int, tuple[Scenario, list[int]]] = {}
         for i in done.tolist():
             groups.setdefault(id(self.scenarios[i]), (self.scenarios[i], []))[1].append(i)
@@ -637,6 +670,14 @@ class BatchedOrbitTransferEnv(VectorEnv):
 
     def _observations(self, index: np.ndarray | None = None) -> np.ndarray:
         x = self._x if self._navigation_x is None else self._navigation_x
+        if index is not None and self.backend == "numba":  # a few copies: the compiled formula
+            from orbit_env._vector_numba import observe
+
+            scale = self.observation_scale
+            out = np.empty((len(index), 12), dtype=np.float32)
+            observe(x, self._target, self._t, self._t_f, np.asarray(index, dtype=np.int64), scale.length, scale.speed,
+                    scale.time, scale.horizon, out)
+            return out
         if index is None:
             return encode_observations(x, self._target, self._t, self._t_f, self.observation_scale)
         return encode_observations(x[:, index], self._target[:, index], self._t[index], self._t_f[index],
