@@ -72,31 +72,44 @@ def _physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, 
         spent[i] = thrust_magnitude(thrust[0, i], thrust[1, i]) * duration[i]
 
 
-def _step_and_observe(state, actions, duration, thrust_limit, max_step, mu, thrust, spent, step_index, n_steps,
-                     escape_radius, speed_sq, theta_low, theta_high, target, t, t_f, length, speed, time, horizon,
-                     codes, observations):
-    """:func:`physics_step`, then each copy's end code and observation (the single environment's
-    ``end_code`` and ``_observation_entries``): the batched step's per-copy work in one call.
+def _step_and_observe(state, actions, t, t_next, thrust_limit, max_step, mu, step_index, n_steps, delta_v, dv_ref,
+                      escape_radius, speed_sq, theta_low, theta_high, target, t_f, length, speed, time, horizon,
+                      thrust, spent, reward_fuel, codes, observations):
+    """The batched step's per-copy work in one call: :func:`physics_step` from ``t`` to
+    ``t_next`` (s, (n,)), the step counted (``step_index``, in place) and its delta-V added to
+    ``delta_v`` (km/s, in place) and rewarded (``fuel_reward``), then each copy's end code and
+    observation (the single environment's ``end_code`` and ``_observation_entries``). Returns
+    whether some copy's episode ended.
 
     Args (besides physics_step's):
-        step_index: each copy's control steps taken, this one included; ``n_steps`` its episode's
-            number of steps (the last one ends it), shape (n,).
+        n_steps: each copy's number of control steps (the last one ends it), (n,); ``dv_ref``
+            its fuel reference, km/s.
         escape_radius: km, (n,); ``speed_sq`` (km^2/s^2), ``theta_low``, ``theta_high`` (rad): the
             observation box.
-        target: the targets, (4, n); ``t`` the times after this step and ``t_f`` the transfer
-            times, s, (n,); ``length`` .. ``horizon``: the observation scale (km, km/s, s, s).
-        codes: out, (n,) int64: the end codes (orbit_env.env.END_REASONS).
-        observations: out, (n, 12) float32.
+        target: the targets, (4, n); ``t_f`` the transfer times, s, (n,); ``length`` ..
+            ``horizon``: the observation scale (km, km/s, s, s).
+        reward_fuel: out, (n,); ``codes``: out, (n,) int64, the end codes (orbit_env.env.END_REASONS);
+            ``observations``: out, (n, 12) float32.
     """
+    n = actions.shape[0]
+    duration = np.empty(n)
+    for i in range(n):
+        duration[i] = t_next[i] - t[i]
     physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, spent)
-    for i in range(actions.shape[0]):
+    ended = False
+    for i in range(n):
+        step_index[i] += 1
+        delta_v[i] = delta_v[i] + spent[i]
+        reward_fuel[i] = fuel_reward(spent[i], dv_ref[i])
         x = (state[0, i], state[1, i], state[2, i], state[3, i])
         codes[i] = end_code(x[0], x[1], x[2], x[3], step_index[i] >= n_steps[i], escape_radius[i], speed_sq,
                             theta_low, theta_high)
-        entries = observation_entries(x, (target[0, i], target[1, i], target[2, i], target[3, i]), t[i], t_f[i],
-                                      length, speed, time, horizon)
+        ended = ended or codes[i] != 0
+        entries = observation_entries(x, (target[0, i], target[1, i], target[2, i], target[3, i]), t_next[i],
+                                      t_f[i], length, speed, time, horizon)
         for k in range(12):
             observations[i, k] = entries[k]
+    return ended
 
 
 def _observe(state, target, t, t_f, index, length, speed, time, horizon, observations):
@@ -119,6 +132,7 @@ with numba_cache_keyed_on(constants, dynamics, env, sys.modules[__name__]):
     limit_thrust = _compile(dynamics.limit_thrust, thrust_magnitude=thrust_magnitude)
     substeps_for = _compile(dynamics.substeps_for)
     end_code = _compile(env.end_code)
+    fuel_reward = _compile(env.fuel_reward)
     observation_entries = _compile(env._observation_entries)
     physics_step = numba.njit(**_JIT)(_physics_step)
     step_and_observe = numba.njit(**_JIT)(_step_and_observe)

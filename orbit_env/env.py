@@ -423,7 +423,7 @@ class OrbitTransferEnv(gym.Env):
         try:  # float ** 2 raises OverflowError (instead of giving inf) for a state gone huge
             reason = self._end_reason()
             terminated = reason is not None
-            reward_fuel = -spent / self._dv_ref
+            reward_fuel = fuel_reward(spent, self._dv_ref)
             reward_terminal = 0.0
             info_extra = None
             if terminated:
@@ -501,6 +501,12 @@ def fuel_reference(scenario: Scenario) -> float:
     """
     dv_ref = scenario.reference_trajectory.impulsive_delta_v
     return dv_ref if dv_ref > 1e-9 else scenario.thrust_limit * scenario.t_f
+
+
+def fuel_reward(spent, dv_ref):
+    """A step's fuel reward: the delta-V it spent (km/s) as a fraction of ``dv_ref``
+    (:func:`fuel_reference`), negative. Arithmetic only (floats, arrays, the batched kernel)."""
+    return -spent / dv_ref
 
 
 def terminal_reward(scenario: Scenario, error, terminal_weight: float) -> float:

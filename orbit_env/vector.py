@@ -34,7 +34,7 @@ from orbit_env.array_forms import rebind_globals
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import rk4_zoh
 from orbit_env.env import (END_REASONS, OrbitTransferEnv, clip_start_observations, encode_observations, fuel_reference,
-                           terminal_reward)
+                           fuel_reward, terminal_reward)
 from orbit_env.errors import OrbitEnvInputError, ResetNeeded
 from orbit_env.perturbations import (
     PerturbationConfig, PerturbationModel, navigation_solutions, perturbation_config, rk4_zoh_j2,
@@ -354,28 +354,27 @@ class BatchedOrbitTransferEnv(VectorEnv):
         a = _as_actions(actions, n)
 
         t_next = self._step_end_times()
-        duration = t_next - self._t
         fused = self.backend == "numba" and self._models is None
-        if fused:  # physics, end codes and observations in one compiled call (it warns of nothing)
-            thrust, spent, codes, observations = self._compiled_step(a, duration, t_next)
-            u_r, u_theta = thrust
+        if fused:  # physics, bookkeeping, end codes and observations in one compiled call (it warns of nothing)
+            thrust, spent, reward_fuel, codes, observations, ended = self._compiled_step(a, t_next)
+            self._thrust = thrust
         else:
+            duration = t_next - self._t
             with np.errstate(all="ignore"):  # a diverging copy ends (see _end_codes) and is reported below
                 if self._models is None:
                     u_r, u_theta, spent = _physics_step_numpy(self._x, a, duration, self._thrust_limit,
                                                               self._max_step, self._mu)
                 else:
                     u_r, u_theta, spent = self._perturbed_physics_step(a, t_next, duration)
-        self._t = t_next
-        self._step_index += 1
-        self._delta_v = self._delta_v + spent
-        self._thrust = thrust if fused else np.stack((u_r, u_theta))
-        reward_fuel = -spent / self._dv_ref
-
-        if not fused:
+            self._step_index += 1
+            self._delta_v = self._delta_v + spent
+            self._thrust = np.stack((u_r, u_theta))
+            reward_fuel = fuel_reward(spent, self._dv_ref)
             codes = self._end_codes()
+            ended = (codes != _RUNNING).any()
+        self._t = t_next
         terminated = codes != _RUNNING
-        done = np.flatnonzero(terminated) if terminated.any() else _NONE
+        done = np.flatnonzero(terminated) if ended else _NONE
         if done.size:
             # Every non-finite state ends its episode (_end_codes), so checking the ended copies is enough.
             finite = np.isfinite(self._x[:, done]).all(axis=0)
@@ -630,24 +629,27 @@ class BatchedOrbitTransferEnv(VectorEnv):
             success[rows] = within_tolerances(scenario, position, velocity)
         return terminal_errors, success
 
-    def _compiled_step(self, actions: np.ndarray, duration: np.ndarray, t_next: np.ndarray):
-        """The nominal step by the Numba kernel, in place on the state: the applied thrust (2, n)
-        and the spent delta-V as the backends return them, the end codes (as :meth:`_end_codes`) and the observations (as
-        :meth:`_observations`) after it."""
+    def _compiled_step(self, actions: np.ndarray, t_next: np.ndarray):
+        """The nominal step by the Numba kernel, in place on the state, the step counts and the
+        delta-V so far: the applied thrust (2, n) and the spent delta-V as the backends return
+        them, the fuel rewards, the end codes (as :meth:`_end_codes`), the observations (as
+        :meth:`_observations`) after it, and whether some copy ended."""
         global _step_and_observe
         if _step_and_observe is None:
             from orbit_env._vector_numba import step_and_observe as _step_and_observe
         n = self.num_envs
         thrust = np.empty((2, n))
         spent = np.empty(n)
+        reward_fuel = np.empty(n)
         codes = np.empty(n, dtype=np.int64)
         observations = np.empty((n, 12), dtype=np.float32)
         bounds, scale = self._bounds, self.observation_scale
-        _step_and_observe(self._x, np.ascontiguousarray(actions), duration, self._thrust_limit, self._max_step, self._mu,
-                         thrust, spent, self._step_index + 1, self._n_steps, self._escape_radius, bounds.speed_sq,
-                         bounds.theta_low, bounds.theta_high, self._target, t_next, self._t_f, scale.length,
-                         scale.speed, scale.time, scale.horizon, codes, observations)
-        return thrust, spent, codes, observations
+        ended = _step_and_observe(self._x, np.ascontiguousarray(actions), self._t, t_next, self._thrust_limit,
+                                  self._max_step, self._mu, self._step_index, self._n_steps, self._delta_v, self._dv_ref,
+                                  self._escape_radius, bounds.speed_sq, bounds.theta_low, bounds.theta_high,
+                                  self._target, self._t_f, scale.length, scale.speed, scale.time, scale.horizon,
+                                  thrust, spent, reward_fuel, codes, observations)
+        return thrust, spent, reward_fuel, codes, observations, ended
 
     def _perturbed_physics_step(self, actions: np.ndarray, t_next: np.ndarray, duration: np.ndarray):
         """The perturbed step for every copy, in place on the state: (u_r, u_theta, spent) as the backends'."""
