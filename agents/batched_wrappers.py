@@ -203,10 +203,10 @@ class BatchedLearningAids(VecEnvWrapper):
         done = np.flatnonzero(dones) if dones.any() else np.zeros(0, dtype=np.int64)
         terminal = np.array([infos[i]["terminal_observation"] for i in done.tolist()]) if done.size else None
         observations, terminal, potential = self._aids(observations, self._parameters(), terminal, done)
-        if self.shaping_weight:
-            shaping = self.gamma * np.where(dones, 0.0, potential) - self._potential
+        if self.shaping_weight:  # gamma Phi(s') - Phi(s), with Phi = 0 at an episode's end
+            ahead = np.where(dones, 0.0, potential) if done.size else potential
+            rewards = rewards + (self.gamma * ahead - self._potential)
             self._potential = potential
-            rewards = rewards + shaping
         for k, i in enumerate(done.tolist()):
             if terminal is not None:
                 infos[i]["terminal_observation"] = terminal[k]

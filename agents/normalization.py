@@ -107,14 +107,14 @@ def _moments_update(mean, var, count, batch_mean, batch_var_times_count, batch_c
 
 
 def _training_step(obs, mean, var, count, returns, rewards, gamma, ret_mean, ret_var, ret_count, epsilon,
-                   clip_obs, update_obs, squares, out):
+                   clip_obs, update_obs, out):
     """One training step of VecNormalize on a Box observation; returns the returns' new statistics.
 
-    Updates ``mean``, ``var`` (the observation statistics, float64 (d,)) and ``returns`` in place
-    (when ``update_obs``: the observation statistics, counted ``count``), writes the normalized,
-    clipped observations into ``out`` (float32 (n, d)); ``squares`` is scratch (n,).
+    Updates ``mean``, ``var`` (the observation statistics, float64 (d,)) and ``returns`` (n,) in
+    place (when ``update_obs``: the observation statistics, counted ``count``), writes the
+    normalized, clipped observations into ``out`` (float32 (n, d)).
     """
-    n, d = obs.shape
+    n, d = returns.shape[0], obs.shape[1]
     if update_obs:
         # np.mean / np.var over axis 0 of float32 rows: each column summed in float32, row after
         # row (the loops run over the columns innermost, in the same order per column).
@@ -146,6 +146,7 @@ def _training_step(obs, mean, var, count, returns, rewards, gamma, ret_mean, ret
     for i in range(n):
         returns[i] = returns[i] * gamma + rewards[i]
     batch_mean = _pairwise_sum(returns, 0, n) / n
+    squares = np.empty(n)
     for i in range(n):
         squares[i] = (returns[i] - batch_mean) * (returns[i] - batch_mean)
     batch_var = _pairwise_sum(squares, 0, n) / n
@@ -190,28 +191,32 @@ class BatchedVecNormalize(VecNormalize):
         obs, rewards, dones, infos = self.venv.step_wait()
         self.old_obs = obs
         self.old_reward = rewards
-        observations = np.ascontiguousarray(obs, dtype=np.float32) if self.norm_obs else None
         n = len(rewards)
+        if self.norm_obs:
+            observations = np.ascontiguousarray(obs, dtype=np.float32)
+            out = np.empty(observations.shape, dtype=np.float32)
+        else:
+            observations = out = np.empty((n, 0), dtype=np.float32)
+        # New statistics arrays, as RunningMeanStd.update makes; the returns are this wrapper's own.
         mean, var = self.obs_rms.mean.copy(), self.obs_rms.var.copy()
-        out = np.empty(observations.shape if observations is not None else (n, 0), dtype=np.float32)
-        returns = np.array(self.returns, dtype=np.float64)
+        if self.returns.dtype != np.float64 or not self.returns.flags.c_contiguous:
+            self.returns = np.ascontiguousarray(self.returns, dtype=np.float64)
         ret = self.ret_rms
-        ret_mean, ret_var = kernel(observations if observations is not None else out, mean, var, float(self.obs_rms.count),
-                                   returns, np.asarray(rewards), float(self.gamma), float(ret.mean), float(ret.var),
-                                   float(ret.count), float(self.epsilon), float(self.clip_obs), self.norm_obs,
-                                   np.empty(n), out)
-        if self.norm_obs:  # new arrays, as RunningMeanStd.update makes
+        ret_mean, ret_var = kernel(observations, mean, var, float(self.obs_rms.count), self.returns, rewards,
+                                   float(self.gamma), float(ret.mean), float(ret.var), float(ret.count),
+                                   float(self.epsilon), float(self.clip_obs), self.norm_obs, out)
+        if self.norm_obs:
             self.obs_rms.mean, self.obs_rms.var, self.obs_rms.count = mean, var, n + self.obs_rms.count
             obs = out
         ret.mean, ret.var, ret.count = np.float64(ret_mean), np.float64(ret_var), n + ret.count
-        self.returns = returns
         rewards = self.normalize_reward(rewards)
-        finished = [i for i in np.flatnonzero(dones).tolist() if "terminal_observation" in infos[i]] if dones.any() else []
-        if finished:  # element-wise, so one call for all of them gives each its own numbers
-            terminal = self.normalize_obs(np.array([infos[i]["terminal_observation"] for i in finished]))
-            for row, index in enumerate(finished):
-                infos[index]["terminal_observation"] = terminal[row]
-        self.returns[dones] = 0
+        if dones.any():
+            finished = [i for i in np.flatnonzero(dones).tolist() if "terminal_observation" in infos[i]]
+            if finished:  # element-wise, so one call for all of them gives each its own numbers
+                terminal = self.normalize_obs(np.array([infos[i]["terminal_observation"] for i in finished]))
+                for row, index in enumerate(finished):
+                    infos[index]["terminal_observation"] = terminal[row]
+            self.returns[dones] = 0
         return obs, rewards, dones, infos
 
     def save(self, save_path: str) -> None:
