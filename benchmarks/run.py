@@ -409,7 +409,7 @@ def bench_ppo(scenario_id: str, batched_envs: int, rollout: int, rollouts: int, 
 
 def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int = 256, n_steps: int = 64,
                             batch_size: int = 4096, n_epochs: int = 4, rollouts: int | None = None,
-                            warm_up: bool = True) -> list[dict[str, Any]]:
+                            warm_up: bool = True, repeats: int = 5) -> list[dict[str, Any]]:
     """PPO env-steps/s during learn() on ``train.py``'s stack with ``vec_env: batched``.
 
     The environment stack ``train.py`` builds from the YAML entry of the scenario's id (shaping,
@@ -418,7 +418,8 @@ def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int 
     ``batch_size``, ``n_epochs``), 1 torch thread. With ``warm_up``, first as many updates as
     one episode lasts (every copy's first episode ends in them: the kernels' and the end-of-episode
     paths' first calls); then ``rollouts`` updates (default: enough for one more whole episode, so
-    that its last step, where every copy finishes, is in the measurement). ``env_share`` is the
+    that its last step, where every copy finishes, is in the measurement), ``repeats`` times
+    on the same model: the medians are reported, with their ranges. ``env_share`` is the
     fraction of learn()'s wall time spent in the VecEnv's ``step`` (normalization, shaping,
     features and the physics).
     """
@@ -471,20 +472,25 @@ def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int 
         rollouts = per_episode + 1 if rollouts is None else rollouts
         if warm_up:
             model.learn(total_timesteps=per_rollout * per_episode, progress_bar=False)
-        env.seconds = 0.0
-        steps_before = model.num_timesteps
-        start = time.perf_counter()
-        model.learn(total_timesteps=per_rollout * rollouts, progress_bar=False, reset_num_timesteps=False)
-        elapsed = time.perf_counter() - start
+        runs = []  # (steps, seconds, seconds in the VecEnv) of each repeat
+        for _ in range(repeats):
+            env.seconds = 0.0
+            steps_before = model.num_timesteps
+            start = time.perf_counter()
+            model.learn(total_timesteps=per_rollout * rollouts, progress_bar=False, reset_num_timesteps=False)
+            runs.append((model.num_timesteps - steps_before, time.perf_counter() - start, env.seconds))
         env.close()
     finally:
         torch.set_num_threads(threads_before)
-    steps = model.num_timesteps - steps_before
+    rates = [steps / seconds for steps, seconds, _ in runs]
+    shares = [in_env / seconds for _, seconds, in_env in runs]
+    steps, elapsed, in_env = runs[rates.index(sorted(rates)[len(rates) // 2])]  # the median repeat's figures
     return [_with_ratio({
         "vec_env": f"train.py stack, batched, for {env_id} (N={num_envs})", "num_envs": num_envs, "torch_threads": 1,
         "n_steps": n_steps, "n_epochs": n_epochs, "batch_size": batch_size, "env_steps": steps, "seconds": elapsed,
-        "episode_steps": episode, "env_steps_per_s": steps / elapsed, "env_seconds": env.seconds,
-        "env_share": env.seconds / elapsed,
+        "episode_steps": episode, "repeats": len(runs), "env_steps_per_s": statistics.median(rates),
+        "env_steps_per_s_range": [min(rates), max(rates)], "env_seconds": in_env,
+        "env_share": statistics.median(shares), "env_share_range": [min(shares), max(shares)],
     }, "env_steps_per_s", baseline)]
 
 
@@ -563,9 +569,11 @@ def main(argv: list[str] | None = None) -> int:
 
     report["ppo"] = bench_ppo(args.scenario, 16 if quick else 64, 32 if quick else 2048, 2, baseline)
     report["ppo"] += bench_ppo_batched_stack(args.scenario, baseline, **(
-        {"num_envs": 16, "n_steps": 8, "batch_size": 64, "n_epochs": 1, "rollouts": 1, "warm_up": False} if quick else {}))
+        {"num_envs": 16, "n_steps": 8, "batch_size": 64, "n_epochs": 1, "rollouts": 1, "warm_up": False, "repeats": 1}
+        if quick else {"repeats": args.repeats}))
     _print_rows("PPO learn(), MlpPolicy 64x64 (env-steps/s)", report["ppo"], "env_steps_per_s",
-                lambda r: f"{r.get('vec_env')} torch threads={r.get('torch_threads')}")
+                lambda r: f"{r.get('vec_env')} torch threads={r.get('torch_threads')}"
+                + (f", environment {r['env_share']:.1%} of learn()" if "env_share" in r else ""))
 
     if args.json:
         with open(args.json, "w") as fh:
