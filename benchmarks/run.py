@@ -570,7 +570,7 @@ def main(argv: list[str] | None = None) -> int:
     report["ppo"] = bench_ppo(args.scenario, 16 if quick else 64, 32 if quick else 2048, 2, baseline)
     report["ppo"] += bench_ppo_batched_stack(args.scenario, baseline, **(
         {"num_envs": 16, "n_steps": 8, "batch_size": 64, "n_epochs": 1, "rollouts": 1, "warm_up": False, "repeats": 1}
-        if quick else {"repeats": args.repeats}))
+        if quick else {"repeats": repeats}))
     _print_rows("PPO learn(), MlpPolicy 64x64 (env-steps/s)", report["ppo"], "env_steps_per_s",
                 lambda r: f"{r.get('vec_env')} torch threads={r.get('torch_threads')}"
                 + (f", environment {r['env_share']:.1%} of learn()" if "env_share" in r else ""))
