@@ -106,6 +106,18 @@ def _moments_update(mean, var, count, batch_mean, batch_var_times_count, batch_c
     return new_mean, m_2 / (count + batch_count)
 
 
+def _normalized_rows(obs, mean, var, epsilon, clip_obs, out):
+    """``VecNormalize.normalize_obs`` of float32 rows ``obs`` (n, d) into ``out`` (float32):
+    (obs - mean) / sqrt(var + epsilon) in float64, clipped to +-clip_obs."""
+    scale = np.empty(obs.shape[1])
+    for j in range(obs.shape[1]):
+        scale[j] = np.sqrt(var[j] + epsilon)
+    for i in range(obs.shape[0]):
+        for j in range(obs.shape[1]):
+            value = (obs[i, j] - mean[j]) / scale[j]
+            out[i, j] = min(max(value, -clip_obs), clip_obs)
+
+
 def _training_step(obs, mean, var, count, returns, rewards, gamma, ret_mean, ret_var, ret_count, epsilon,
                    clip_obs, update_obs, out):
     """One training step of VecNormalize on a Box observation; returns the returns' new statistics.
@@ -136,13 +148,7 @@ def _training_step(obs, mean, var, count, returns, rewards, gamma, ret_mean, ret
             # batch_var * batch_count: a float32 array times a Python int stays float32 in NumPy.
             mean[j], var[j] = _moments_update(mean[j], var[j], count, np.float64(batch_mean[j]),
                                               np.float64(batch_var * nf), n)
-    scale = np.empty(d)
-    for j in range(d):
-        scale[j] = np.sqrt(var[j] + epsilon)
-    for i in range(n):
-        for j in range(d):
-            value = (obs[i, j] - mean[j]) / scale[j]
-            out[i, j] = min(max(value, -clip_obs), clip_obs)
+    _normalized_rows(obs, mean, var, epsilon, clip_obs, out)
     for i in range(n):
         returns[i] = returns[i] * gamma + rewards[i]
     batch_mean = _pairwise_sum(returns, 0, n) / n
@@ -155,11 +161,13 @@ def _training_step(obs, mean, var, count, returns, rewards, gamma, ret_mean, ret
 
 
 _KERNEL = None
+_NORMALIZED_ROWS = None
 
 
 def _kernel():
-    """:func:`_training_step` compiled by Numba (once, then from the on-disk cache), or None without Numba."""
-    global _KERNEL
+    """:func:`_training_step` compiled by Numba (once, then from the on-disk cache), or None without
+    Numba; :func:`_normalized_rows` compiled is kept in ``_NORMALIZED_ROWS``."""
+    global _KERNEL, _NORMALIZED_ROWS
     if _KERNEL is None:
         try:
             from orbit_env.array_forms import njit_chain, numba_cache_keyed_on
@@ -172,8 +180,10 @@ def _kernel():
                 _KERNEL = False
             else:
                 with numba_cache_keyed_on(sys.modules[__name__]):
-                    names = ("_block_sum", "_first_half", "_pairwise_sum", "_moments_update", "_training_step")
-                    _KERNEL = njit_chain(globals(), names)["_training_step"]
+                    names = ("_block_sum", "_first_half", "_pairwise_sum", "_moments_update", "_normalized_rows",
+                             "_training_step")
+                    compiled = njit_chain(globals(), names)
+                    _KERNEL, _NORMALIZED_ROWS = compiled["_training_step"], compiled["_normalized_rows"]
     return _KERNEL or None
 
 
@@ -213,7 +223,13 @@ class BatchedVecNormalize(VecNormalize):
         if dones.any():
             finished = [i for i in np.flatnonzero(dones).tolist() if "terminal_observation" in infos[i]]
             if finished:  # element-wise, so one call for all of them gives each its own numbers
-                terminal = self.normalize_obs(np.array([infos[i]["terminal_observation"] for i in finished]))
+                rows = np.array([infos[i]["terminal_observation"] for i in finished])
+                if self.norm_obs and rows.dtype == np.float32 and rows.ndim == 2:
+                    terminal = np.empty(rows.shape, dtype=np.float32)  # normalize_obs's numbers, compiled
+                    _NORMALIZED_ROWS(rows, self.obs_rms.mean, self.obs_rms.var, float(self.epsilon),
+                                     float(self.clip_obs), terminal)
+                else:
+                    terminal = self.normalize_obs(rows)
                 for row, index in enumerate(finished):
                     infos[index]["terminal_observation"] = terminal[row]
             self.returns[dones] = 0

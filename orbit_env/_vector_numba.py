@@ -2,8 +2,8 @@
 
 The kernel runs the single environment's own code: :func:`orbit_env.dynamics.rk4_zoh`'s pieces
 ``rk4_coefficients`` and ``rk4_substep``, ``equations_of_motion``, ``thrust_magnitude``,
-``limit_thrust`` and ``substeps_for``, and ``orbit_env.env``'s ``end_code`` and
-``_observation_entries``, are compiled from their Python source (their globals pointed at
+``limit_thrust`` and ``substeps_for``, ``orbit_env.env``'s ``end_code``, ``_observation_entries``
+and ``_terminal_reward_entry``, and ``orbit_env.scenarios``' ``terminal_error_entries``, are compiled from their Python source (their globals pointed at
 compiled helpers), so the physics is not written again (the NumPy backend in ``orbit_env.vector`` runs the same code on arrays). Numba does not
 contract a*b + c into fused multiply-adds without ``fastmath``, so results equal CPython's and
 NumPy's bit for bit.
@@ -16,7 +16,7 @@ import sys
 import numba
 import numpy as np
 
-from orbit_env import constants, dynamics, env
+from orbit_env import constants, dynamics, env, scenarios
 from orbit_env.array_forms import numba_cache_keyed_on, rebind_globals
 
 # "numpy" error model: a division by zero gives inf/nan (and then a "crash" end) as in NumPy,
@@ -74,11 +74,14 @@ def _physics_step(state, actions, duration, thrust_limit, max_step, mu, thrust, 
 
 def _step_and_observe(state, actions, t, t_next, thrust_limit, max_step, mu, step_index, n_steps, delta_v, dv_ref,
                       escape_radius, speed_sq, theta_low, theta_high, target, t_f, length, speed, time, horizon,
-                      thrust, spent, reward_fuel, codes, observations):
+                      enforced, position_tolerance, velocity_tolerance, terminal_weight,
+                      thrust, spent, reward_fuel, codes, observations, terminal_errors, success, reward_terminal):
     """The batched step's per-copy work in one call: :func:`physics_step` from ``t`` to
     ``t_next`` (s, (n,)), the step counted (``step_index``, in place) and its delta-V added to
     ``delta_v`` (km/s, in place) and rewarded (``fuel_reward``), then each copy's end code and
-    observation (the single environment's ``end_code`` and ``_observation_entries``). Returns
+    observation (the single environment's ``end_code`` and ``_observation_entries``), and for
+    each copy whose episode ended its terminal error and reward (``Scenario.terminal_error``'s
+    ``terminal_error_entries``, ``terminal_reward``'s ``_terminal_reward_entry``). Returns
     whether some copy's episode ended.
 
     Args (besides physics_step's):
@@ -88,8 +91,13 @@ def _step_and_observe(state, actions, t, t_next, thrust_limit, max_step, mu, ste
             observation box.
         target: the targets, (4, n); ``t_f`` the transfer times, s, (n,); ``length`` ..
             ``horizon``: the observation scale (km, km/s, s, s).
+        enforced: (4, n) bool, the target components each copy enforces; ``position_tolerance``
+            (km), ``velocity_tolerance`` (km/s): (n,); ``terminal_weight`` the terminal reward's weight.
         reward_fuel: out, (n,); ``codes``: out, (n,) int64, the end codes (orbit_env.env.END_REASONS);
             ``observations``: out, (n, 12) float32.
+        terminal_errors: out, (6, n): position (km), velocity (km/s) and the four component
+            errors of each copy that ended, NaN for the others; ``success``: out, (n,) bool;
+            ``reward_terminal``: out, (n,), 0 for the copies still flying.
     """
     n = actions.shape[0]
     duration = np.empty(n)
@@ -104,9 +112,22 @@ def _step_and_observe(state, actions, t, t_next, thrust_limit, max_step, mu, ste
         x = (state[0, i], state[1, i], state[2, i], state[3, i])
         codes[i] = end_code(x[0], x[1], x[2], x[3], step_index[i] >= n_steps[i], escape_radius[i], speed_sq,
                             theta_low, theta_high)
-        ended = ended or codes[i] != 0
-        entries = observation_entries(x, (target[0, i], target[1, i], target[2, i], target[3, i]), t_next[i],
-                                      t_f[i], length, speed, time, horizon)
+        goal = (target[0, i], target[1, i], target[2, i], target[3, i])
+        if codes[i] != 0:
+            ended = True
+            error = terminal_error_entries(x, goal, (enforced[0, i], enforced[1, i], enforced[2, i], enforced[3, i]),
+                                           position_tolerance[i], velocity_tolerance[i])
+            terminal_errors[0, i], terminal_errors[1, i], terminal_errors[2, i] = error[0], error[1], error[2]
+            terminal_errors[3, i], terminal_errors[4, i], terminal_errors[5, i] = error[3], error[4], error[5]
+            success[i] = error[6]
+            reward_terminal[i] = terminal_reward_entry(error[0], error[1], position_tolerance[i],
+                                                       velocity_tolerance[i], terminal_weight)
+        else:
+            for k in range(6):
+                terminal_errors[k, i] = np.nan
+            success[i] = False
+            reward_terminal[i] = 0.0
+        entries = observation_entries(x, goal, t_next[i], t_f[i], length, speed, time, horizon)
         for k in range(12):
             observations[i, k] = entries[k]
     return ended
@@ -124,7 +145,7 @@ def _observe(state, target, t, t_f, index, length, speed, time, horizon, observa
             observations[row, k] = entries[k]
 
 
-with numba_cache_keyed_on(constants, dynamics, env, sys.modules[__name__]):
+with numba_cache_keyed_on(constants, dynamics, env, scenarios, sys.modules[__name__]):
     thrust_magnitude = _compile(dynamics.thrust_magnitude)
     equations_of_motion = _compile(dynamics.equations_of_motion)
     rk4_coefficients = _compile(dynamics.rk4_coefficients)
@@ -134,6 +155,10 @@ with numba_cache_keyed_on(constants, dynamics, env, sys.modules[__name__]):
     end_code = _compile(env.end_code)
     fuel_reward = _compile(env.fuel_reward)
     observation_entries = _compile(env._observation_entries)
+    meets_tolerances = _compile(scenarios._meets_tolerances)
+    terminal_error_entries = _compile(scenarios.terminal_error_entries, _polar_distance=_compile(scenarios._polar_distance),
+                                      _meets_tolerances=meets_tolerances)
+    terminal_reward_entry = _compile(env._terminal_reward_entry, terminal_penalty=_compile(scenarios.terminal_penalty))
     physics_step = numba.njit(**_JIT)(_physics_step)
     step_and_observe = numba.njit(**_JIT)(_step_and_observe)
     observe = numba.njit(**_JIT)(_observe)

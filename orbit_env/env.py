@@ -511,8 +511,13 @@ def fuel_reward(spent, dv_ref):
 
 def terminal_reward(scenario: Scenario, error, terminal_weight: float) -> float:
     """The last step's reward term for ``error``, a :class:`~orbit_env.scenarios.TerminalError`."""
-    return -terminal_weight * terminal_penalty(error.position_km, error.velocity_km_s,
-                                               scenario.position_tolerance, scenario.velocity_tolerance)
+    return _terminal_reward_entry(error.position_km, error.velocity_km_s, scenario.position_tolerance,
+                                  scenario.velocity_tolerance, terminal_weight)
+
+
+def _terminal_reward_entry(position_km, velocity_km_s, position_tolerance, velocity_tolerance, terminal_weight):
+    """:func:`terminal_reward` on the numbers themselves (floats or arrays; compiled into the batched step)."""
+    return -terminal_weight * terminal_penalty(position_km, velocity_km_s, position_tolerance, velocity_tolerance)
 
 
 def _base_scenario(scenario: object) -> ScenarioLike:

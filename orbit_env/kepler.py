@@ -401,12 +401,21 @@ def kepler_propagate_batch(states, durations, mu: float) -> tuple[np.ndarray, np
 
 
 def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic_tolerance):
-    """One polar state coasted for ``t`` s by the scalar function's own arithmetic, unchecked.
+    """One polar state coasted for ``t`` s, unchecked: the row kernels' Kepler solution.
 
     Returns ``(ok, r, theta, r_dot, theta_dot)``: ``ok`` False (and NaN) where
     :func:`kepler_propagate` would refuse the state (non-finite, r <= 0, zero angular momentum,
     near-parabolic, a hyperbolic anomaly out of atanh's domain, no convergence, a non-finite
     result). Plain floats; compiled by Numba into the row kernels that call it.
+
+    A second formulation of :func:`kepler_propagate`'s (tests/test_batched_training.py compares
+    them row by row), with fewer transcendental calls, since it runs hundreds of times per
+    training step: on an ellipse the eccentric anomaly comes from the true one and back through
+    ``nu - E = 2 atan(beta sin E / (1 - beta cos E))``, ``beta = e / (1 + sqrt(1 - e^2))``
+    (whose denominator never vanishes, so no quadrant to choose), ``e sin E0 = r r_dot /
+    sqrt(mu a)`` and ``r = a (1 - e cos E)``; Newton's iteration stops once its next step would
+    be below ``tolerance`` (quadratic convergence, ``|f''/2f'| <= e / 2(1 - e)``), and the sine and
+    cosine of its last iterate follow from the previous ones by the angle-difference formulas.
     """
     nan = math.nan
     if not (math.isfinite(r) and math.isfinite(theta) and math.isfinite(r_dot) and math.isfinite(theta_dot)
@@ -420,7 +429,6 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
     e_cos = p / r - 1.0
     e_sin = r_dot * abs(h) / mu
     e = math.hypot(e_cos, e_sin)
-    nu0 = math.atan2(e_sin, e_cos)
     if not (math.isfinite(energy) and math.isfinite(p) and math.isfinite(e)) or energy == 0.0:
         return False, nan, nan, nan, nan
     if abs(1.0 - e) < parabolic_tolerance:
@@ -430,21 +438,36 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
     direction = 1.0 if h > 0.0 else -1.0
     converged = False
     if e < 1.0:
-        mean_motion = math.sqrt(mu / (a * a * a))
-        E0 = 2.0 * math.atan2(math.sqrt(1.0 - e) * math.sin(nu0 / 2), math.sqrt(1.0 + e) * math.cos(nu0 / 2))
-        M = (E0 - e * math.sin(E0)) + mean_motion * t
+        root = math.sqrt(mu * a)
+        q = 1.0 + math.sqrt((1.0 - e) * (1.0 + e))  # e / beta
+        nu0_minus_E0 = 2.0 * math.atan(e_sin / (q + e_cos))
+        E0 = math.atan2(e_sin, e_cos) - nu0_minus_E0
+        M = (E0 - r * r_dot / root) + (root / a) * t / a  # mean motion sqrt(mu / a^3) = root / a^2
         revolutions = np.round(M / two_pi)
         M = M - two_pi * revolutions
         E = M + e * math.sin(M) if e < 0.8 else math.pi * np.sign(M)
+        curvature = e / (2.0 * (1.0 - e))
+        sine = cosine = nan
         for _ in range(max_iter):
-            step = (E - e * math.sin(E) - M) / (1.0 - e * math.cos(E))
+            sine, cosine = math.sin(E), math.cos(E)
+            step = (E - e * sine - M) / (1.0 - e * cosine)
             E = E - step
-            if abs(step) < tolerance * max(1.0, abs(E)):
+            if curvature * step * step < tolerance * max(1.0, abs(E)):
                 converged = True
+                # sin and cos of E - step: cos(step) = 1 - step^2/2, sin(step) = step (1 - step^2/6)
+                # to round-off, since step^4 < tolerance^2 / curvature^2.
+                c_step = 1.0 - 0.5 * step * step
+                s_step = step * (1.0 - step * step / 6.0)
+                sine, cosine = sine * c_step - cosine * s_step, cosine * c_step + sine * s_step
                 break
-        nu = 2.0 * math.atan2(math.sqrt(1.0 + e) * math.sin(E / 2), math.sqrt(1.0 - e) * math.cos(E / 2))
-        nu = nu + two_pi * revolutions
+        if not converged:
+            return False, nan, nan, nan, nan
+        e_sin_E = e * sine
+        radius = a * (1.0 - e * cosine)
+        swept = (E + two_pi * revolutions - E0) + 2.0 * math.atan(e_sin_E / (q - e * cosine)) - nu0_minus_E0
+        row = (radius, theta + direction * swept, root * e_sin_E / radius, h / (radius * radius))
     else:
+        nu0 = math.atan2(e_sin, e_cos)
         mean_motion = math.sqrt(mu / ((-a) * (-a) * (-a)))
         argument = math.sqrt((e - 1.0) / (e + 1.0)) * math.tan(nu0 / 2)
         if not abs(argument) < 1.0:
@@ -458,11 +481,11 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
             if abs(step) < tolerance * max(1.0, abs(F)):
                 converged = True
                 break
+        if not converged:
+            return False, nan, nan, nan, nan
         nu = 2.0 * math.atan(math.sqrt((e + 1.0) / (e - 1.0)) * math.tanh(F / 2))
-    if not converged:
-        return False, nan, nan, nan, nan
-    radius = p / (1.0 + e * math.cos(nu))
-    row = (radius, theta + direction * (nu - nu0), (mu / abs(h)) * e * math.sin(nu), h / (radius * radius))
+        radius = p / (1.0 + e * math.cos(nu))
+        row = (radius, theta + direction * (nu - nu0), (mu / abs(h)) * e * math.sin(nu), h / (radius * radius))
     if not (math.isfinite(row[0]) and math.isfinite(row[1]) and math.isfinite(row[2]) and math.isfinite(row[3])):
         return False, nan, nan, nan, nan
     return True, row[0], row[1], row[2], row[3]

@@ -245,14 +245,14 @@ class Scenario(EpisodeSettings):
         error is the Cartesian distance to the target point (to the target radius when the polar
         angle is free) and the velocity error the Cartesian velocity difference there.
         """
-        x = [float(v) for v in state]
-        position, velocity = state_distance(x, self.target_state, self.enforced)
-        components = tuple(s - t if keep else 0.0 for s, t, keep in zip(x, self.target_state, self.enforced))
+        x = tuple(float(v) for v in state)
+        position, velocity, c_r, c_theta, c_r_dot, c_theta_dot, success = terminal_error_entries(
+            x, self.target_state, self.enforced, self.position_tolerance, self.velocity_tolerance)
         return TerminalError(
             position_km=position,
             velocity_km_s=velocity,
-            components=components,
-            success=bool(within_tolerances(self, position, velocity)),
+            components=(c_r, c_theta, c_r_dot, c_theta_dot),
+            success=bool(success),
         )
 
     def step_end_times(self) -> list[float]:
@@ -295,7 +295,25 @@ class Scenario(EpisodeSettings):
 
 def within_tolerances(scenario: Scenario, position_km, velocity_km_s):
     """Whether terminal errors (km, km/s; floats or arrays) meet ``scenario``'s success tolerances."""
-    return (position_km <= scenario.position_tolerance) & (velocity_km_s <= scenario.velocity_tolerance)
+    return _meets_tolerances(position_km, velocity_km_s, scenario.position_tolerance, scenario.velocity_tolerance)
+
+
+def _meets_tolerances(position_km, velocity_km_s, position_tolerance, velocity_tolerance):
+    """:func:`within_tolerances` on the tolerances themselves (floats or arrays; compiled into kernels)."""
+    return (position_km <= position_tolerance) & (velocity_km_s <= velocity_tolerance)
+
+
+def terminal_error_entries(state, target, enforced, position_tolerance, velocity_tolerance):
+    """:meth:`Scenario.terminal_error`'s numbers for a polar ``state`` (a 4-tuple of floats):
+    ``(position_km, velocity_km_s, *components, success)``, the components state minus target
+    where ``enforced``, else 0. Plain floats and tuples, so Numba compiles it into the batched
+    environment's step (the one home of both)."""
+    goal = (target[0] if enforced[0] else state[0], target[1] if enforced[1] else state[1],
+            target[2] if enforced[2] else state[2], target[3] if enforced[3] else state[3])
+    position, velocity = _polar_distance(state[0], state[1], state[2], state[3], goal[0], goal[1], goal[2], goal[3])
+    return (position, velocity, state[0] - target[0] if enforced[0] else 0.0,
+            state[1] - target[1] if enforced[1] else 0.0, state[2] - target[2] if enforced[2] else 0.0,
+            state[3] - target[3] if enforced[3] else 0.0, _meets_tolerances(position, velocity, position_tolerance, velocity_tolerance))
 
 
 def terminal_penalty(position_km, velocity_km_s, position_tolerance, velocity_tolerance):

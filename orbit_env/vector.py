@@ -291,6 +291,10 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._n_steps = np.ones(n, dtype=np.int64)
         self._dv_ref = np.ones(n)
         self._escape_radius = np.ones(n)
+        # Each copy's terminal-error terms (the compiled step computes a finished copy's errors).
+        self._enforced = np.ones((4, n), dtype=bool)
+        self._position_tolerance = np.ones(n)
+        self._velocity_tolerance = np.ones(n)
         self._delta_v = np.zeros(n)
         self._thrust = np.zeros((2, n))
         self._started = False
@@ -355,8 +359,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
 
         t_next = self._step_end_times()
         fused = self.backend == "numba" and self._models is None
-        if fused:  # physics, bookkeeping, end codes and observations in one compiled call (it warns of nothing)
-            thrust, spent, reward_fuel, codes, observations, ended = self._compiled_step(a, t_next)
+        if fused:  # physics, bookkeeping, end codes, observations and terminal errors in one compiled call
+            thrust, spent, reward_fuel, codes, observations, ended, compiled_terminal = self._compiled_step(a, t_next)
             self._thrust = thrust
         else:
             duration = t_next - self._t
@@ -386,12 +390,20 @@ class BatchedOrbitTransferEnv(VectorEnv):
             observations = self._observations()
         if self._navigation_x is not None:  # a noisy solution may leave the box: clipped, as there
             observations = np.clip(observations, self.single_observation_space.low, self.single_observation_space.high)
-        reward_terminal = np.zeros(n)
+        if fused:
+            terminal_errors, success, reward_terminal = compiled_terminal
+        else:
+            reward_terminal = np.zeros(n)
         if not done.size:
             info = self._info(reward_fuel, reward_terminal)
             return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
 
-        terminal_errors, success = self._terminal_errors(done, reward_terminal)
+        if fused:  # a state gone huge gives an infinite terminal reward: the batch needs a reset
+            finite = np.isfinite(reward_terminal[done])
+            if not finite.all():
+                self._diverged(done[~finite])
+        else:
+            terminal_errors, success = self._terminal_errors(done, reward_terminal)
         # As in the single environment: an early end may leave the box, so clip its observation.
         early = np.flatnonzero(terminated & (codes != _FINAL_TIME))
         if early.size and self._navigation_x is None:  # (with navigation every observation is clipped)
@@ -504,7 +516,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
             return
         # Per-copy values gathered first, then one array assignment each (not one per copy).
         values = self._episode_values(scenarios[0]) if len(scenarios) == 1 else self._episode_values_of(scenarios)
-        initial, target, t_f, t_end, n_before, n_after, dv_ref, escape_radius = values
+        initial, target, t_f, t_end, n_before, n_after, dv_ref, escape_radius, enforced, tolerances = values
         self._x[:, indices] = initial
         self._target[:, indices] = target
         self._t[indices] = 0.0
@@ -516,6 +528,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._n_steps[indices] = (n_before + n_after).astype(np.int64)
         self._dv_ref[indices] = dv_ref
         self._escape_radius[indices] = escape_radius
+        self._enforced[:, indices] = enforced
+        self._position_tolerance[indices], self._velocity_tolerance[indices] = tolerances
         self._delta_v[indices] = 0.0
         self._thrust[:, indices] = 0.0
         for i, scenario in zip(indices.tolist(), scenarios * len(indices) if len(scenarios) == 1 else scenarios):
@@ -526,7 +540,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
 
     def _episode_values_of(self, scenarios: list[Scenario]) -> tuple:
         """What an episode of each of ``scenarios`` starts with, as columns: the initial states and
-        targets (4, k), t_f, t_end, the steps before and after t_f, dv_ref and the escape radius (k,)."""
+        targets (4, k), t_f, t_end, the steps before and after t_f, dv_ref and the escape radius (k,),
+        the enforced target components (4, k) and the position and velocity tolerances (2, k)."""
         t_f = np.array([s.t_f for s in scenarios])
         t_end = np.array([s.t_end for s in scenarios])
         n_before, n_after = step_counts(self._control_step, t_f, t_end)
@@ -534,7 +549,9 @@ class BatchedOrbitTransferEnv(VectorEnv):
         # single environment).
         return (np.array([s.initial_state for s in scenarios]).T, np.array([s.target_state for s in scenarios]).T,
                 t_f, t_end, n_before, n_after, np.array([fuel_reference(s) for s in scenarios]),
-                np.array([min(s.escape_radius, self._bounds.escape_radius) for s in scenarios]))
+                np.array([min(s.escape_radius, self._bounds.escape_radius) for s in scenarios]),
+                np.array([s.enforced for s in scenarios], dtype=bool).T,
+                np.array([(s.position_tolerance, s.velocity_tolerance) for s in scenarios]).T)
 
     def _episode_values(self, scenario: Scenario) -> tuple:
         """:meth:`_episode_values_of` one scenario, kept (every reset of a single scenario needs it)."""
@@ -633,7 +650,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
         """The nominal step by the Numba kernel, in place on the state, the step counts and the
         delta-V so far: the applied thrust (2, n) and the spent delta-V as the backends return
         them, the fuel rewards, the end codes (as :meth:`_end_codes`), the observations (as
-        :meth:`_observations`) after it, and whether some copy ended."""
+        :meth:`_observations`) after it, whether some copy ended, and (terminal errors,
+        successes, terminal rewards) as :meth:`_terminal_errors` gives them."""
         global _step_and_observe
         if _step_and_observe is None:
             from orbit_env._vector_numba import step_and_observe as _step_and_observe
@@ -643,13 +661,18 @@ class BatchedOrbitTransferEnv(VectorEnv):
         reward_fuel = np.empty(n)
         codes = np.empty(n, dtype=np.int64)
         observations = np.empty((n, 12), dtype=np.float32)
+        terminal_errors = np.empty((len(_TERMINAL_ERROR_KEYS), n))
+        success = np.empty(n, dtype=bool)
+        reward_terminal = np.empty(n)
         bounds, scale = self._bounds, self.observation_scale
         ended = _step_and_observe(self._x, np.ascontiguousarray(actions), self._t, t_next, self._thrust_limit,
                                   self._max_step, self._mu, self._step_index, self._n_steps, self._delta_v, self._dv_ref,
                                   self._escape_radius, bounds.speed_sq, bounds.theta_low, bounds.theta_high,
                                   self._target, self._t_f, scale.length, scale.speed, scale.time, scale.horizon,
-                                  thrust, spent, reward_fuel, codes, observations)
-        return thrust, spent, reward_fuel, codes, observations, ended
+                                  self._enforced, self._position_tolerance, self._velocity_tolerance,
+                                  float(self.terminal_weight), thrust, spent, reward_fuel, codes, observations,
+                                  terminal_errors, success, reward_terminal)
+        return thrust, spent, reward_fuel, codes, observations, ended, (terminal_errors, success, reward_terminal)
 
     def _perturbed_physics_step(self, actions: np.ndarray, t_next: np.ndarray, duration: np.ndarray):
         """The perturbed step for every copy, in place on the state: (u_r, u_theta, spent) as the backends'."""
