@@ -406,7 +406,9 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
     Returns ``(ok, r, theta, r_dot, theta_dot)``: ``ok`` False (and NaN) where
     :func:`kepler_propagate` would refuse the state (non-finite, r <= 0, zero angular momentum,
     near-parabolic, a hyperbolic anomaly out of atanh's domain, no convergence, a non-finite
-    result). Plain floats; compiled by Numba into the row kernels that call it.
+    result), except that on ellipses of e >~ 0.99 it converges where that function's step test
+    (below its own round-off there) does not. Plain floats; compiled by Numba into the row
+    kernels that call it.
 
     A second formulation of :func:`kepler_propagate`'s (tests/test_batched_training.py compares
     them row by row), with fewer transcendental calls, since it runs hundreds of times per

@@ -518,9 +518,14 @@ class BatchedOrbitTransferEnv(VectorEnv):
         values = self._episode_values(scenarios[0]) if len(scenarios) == 1 else self._episode_values_of(scenarios)
         initial, target, t_f, t_end, n_before, n_after, dv_ref, escape_radius, enforced, tolerances = values
         self._x[:, indices] = initial
-        self._target[:, indices] = target
         self._t[indices] = 0.0
         self._step_index[indices] = 0
+        self._delta_v[indices] = 0.0
+        self._thrust[:, indices] = 0.0
+        rows = indices.tolist()
+        if len(scenarios) == 1 and all(self.scenarios[i] is scenarios[0] for i in rows):
+            return  # copies flying the one scenario again: its per-copy constants are in place
+        self._target[:, indices] = target
         self._t_f[indices] = t_f
         self._t_end[indices] = t_end
         self._n_before[indices] = n_before
@@ -530,9 +535,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._escape_radius[indices] = escape_radius
         self._enforced[:, indices] = enforced
         self._position_tolerance[indices], self._velocity_tolerance[indices] = tolerances
-        self._delta_v[indices] = 0.0
-        self._thrust[:, indices] = 0.0
-        for i, scenario in zip(indices.tolist(), scenarios * len(indices) if len(scenarios) == 1 else scenarios):
+        for i, scenario in zip(rows, scenarios * len(rows) if len(scenarios) == 1 else scenarios):
             self.scenarios[i] = scenario
         if self._grid is not None and not (isinstance(self._grid, np.ndarray) and (t_f == self._grid_key[0]).all()
                                            and (t_end == self._grid_key[1]).all()):
