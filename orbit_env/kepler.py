@@ -415,9 +415,10 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
     training step: on an ellipse the eccentric anomaly comes from the true one and back through
     ``nu - E = 2 atan(beta sin E / (1 - beta cos E))``, ``beta = e / (1 + sqrt(1 - e^2))``
     (whose denominator never vanishes, so no quadrant to choose), ``e sin E0 = r r_dot /
-    sqrt(mu a)`` and ``r = a (1 - e cos E)``; Newton's iteration stops once its next step would
-    be below ``tolerance`` (quadratic convergence, ``|f''/2f'| <= e / 2(1 - e)``), and the sine and
-    cosine of its last iterate follow from the previous ones by the angle-difference formulas.
+    sqrt(mu a)`` and ``r = a (1 - e cos E)``; Halley's iteration on Kepler's equation stops once
+    the error its cubic convergence leaves is below ``tolerance`` (one step from the usual start
+    for e below ~0.02), and the sine and cosine of its last iterate follow from the previous ones
+    by the angle-difference formulas.
     """
     nan = math.nan
     if not (math.isfinite(r) and math.isfinite(theta) and math.isfinite(r_dot) and math.isfinite(theta_dot)
@@ -430,7 +431,7 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
     p = h * h / mu
     e_cos = p / r - 1.0
     e_sin = r_dot * abs(h) / mu
-    e = math.hypot(e_cos, e_sin)
+    e = math.sqrt(e_cos * e_cos + e_sin * e_sin)  # terms of order 1: hypot's overflow guard is not needed
     if not (math.isfinite(energy) and math.isfinite(p) and math.isfinite(e)) or energy == 0.0:
         return False, nan, nan, nan, nan
     if abs(1.0 - e) < parabolic_tolerance:
@@ -448,18 +449,24 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
         revolutions = np.round(M / two_pi)
         M = M - two_pi * revolutions
         E = M + e * math.sin(M) if e < 0.8 else math.pi * np.sign(M)
-        curvature = e / (2.0 * (1.0 - e))
+        # Halley's iteration: the error after a step is at most ~cubic * step^3, where cubic
+        # bounds |f3 / 6 f1| + (f2 / 2 f1)^2 (fk: the k-th derivative of E - e sin E - M).
+        quadratic = e / (2.0 * (1.0 - e))
+        cubic = e / (6.0 * (1.0 - e)) + quadratic * quadratic
         sine = cosine = nan
         for _ in range(max_iter):
             sine, cosine = math.sin(E), math.cos(E)
-            step = (E - e * sine - M) / (1.0 - e * cosine)
+            f = E - e * sine - M
+            slope = 1.0 - e * cosine
+            step = 2.0 * f * slope / (2.0 * slope * slope - f * e * sine)
             E = E - step
-            if curvature * step * step < tolerance * max(1.0, abs(E)):
+            if cubic * abs(step * step * step) < tolerance * max(1.0, abs(E)):
                 converged = True
-                # sin and cos of E - step: cos(step) = 1 - step^2/2, sin(step) = step (1 - step^2/6)
-                # to round-off, since step^4 < tolerance^2 / curvature^2.
-                c_step = 1.0 - 0.5 * step * step
-                s_step = step * (1.0 - step * step / 6.0)
+                # sin and cos of E - step by the angle-difference formulas, cos(step) and
+                # sin(step) from their series to round-off (step^6 / 720 < 1e-25 here).
+                squared = step * step
+                c_step = 1.0 - squared * (0.5 - squared / 24.0)
+                s_step = step * (1.0 - squared * (1.0 / 6.0 - squared / 120.0))
                 sine, cosine = sine * c_step - cosine * s_step, cosine * c_step + sine * s_step
                 break
         if not converged:
