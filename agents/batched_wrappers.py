@@ -50,7 +50,9 @@ class _CopyParameters:
         self.scenarios = scenarios
         self.target = target  # (n, 4)
         first = scenarios[0]
-        if all(s is first for s in scenarios):
+        #: The scenario every copy flies, or None (checked once here: a loop over the copies).
+        self.one = first if all(s is first for s in scenarios) else None
+        if self.one is not None:
             self.position_tolerance = first.position_tolerance
             self.velocity_tolerance = first.velocity_tolerance
             self.enforced = np.array(first.enforced, dtype=bool)
@@ -83,6 +85,7 @@ class _CopyParameters:
         if kept is not None:
             out._kernel_rows = tuple(column[index] for column in kept)
         out.scenarios = [self.scenarios[i] for i in index.tolist()]
+        out.one = self.one
         out.target = self.target[index]
         if self.enforced.ndim == 1:
             out.position_tolerance, out.velocity_tolerance, out.enforced = (
@@ -221,7 +224,7 @@ class BatchedLearningAids(VecEnvWrapper):
         tracking = self.residual_base == "tracking"
         scale = env.observation_scale
         if self.residual_base == "tracking_kf":
-            if not (isinstance(base, Scenario) and all(s is base for s in env.scenarios)):
+            if not (isinstance(base, Scenario) and self._parameters().one is base):
                 raise BatchedAidsError("residual_base 'tracking_kf' keeps one filter per copy of one scenario; "
                                        "this env flies several (a family or per-copy starts): use 'tracking'")
             if self._kalman is None:
@@ -231,7 +234,7 @@ class BatchedLearningAids(VecEnvWrapper):
             planned, _ = self._kalman.predict(self._observations, episode_start=self._episode_starts)
             self._episode_starts[:] = False
             return planned.astype(np.float64)
-        if isinstance(base, Scenario) and all(s is base for s in env.scenarios):
+        if isinstance(base, Scenario) and self._parameters().one is base:
             plan = floor_plan(base)
             if tracking:
                 return tracked_base_thrust(plan, self._observations, scale, base.target_state)
@@ -251,7 +254,7 @@ class BatchedLearningAids(VecEnvWrapper):
         if cached is not None and isinstance(base, Scenario):
             return cached
         parameters = _CopyParameters(list(self.batched.scenarios), self.batched._target.T.copy())
-        if isinstance(base, Scenario) and all(s is base for s in parameters.scenarios):
+        if isinstance(base, Scenario) and parameters.one is base:
             self._cached = parameters
         return parameters
 
@@ -260,7 +263,7 @@ class BatchedLearningAids(VecEnvWrapper):
         if self.towards == "coast":
             position, velocity = state_distance_batch(coasted, parameters.target, parameters.enforced)
         elif self.towards == "plan":
-            final = _plan_final_states(state, self.batched._t, parameters.scenarios)
+            final = _plan_final_states(state, self.batched._t, parameters.scenarios, one=parameters.one)
             position, velocity = state_distance_batch(final, parameters.target, parameters.enforced)
         else:
             free_angle = parameters.enforced.copy()
@@ -379,7 +382,7 @@ class BatchedLearningAids(VecEnvWrapper):
                                                             params.velocity_tolerance, params.along_track)], axis=-1)
             if self.plan:
                 final = _plan_final_states(feature_state, observed_t, params.scenarios,
-                                           self.batched.observation_scale.time_resolution)
+                                           self.batched.observation_scale.time_resolution, one=params.one)
                 raw = np.concatenate([raw, tolerance_errors(final, params.target, params.position_tolerance,
                                                             params.velocity_tolerance, params.along_track)], axis=-1)
             out.append(np.concatenate([obs, signed_log(raw)], axis=-1))
@@ -395,12 +398,13 @@ class BatchedLearningAids(VecEnvWrapper):
         return decoded.state_from_target(parameters.target), decoded.t, decoded.t_f - decoded.t
 
 
-def _plan_final_states(state: np.ndarray, t: np.ndarray, scenarios: list[Scenario], resolution: float = 0.0
-                       ) -> np.ndarray:
-    """Each row's state at t_f if it flew the rest of its scenario's floor plan, to first order (n, 4)."""
+def _plan_final_states(state: np.ndarray, t: np.ndarray, scenarios: list[Scenario], resolution: float = 0.0,
+                       one: Scenario | None = None) -> np.ndarray:
+    """Each row's state at t_f if it flew the rest of its scenario's floor plan, to first order (n, 4);
+    ``one``: the scenario of every row, where the caller knows it."""
     first = scenarios[0]
-    if all(s is first for s in scenarios):
-        return floor_plan(first).predicted_final_state(state, t, resolution)
+    if one is not None or all(s is first for s in scenarios):
+        return floor_plan(first if one is None else one).predicted_final_state(state, t, resolution)
     final = np.empty((len(scenarios), 4))
     t = np.broadcast_to(np.asarray(t, dtype=np.float64), (len(scenarios),))
     for scenario, rows in _rows_by_scenario(scenarios):

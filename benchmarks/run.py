@@ -409,10 +409,11 @@ def bench_ppo(scenario_id: str, batched_envs: int, rollout: int, rollouts: int, 
 
 def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int = 256, n_steps: int = 64,
                             batch_size: int = 4096, n_epochs: int = 4, rollouts: int | None = None,
-                            warm_up: bool = True, repeats: int = 5) -> list[dict[str, Any]]:
+                            warm_up: bool = True, repeats: int = 5, hyperparams: str | None = None) -> list[dict[str, Any]]:
     """PPO env-steps/s during learn() on ``train.py``'s stack with ``vec_env: batched``.
 
-    The environment stack ``train.py`` builds from the YAML entry of the scenario's id (shaping,
+    The environment stack ``train.py`` builds from the YAML entry of the scenario's id in
+    ``hyperparams`` (a recipe file; default agents/hyperparams/ppo.yml) (shaping,
     error features, control step, normalization) on one OrbitVecEnv of ``num_envs`` copies, with
     the large-batch PPO settings the batched env is for (``n_steps`` a rollout per copy,
     ``batch_size``, ``n_epochs``), 1 torch thread. With ``warm_up``, first as many updates as
@@ -457,7 +458,7 @@ def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int 
             self.venv.step_async(actions)
             self.seconds += time.perf_counter() - start
 
-    config = {**load_config(env_id), "vec_env": "batched"}
+    config = {**load_config(env_id, hyperparams), "vec_env": "batched"}
     threads_before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -487,6 +488,7 @@ def bench_ppo_batched_stack(scenario_id: str, baseline: float, *, num_envs: int 
     steps, elapsed, in_env = runs[rates.index(sorted(rates)[len(rates) // 2])]  # the median repeat's figures
     return [_with_ratio({
         "vec_env": f"train.py stack, batched, for {env_id} (N={num_envs})", "num_envs": num_envs, "torch_threads": 1,
+        "hyperparams": hyperparams or "agents/hyperparams/ppo.yml",
         "n_steps": n_steps, "n_epochs": n_epochs, "batch_size": batch_size, "env_steps": steps, "seconds": elapsed,
         "episode_steps": episode, "repeats": len(runs), "env_steps_per_s": statistics.median(rates),
         "env_steps_per_s_range": [min(rates), max(rates)], "env_seconds": in_env,
