@@ -186,15 +186,30 @@ def polar_from_elements(elements: OrbitalElements) -> np.ndarray:
 
 
 def _solve_elliptic(mean_anomaly: np.ndarray, e: float) -> np.ndarray:
-    """Eccentric anomaly E with E - e sin E = M, for M in [-pi, pi] (rad)."""
+    """Eccentric anomaly E with E - e sin E = M, for M in [-pi, pi] (rad).
+
+    Newton's iteration, stopped when its step is below the tolerance; near a parabola (e above
+    ~0.99) round-off can keep the step above it, and the iterate is then accepted when the error
+    Newton's quadratic convergence leaves after its last step (:func:`_elliptic_newton_error`)
+    is below the tolerance.
+    """
     E = mean_anomaly + e * np.sin(mean_anomaly) if e < 0.8 else np.pi * np.sign(mean_anomaly)
     E = np.array(E, dtype=float)
+    step = np.full(E.shape, np.inf)
     for _ in range(_KEPLER_MAX_ITER):
         step = (E - e * np.sin(E) - mean_anomaly) / (1.0 - e * np.cos(E))
         E = E - step
         if np.all(np.abs(step) < _KEPLER_TOL * np.maximum(1.0, np.abs(E))):
             return E
+    if np.all(_elliptic_newton_error(step, e) < _KEPLER_TOL * np.maximum(1.0, np.abs(E))):
+        return E
     raise errors.OrbitEnvInputError(f"Kepler's equation (elliptic, e = {e!r}) did not converge")
+
+
+def _elliptic_newton_error(step, e):
+    """Bound on the error a Newton step of ``step`` (rad) on E - e sin E = M leaves:
+    ``|f''/2f'| step^2 <= e / (2 (1 - e)) step^2`` (array or float)."""
+    return e / (2.0 * (1.0 - e)) * (step * step)
 
 
 def _solve_hyperbolic(mean_anomaly: np.ndarray, e: float) -> np.ndarray:
@@ -315,24 +330,34 @@ def coast(state, duration: float, scenario) -> tuple[float, float, float, float]
 # kepler_propagate_rows runs the row kernel _coast_rows compiled by Numba (the fast extra), or
 # the NumPy form kepler_propagate_batch without it.
 
-def _newton(anomaly: np.ndarray, residual, derivative, mean_anomaly: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _newton(anomaly: np.ndarray, residual, derivative, mean_anomaly: np.ndarray, last_error=None
+            ) -> tuple[np.ndarray, np.ndarray]:
     """Newton on ``residual(x) = M`` per element, each element frozen once its step is below tolerance.
 
     Returns (solution, converged). The scalar solver stops when its (one) element converges; the
     freeze gives every element exactly the iterates the scalar solver would give it.
+    ``last_error(step, index)``: where given, an element still moving after the last iteration
+    converged if this bound on the error its last step left is below the tolerance (as
+    :func:`_solve_elliptic` accepts).
     """
     x = anomaly.copy()
     active = np.ones(x.shape, dtype=bool)
+    step = np.full(x.shape, np.inf)
     for _ in range(_KEPLER_MAX_ITER):
         index = np.flatnonzero(active)
         if not index.size:
             break
         xi = x[index]
-        step = (residual(xi, index) - mean_anomaly[index]) / derivative(xi, index)
-        xi = xi - step
+        step_i = (residual(xi, index) - mean_anomaly[index]) / derivative(xi, index)
+        step[index] = step_i
+        xi = xi - step_i
         x[index] = xi
-        done = np.abs(step) < _KEPLER_TOL * np.maximum(1.0, np.abs(xi))
+        done = np.abs(step_i) < _KEPLER_TOL * np.maximum(1.0, np.abs(xi))
         active[index[done]] = False
+    index = np.flatnonzero(active)
+    if index.size and last_error is not None:
+        settled = last_error(step[index], index) < _KEPLER_TOL * np.maximum(1.0, np.abs(x[index]))
+        active[index[settled]] = False
     return x, ~active
 
 
@@ -372,7 +397,8 @@ def kepler_propagate_batch(states, durations, mu: float) -> tuple[np.ndarray, np
             revolutions = np.round(M / (2.0 * math.pi))
             M = M - 2.0 * math.pi * revolutions
             start = np.where(ee < 0.8, M + ee * np.sin(M), np.pi * np.sign(M))
-            E, converged = _newton(start, lambda v, i: v - ee[i] * np.sin(v), lambda v, i: 1.0 - ee[i] * np.cos(v), M)
+            E, converged = _newton(start, lambda v, i: v - ee[i] * np.sin(v), lambda v, i: 1.0 - ee[i] * np.cos(v), M,
+                                   lambda step, i: _elliptic_newton_error(step, ee[i]))
             nu_ell = 2.0 * np.arctan2(np.sqrt(1.0 + ee) * np.sin(E / 2), np.sqrt(1.0 - ee) * np.cos(E / 2))
             nu[ell] = nu_ell + 2.0 * math.pi * revolutions
             ok[ell] = converged
@@ -406,16 +432,14 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
     Returns ``(ok, r, theta, r_dot, theta_dot)``: ``ok`` False (and NaN) where
     :func:`kepler_propagate` would refuse the state (non-finite, r <= 0, zero angular momentum,
     near-parabolic, a hyperbolic anomaly out of atanh's domain, no convergence, a non-finite
-    result), except that on ellipses of e >~ 0.99 it converges where that function's step test
-    (below its own round-off there) does not. Plain floats; compiled by Numba into the row
-    kernels that call it.
+    result). Plain floats; compiled by Numba into the row kernels that call it.
 
     A second formulation of :func:`kepler_propagate`'s (tests/test_batched_training.py compares
     them row by row), with fewer transcendental calls, since it runs hundreds of times per
     training step: on an ellipse the eccentric anomaly comes from the true one and back through
     ``nu - E = 2 atan(beta sin E / (1 - beta cos E))``, ``beta = e / (1 + sqrt(1 - e^2))``
-    (whose denominator never vanishes, so no quadrant to choose), ``e sin E0 = r r_dot /
-    sqrt(mu a)`` and ``r = a (1 - e cos E)``; Halley's iteration on Kepler's equation stops once
+    (whose denominator never vanishes, so no quadrant to choose) and ``r = a (1 - e cos E)``
+    (written without its cancellation at periapsis); Halley's iteration on Kepler's equation stops once
     the error its cubic convergence leaves is below ``tolerance`` (one step from the usual start
     for e below ~0.02), and the sine and cosine of its last iterate follow from the previous ones
     by the angle-difference formulas.
@@ -445,7 +469,10 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
         q = 1.0 + math.sqrt((1.0 - e) * (1.0 + e))  # e / beta
         nu0_minus_E0 = 2.0 * math.atan(e_sin / (q + e_cos))
         E0 = math.atan2(e_sin, e_cos) - nu0_minus_E0
-        M = (E0 - r * r_dot / root) + (root / a) * t / a  # mean motion sqrt(mu / a^3) = root / a^2
+        # e sin E0 as the sine of E0 itself: near periapsis on an eccentric orbit M0 = E0 - e sin E0
+        # cancels, and only the sine of the same E0 keeps it to round-off (r r_dot / sqrt(mu a)
+        # carries the energy's cancellation: 1e-10 at e = 0.999 against 1e-12).
+        M = (E0 - e * math.sin(E0)) + (root / a) * t / a  # mean motion sqrt(mu / a^3) = root / a^2
         revolutions = np.round(M / two_pi)
         M = M - two_pi * revolutions
         E = M + e * math.sin(M) if e < 0.8 else math.pi * np.sign(M)
@@ -472,7 +499,10 @@ def _coast_row(r, theta, r_dot, theta_dot, t, mu, tolerance, max_iter, parabolic
         if not converged:
             return False, nan, nan, nan, nan
         e_sin_E = e * sine
-        radius = a * (1.0 - e * cosine)
+        # r = a (1 - e cos E) = a (1 - e) + a e (1 - cos E), written without cancellation near
+        # periapsis on an eccentric orbit: a (1 - e) = p / (1 + e), 1 - cos E = sin^2 E / (1 + cos E).
+        one_minus_cos = sine * sine / (1.0 + cosine) if cosine > 0.0 else 1.0 - cosine
+        radius = p / (1.0 + e) + a * e * one_minus_cos
         swept = (E + two_pi * revolutions - E0) + 2.0 * math.atan(e_sin_E / (q - e * cosine)) - nu0_minus_E0
         row = (radius, theta + direction * swept, root * e_sin_E / radius, h / (radius * radius))
     else:

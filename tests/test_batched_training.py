@@ -66,9 +66,12 @@ def _ellipses(rng, eccentricities, per: int = 40) -> tuple[np.ndarray, np.ndarra
 @pytest.mark.parametrize("propagate", [kepler_propagate_batch, kepler_propagate_rows])
 def test_array_kepler_coast_matches_the_scalar_one_on_any_ellipse(propagate):
     # Circles (e = 0 exactly: no perigee to measure from), near-circles, the two sides of the
-    # solver's starting-guess switch at e = 0.8, and e = 0.99; the row kernel's formulation
+    # solver's starting-guess switch at e = 0.8, and up to e = 0.999, where round-off keeps
+    # Newton's step above the tolerance and the scalar solver accepts by its error bound instead
+    # (it refused one in five of these before); the row kernel's formulation
     # (orbit_env.kepler._coast_row) differs from the scalar one's, so this is a second method.
-    states, durations = _ellipses(np.random.default_rng(SEED), (0.0, 1e-12, 1e-6, 0.01, 0.3, 0.79, 0.81, 0.9, 0.99))
+    states, durations = _ellipses(np.random.default_rng(SEED),
+                                  (0.0, 1e-12, 1e-6, 0.01, 0.3, 0.79, 0.81, 0.9, 0.99, 0.995, 0.999))
     expected = np.array([kepler_propagate(x, dt, MU_EARTH) for x, dt in zip(states, durations)])
     coasted, ok = propagate(states, durations, MU_EARTH)
     assert ok.all()
@@ -77,8 +80,8 @@ def test_array_kepler_coast_matches_the_scalar_one_on_any_ellipse(propagate):
 
 
 def test_row_kernel_coasts_conserve_the_orbit_and_return_to_their_start_near_a_parabola():
-    # e = 0.995 and 0.999, where the scalar solver's step tolerance lies below its round-off
-    # (it reports no convergence): the invariants of the coast and its round trip instead.
+    # e = 0.995 and 0.999: the invariants of the coast and its round trip, a check that needs
+    # neither of the other two solvers.
     states, durations = _ellipses(np.random.default_rng(SEED + 1), (0.995, 0.999))
     there, ok = kepler_propagate_rows(states, durations, MU_EARTH)
     back, ok_back = kepler_propagate_rows(there, -durations, MU_EARTH)
@@ -88,17 +91,16 @@ def test_row_kernel_coasts_conserve_the_orbit_and_return_to_their_start_near_a_p
         r, _, r_dot, theta_dot = x.T
         return 0.5 * (r_dot**2 + (r * theta_dot) ** 2) - MU_EARTH / r, r * r * theta_dot
 
-    # Near a parabola round-off grows by ~1/(1 - e) = 1000 twice: in Kepler's equation (dE/dM =
-    # 1/(1 - e cos E)) and in the energy, a difference of terms ~a/r ~ 1/(1 - e) times its size;
-    # 1e-16 x 1e6, with a margin of 100 (the angular momentum has no such cancellation).
+    # Near a parabola the energy is a difference of terms ~a/r ~ 1/(1 - e) = 1000 times its size:
+    # 1e-16 x 1e3, with a margin of 100 (the angular momentum has no such cancellation). The
+    # round trip also passes Kepler's equation twice, whose dE/dM = 1/(1 - e cos E) reaches 1000.
     energy, momentum = energy_and_momentum(states)
     energy_there, momentum_there = energy_and_momentum(there)
-    np.testing.assert_allclose(energy_there, energy, rtol=1e-8)
+    np.testing.assert_allclose(energy_there, energy, rtol=1e-11)
     np.testing.assert_allclose(momentum_there, momentum, rtol=1e-12)
-    # The round trip, to the same amplified round-off.
-    np.testing.assert_allclose(back[:, 0], states[:, 0], rtol=1e-8)
-    np.testing.assert_allclose(back[:, 1], states[:, 1], rtol=0.0, atol=1e-8)
-    np.testing.assert_allclose(back[:, 2:], states[:, 2:], rtol=1e-8, atol=1e-8 * np.abs(states[:, 2]).max())
+    np.testing.assert_allclose(back[:, 0], states[:, 0], rtol=1e-9)
+    np.testing.assert_allclose(back[:, 1], states[:, 1], rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(back[:, 2:], states[:, 2:], rtol=1e-9, atol=1e-9 * np.abs(states[:, 2]).max())
 
 
 def test_coast_batch_keeps_zero_durations_and_hands_rejected_rows_to_coast():
