@@ -23,6 +23,7 @@ Units: s, km, rad, km/s, rad/s; thrust in units of the scenario's ``thrust_limit
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -91,12 +92,17 @@ class FloorPlan:
                    control_sensitivity=control_sensitivity, miss_scale=scale, miss_gain=miss_gain,
                    tracking_gain=tracking_gain)
 
+    @cached_property
+    def _shortest_step(self) -> float:
+        """The grid's shortest control step, s (each time lookup reads it; kept, not recomputed)."""
+        return float(np.min(np.diff(self.times)))
+
     def _grid_index(self, t, resolution: float) -> np.ndarray:
         # A time on a boundary (after k whole steps) belongs to it, also when it comes rounded
         # down: by float64 sums (a millionth of the shortest step absorbs that) or by a coarser
         # resolution the caller names. The margin stays below half the shortest step, so no
         # step is skipped.
-        shortest = float(np.min(np.diff(self.times)))
+        shortest = self._shortest_step
         margin = min(max(1e-6 * shortest, float(resolution)), 0.49 * shortest)
         return np.searchsorted(self.times, np.asarray(t, dtype=np.float64) + margin, side="right") - 1
 
