@@ -26,17 +26,17 @@ from orbit_env.kepler import coast_batch
 from agents.features import feature_space, signed_log, tolerance_errors
 from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
-from agents.floor_plan import floor_aids
+from agents.config import floor_aids
 from baselines.floor_plan import floor_plan
 from agents.wrappers import (ACTION_MODES, FEEDBACK_BASES, check_residual_base, check_residual_deadzone, check_residual_scale,
-                             floor_residual_to_thrust, residual_options, throttle_steering_to_thrust,
-                             tracked_base_thrust)
+                             LAMBERT_TARGETS, check_lambert_shaping, floor_residual_to_thrust, lambert_potential, residual_options,
+                             throttle_steering_to_thrust, tracked_base_thrust)
 from orbit_env import ScenarioFamily, decode_observation, get_scenario
 from orbit_env.vector import BatchedOrbitTransferEnv
 from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
 
 #: The shaping targets computed here (``"reference"`` needs each copy's reference trajectory).
-BATCHED_SHAPING_TARGETS = ("target", "coast", "plan")
+BATCHED_SHAPING_TARGETS = ("target", "coast", "plan", "lambert", "coast_lambert")
 
 
 class BatchedAidsError(ValueError):
@@ -137,6 +137,11 @@ class BatchedLearningAids(VecEnvWrapper):
                                    f"allowed: {BATCHED_SHAPING_TARGETS} (use vec_env: dummy for 'reference')")
         if action_mode not in ACTION_MODES:
             raise BatchedAidsError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        if shaping_weight and towards in LAMBERT_TARGETS:
+            try:
+                check_lambert_shaping(venv.env.base_scenario)
+            except ValueError as exc:
+                raise BatchedAidsError(str(exc)) from None
         if predicted and not error_features:
             raise BatchedAidsError("predicted=True needs error_features=True")
         if plan and not error_features:
@@ -260,7 +265,14 @@ class BatchedLearningAids(VecEnvWrapper):
 
     def _potential_of(self, state: np.ndarray, coasted: np.ndarray | None, parameters: _CopyParameters) -> np.ndarray:
         """The shaping potential Phi of each copy (TargetDistanceShaping._phi, on arrays)."""
-        if self.towards == "coast":
+        env = self.batched
+        lambert = 0.0
+        if self.towards in LAMBERT_TARGETS:
+            lambert = lambert_potential(state, env._t, env._t_f, parameters.target, env._mu, env._dv_ref,
+                                        self.shaping_weight)
+            if self.towards == "lambert":
+                return lambert
+        if self.towards in ("coast", "coast_lambert"):
             position, velocity = state_distance_batch(coasted, parameters.target, parameters.enforced)
         elif self.towards == "plan":
             final = _plan_final_states(state, self.batched._t, parameters.scenarios, one=parameters.one)
@@ -269,7 +281,7 @@ class BatchedLearningAids(VecEnvWrapper):
             free_angle = parameters.enforced.copy()
             free_angle[..., 1] = False
             position, velocity = state_distance_batch(state, parameters.target, free_angle)
-        return -self.shaping_weight * self.batched.terminal_weight * terminal_penalty(
+        return lambert - self.shaping_weight * self.batched.terminal_weight * terminal_penalty(
             position, velocity, parameters.position_tolerance, parameters.velocity_tolerance)
 
     def _aids(self, observations: np.ndarray, parameters: _CopyParameters, terminal: np.ndarray | None,
@@ -308,8 +320,9 @@ class BatchedLearningAids(VecEnvWrapper):
         if not kernel:
             return None
         n = len(observations)
-        shaping = (kernel.SHAPING_NONE if not (self.shaping_weight and shaping) else
-                   kernel.SHAPING_COAST if self.towards == "coast" else kernel.SHAPING_TARGET)
+        lambert = bool(self.shaping_weight and shaping) and self.towards in LAMBERT_TARGETS
+        shaping = (kernel.SHAPING_NONE if not (self.shaping_weight and shaping) or self.towards == "lambert" else
+                   kernel.SHAPING_COAST if self.towards in ("coast", "coast_lambert") else kernel.SHAPING_TARGET)
         target, enforced, position_tolerance, velocity_tolerance, along_weight = parameters.kernel_rows()
         scale = env.observation_scale
         if self._raw is None or len(self._raw) < n:
@@ -324,6 +337,10 @@ class BatchedLearningAids(VecEnvWrapper):
                               kepler._KEPLER_TOL, kepler._KEPLER_MAX_ITER, kepler._PARABOLIC_TOL, raw, potential, out)
         if not ok:
             return None
+        if lambert:  # the compiled kernel gives the coast part (or none); the Lambert part on arrays
+            env_ = self.batched
+            potential = (0.0 if self.towards == "lambert" else potential) + lambert_potential(
+                env_._x.T.copy(), env_._t, env_._t_f, parameters.target, env_._mu, env_._dv_ref, self.shaping_weight)
         return (out if self.error_features else observations), potential
 
     def _numpy_aids(self, observations: np.ndarray, parameters: _CopyParameters, terminal: np.ndarray | None,
@@ -339,7 +356,7 @@ class BatchedLearningAids(VecEnvWrapper):
         rows, durations, scenarios = [], [], []
         state = None
         shaping_weight = self.shaping_weight if shaping else 0.0
-        shaping_coast = bool(shaping_weight) and self.towards == "coast"
+        shaping_coast = bool(shaping_weight) and self.towards in ("coast", "coast_lambert")
         if shaping_weight:
             state = env._x.T.copy()
         if shaping_coast:

@@ -160,6 +160,21 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
+def floor_aids(config: dict) -> list[str]:
+    """The hyperparameters of ``config`` that read the floor's plan (its actions, features,
+    shaping or starts), as they would be named in a message; empty if none does."""
+    asked = (("action_mode 'floor_residual'", config.get("action_mode") == "floor_residual"),
+             ("plan_miss_features", bool(config.get("plan_miss_features"))),
+             ("shaping_towards 'plan'", bool(config.get("shaping_weight")) and config.get("shaping_towards") == "plan"),
+             ("start_along 'floor'", bool(config.get("start_part_way")) and config.get("start_along", "floor") == "floor"))
+    return [name for name, used in asked if used]
+
+
+def uses_floor_plan(config: dict) -> bool:
+    """Whether a run with hyperparameters ``config`` flies along the floor (:func:`floor_aids`)."""
+    return bool(floor_aids(config))
+
+
 def allowed_keys() -> list[str]:
     """Every hyperparameter key a config may hold."""
     return sorted(_rules())
@@ -226,8 +241,6 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
     if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
         raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
                           "allowed with it: 'target', 'coast', 'plan' (or use vec_env: dummy)")
-    from agents.floor_plan import floor_aids
-
     plan_aids = [name for name in floor_aids(out) if not name.startswith("start_along")]
     if plan_aids and out.get("start_part_way") and out.get("start_along", "floor") == "reference":
         raise ConfigError(f"{where}: {plan_aids[0]} needs episodes on the floor's grid, and start_along 'reference' "

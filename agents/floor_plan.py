@@ -20,21 +20,6 @@ from orbit_env import Scenario
 PLAN_FILE = "floor_plan.npz"
 
 
-def floor_aids(config: dict) -> list[str]:
-    """The hyperparameters of ``config`` that read the floor's plan (its actions, features,
-    shaping or starts), as they would be named in a message; empty if none does."""
-    asked = (("action_mode 'floor_residual'", config.get("action_mode") == "floor_residual"),
-             ("plan_miss_features", bool(config.get("plan_miss_features"))),
-             ("shaping_towards 'plan'", bool(config.get("shaping_weight")) and config.get("shaping_towards") == "plan"),
-             ("start_along 'floor'", bool(config.get("start_part_way")) and config.get("start_along", "floor") == "floor"))
-    return [name for name, used in asked if used]
-
-
-def uses_floor_plan(config: dict) -> bool:
-    """Whether a run with hyperparameters ``config`` flies along the floor (:func:`floor_aids`)."""
-    return bool(floor_aids(config))
-
-
 def plan_key(scenario: Scenario) -> str:
     """What a saved plan must match: the scenario's fingerprint, control step and RK4 sub-step."""
     from agents.provenance import scenario_fingerprint

@@ -109,9 +109,11 @@ def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
     probe = gym.make(env_id, **dict(hyper.get("env_kwargs") or {}))
     try:
         trained_on.check(probe.unwrapped.base_scenario, what=f"the PPO model in {models}")
-        from agents.floor_plan import preload_plan, uses_floor_plan
+        from agents.config import uses_floor_plan
 
         if uses_floor_plan(hyper):
+            from agents.floor_plan import preload_plan
+
             preload_plan(folder, probe.unwrapped.base_scenario)  # the run's saved plan: no floor solve
     finally:
         probe.close()

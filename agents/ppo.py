@@ -155,6 +155,10 @@ class PPOPolicy:
     """
 
     name = "ppo"
+    #: Fly the same flight with the network's output replaced by zeros (the action mapping, the
+    #: features and the base under it unchanged): what a residual policy's base does alone on the
+    #: policy's own grid, the row that shows what the network adds (``ppo_residual_zeroed``).
+    network_zeroed = False
 
     def __init__(
         self,
@@ -281,9 +285,11 @@ class PPOPolicy:
         label = label or f"the PPO model {model}"
         flown = _scenario_to_fly(scenario, trained_on, label)
         trained_on.check(flown, what=label)
-        from agents.floor_plan import preload_plan, uses_floor_plan
+        from agents.config import uses_floor_plan
 
-        if uses_floor_plan(config):
+        if uses_floor_plan(config):  # only then the floor's module: a from-scratch model needs nothing of it
+            from agents.floor_plan import preload_plan
+
             preload_plan(folder, flown)  # the run's saved plan, when it is this scenario's
         return cls(model, statistics, **policy_options(config, trained_on, flown))
 
@@ -318,6 +324,8 @@ class PPOPolicy:
         if self.normalization is not None and self.normalization.norm_obs:
             obs = self.normalization.normalize_obs(obs)
         action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        if self.network_zeroed:
+            action = np.zeros_like(action)
         if self.action_mode == "throttle_steering":
             from agents.wrappers import throttle_steering_to_thrust
 
@@ -405,9 +413,10 @@ class ShippedPolicies:
     :class:`ScenarioMismatchError`. The harness calls it as it calls a controller class.
     """
 
-    def __init__(self, variant: str | None = None):
+    def __init__(self, variant: str | None = None, *, zeroed: bool = False):
         self.variant = variant
-        self.name = "ppo" + (f"_{variant}" if variant else "")
+        self.zeroed = bool(zeroed)
+        self.name = "ppo" + (f"_{variant}" if variant else "") + ("_zeroed" if zeroed else "")
 
     def trained_on(self, scenario_id: str) -> TrainedOn:
         """What the shipped model for ``scenario_id`` was trained on."""
@@ -427,6 +436,7 @@ class ShippedPolicies:
         kind = f"PPO model ({self.variant})" if self.variant else "PPO model"
         policy = PPOPolicy.from_run_folder(folder, scenario, label=f"the shipped {kind} for {name!r}")
         policy.name = self.name
+        policy.network_zeroed = self.zeroed
         return policy
 
 
@@ -473,6 +483,11 @@ shipped_residual_policy = ShippedPolicies("residual")
 #: The entry point ``ppo_robust``: the residual on the floor tracked with a Kalman filter, trained
 #: under the ``realistic`` perturbations (``agents/hyperparams/ppo_robust.yml``).
 shipped_robust_policy = ShippedPolicies("robust")
+#: The entry points ``ppo_residual_zeroed`` and ``ppo_robust_zeroed``: the same models and flights
+#: with the network's output replaced by zeros, so a residual row stands beside what its base
+#: flies alone on the same grid.
+shipped_residual_zeroed_policy = ShippedPolicies("residual", zeroed=True)
+shipped_robust_zeroed_policy = ShippedPolicies("robust", zeroed=True)
 
 
 def _registry_name(scenario: Scenario | ScenarioFamily | str) -> str:

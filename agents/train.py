@@ -638,7 +638,7 @@ def _plan_fresh(args: argparse.Namespace, run_dir: Path) -> RunPlan:
     config = _with_flags(config, args, "the run's hyperparameters")
     agent = _trained_agent(args.trained_agent, config) if getattr(args, "trained_agent", None) else None
     trained_on = _trained_on(args.env, config)
-    from agents.floor_plan import floor_aids
+    from agents.config import floor_aids
 
     aids = floor_aids(config)
     if aids and trained_on.kind == "family" and not config.get("train_members"):
@@ -875,7 +875,8 @@ def run_training(plan: RunPlan) -> Path:
     if plan.trained_agent_record is not None:
         _atomic_write_text(run_dir / TRAINED_AGENT, json.dumps(plan.trained_agent_record, indent=1) + "\n")
     task = EvaluationTask.for_run(plan.env_id, config, plan.trained_on)
-    from agents.floor_plan import PLAN_FILE, save_plan, uses_floor_plan
+    from agents.config import uses_floor_plan
+    from agents.floor_plan import PLAN_FILE, save_plan
 
     if uses_floor_plan(config) and plan.trained_on.kind == "scenario" and not (run_dir / PLAN_FILE).is_file():
         save_plan(run_dir, task.scenario)  # what flying the model later reads instead of solving again

@@ -13,8 +13,42 @@ from orbit_env.scenarios import state_distance, terminal_penalty
 #: What the shaping potential measures: the distance to the target orbit now (polar angle free),
 #: to the scenario's reference trajectory at the current time (phase included), the terminal
 #: error the spacecraft would end with if it coasted from here to t_f (the zero-effort miss), or
-#: the one it would end with if it flew the rest of the floor's plan (to first order).
-SHAPING_TARGETS = ("target", "reference", "coast", "plan")
+#: the one it would end with if it flew the rest of the floor's plan (to first order), or the
+#: impulsive cost to go: the two-impulse Lambert delta-V from here to the target at t_f.
+SHAPING_TARGETS = ("target", "reference", "coast", "plan", "lambert", "coast_lambert")
+#: The targets whose potential includes the impulsive cost to go (``"coast_lambert"``: the
+#: zero-effort miss's potential plus the Lambert one).
+LAMBERT_TARGETS = ("lambert", "coast_lambert")
+#: The Lambert potential's cost to go is capped at this many times dv_ref (the impulsive delta-V of
+#: the whole transfer): a state with no arc, or one far off, is "as bad as three transfers", which
+#: keeps the potential bounded (an overshoot of the target angle asks for a near-full revolution
+#: in the time left, a hyperbola of tens of km/s).
+LAMBERT_COST_CAP = 3.0
+
+
+def lambert_potential(states, t, t_f, targets, mu: float, dv_ref, weight: float) -> np.ndarray:
+    """The ``"lambert"`` shaping potential of each row: ``-weight * min(cost, cap) / dv_ref``, with
+    ``cost`` the two-impulse delta-V from polar state ``states[i]`` at time ``t[i]`` to the target
+    state ``targets[i]`` at ``t_f[i]`` (:func:`orbit_env.lambert.two_impulse_delta_v`, km/s) and
+    ``cap = LAMBERT_COST_CAP * dv_ref``. In the fuel reward's units (dimensionless): with weight 1,
+    a step that spends its delta-V as the impulsive solution would, lowering the cost to go by as
+    much, earns a shaped reward of ~0; waste and wrong directions earn less. Arrays (n, 4), (n,).
+    Computable from the observation alone (state, target, time to go): nothing of the floor."""
+    from orbit_env.lambert import two_impulse_delta_v
+
+    dv_ref = np.broadcast_to(np.asarray(dv_ref, dtype=np.float64), (len(states),))
+    cost = two_impulse_delta_v(states, targets, np.asarray(t_f, dtype=np.float64) - np.asarray(t, dtype=np.float64),
+                               mu, LAMBERT_COST_CAP * dv_ref)
+    return -float(weight) * cost / dv_ref
+
+
+def check_lambert_shaping(scenario) -> None:
+    """A ValueError unless ``scenario`` fixes the whole target state (the Lambert arc ends at a point:
+    a free polar angle, as in the apogee kick, has none)."""
+    enforced = getattr(scenario, "enforced", None)
+    if enforced is not None and not all(enforced):
+        raise ValueError(f"shaping_towards 'lambert' needs a target state with every component enforced; "
+                         f"{getattr(scenario, 'name', scenario)!r} leaves {enforced} free (use 'coast')")
 
 
 class TargetDistanceShaping(gym.Wrapper):
@@ -46,6 +80,8 @@ class TargetDistanceShaping(gym.Wrapper):
         super().__init__(env)
         if towards not in SHAPING_TARGETS:
             raise ValueError(f"towards must be one of {SHAPING_TARGETS}, got {towards!r}")
+        if towards in LAMBERT_TARGETS:
+            check_lambert_shaping(env.unwrapped.scenario)
         self.weight = float(weight)
         self.gamma = float(gamma)
         self.towards = towards
@@ -59,7 +95,14 @@ class TargetDistanceShaping(gym.Wrapper):
     def _phi(self, state, t: float) -> float:
         base = self.env.unwrapped
         scenario = base.scenario
-        if self.towards == "coast":
+        lambert = 0.0
+        if self.towards in LAMBERT_TARGETS:
+            lambert = float(lambert_potential(np.asarray([state], dtype=float), np.array([t]), np.array([scenario.t_f]),
+                                              np.asarray([scenario.target_state]), scenario.mu, base._dv_ref,
+                                              self.weight)[0])
+            if self.towards == "lambert":
+                return lambert
+        if self.towards in ("coast", "coast_lambert"):
             error = scenario.terminal_error(coast(state, scenario.t_f - t, scenario))
             position, velocity = error.position_km, error.velocity_km_s
         elif self.towards == "plan":
@@ -73,7 +116,7 @@ class TargetDistanceShaping(gym.Wrapper):
         else:
             free_angle = (scenario.enforced[0], False, *scenario.enforced[2:])
             position, velocity = state_distance(state, scenario.target_state, free_angle)
-        return -self.weight * base.terminal_weight * terminal_penalty(
+        return lambert - self.weight * base.terminal_weight * terminal_penalty(
             position, velocity, scenario.position_tolerance, scenario.velocity_tolerance)
 
     def reset(self, **kwargs):
