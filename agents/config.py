@@ -240,7 +240,7 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
                           f"got action_mode {out.get('action_mode', 'cartesian')!r}")
     if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
         raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
-                          "allowed with it: 'target', 'coast', 'plan' (or use vec_env: dummy)")
+                          "allowed with it: 'target', 'coast', 'plan', 'lambert', 'coast_lambert' (or use vec_env: dummy)")
     plan_aids = [name for name in floor_aids(out) if not name.startswith("start_along")]
     if plan_aids and out.get("start_part_way") and out.get("start_along", "floor") == "reference":
         raise ConfigError(f"{where}: {plan_aids[0]} needs episodes on the floor's grid, and start_along 'reference' "

@@ -81,7 +81,7 @@ class TargetDistanceShaping(gym.Wrapper):
         if towards not in SHAPING_TARGETS:
             raise ValueError(f"towards must be one of {SHAPING_TARGETS}, got {towards!r}")
         if towards in LAMBERT_TARGETS:
-            check_lambert_shaping(env.unwrapped.scenario)
+            check_lambert_shaping(env.unwrapped.base_scenario)
         self.weight = float(weight)
         self.gamma = float(gamma)
         self.towards = towards

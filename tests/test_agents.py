@@ -161,7 +161,7 @@ def test_no_shipped_model_is_a_clear_error_for_the_harness(tmp_path, monkeypatch
         shipped_policy(SCENARIOS["paper-geo"])
 
 
-@pytest.mark.parametrize("towards", ["target", "reference", "coast"])
+@pytest.mark.parametrize("towards", ["target", "reference", "coast", "lambert", "coast_lambert"])
 def test_shaping_is_potential_based_and_telescopes(towards):
     from agents.wrappers import TargetDistanceShaping
 
@@ -263,3 +263,57 @@ def test_a_missing_variant_model_is_a_clear_error_naming_the_variant(tmp_path, m
     with pytest.raises(ModelLoadError, match="no shipped realistic PPO model for 'paper-geo'"):
         agents.ppo.shipped_realistic_policy("paper-geo")
     assert agents.ppo.shipped_realistic_policy.name == "ppo_realistic"
+
+
+def test_lambert_potential_is_the_impulsive_cost_to_go():
+    from agents.wrappers import LAMBERT_COST_CAP, TargetDistanceShaping
+    from orbit_env.lambert import lambert, two_impulse_delta_v
+    from orbit_env.kepler import polar_to_cartesian
+    from orbit_env.reference import reference_for_scenario
+
+    # At the start it is minus the impulsive reference's delta-V over dv_ref, which is that delta-V: -1.
+    env = TargetDistanceShaping(OrbitTransferEnv("paper-leo", control_step=10.0), gamma=1.0, towards="lambert")
+    env.reset(seed=0)
+    assert env.potential == pytest.approx(-1.0, rel=1e-9)
+    scenario = env.unwrapped.scenario
+    # A second method: a state part-way, its cost by the scalar solver and the two velocity differences.
+    state = np.array([6900.0, 1.0, 0.05, 0.00105])
+    r1, v1 = polar_to_cartesian(state)
+    r2, v2 = polar_to_cartesian(np.array(scenario.target_state))
+    arc = lambert(r1, r2, 1500.0, scenario.mu)
+    expected = np.linalg.norm(arc.v1 - v1) + np.linalg.norm(v2 - arc.v2)
+    cost = two_impulse_delta_v(state[None], np.array([scenario.target_state]), np.array([1500.0]), scenario.mu, 10.0)
+    assert cost[0] == pytest.approx(expected, rel=1e-9)
+    assert reference_for_scenario(scenario).impulsive_delta_v == pytest.approx(
+        two_impulse_delta_v(np.array([scenario.initial_state]), np.array([scenario.target_state]),
+                            np.array([scenario.t_f]), scenario.mu, 10.0)[0], rel=1e-9)
+    # No arc (no time left, a non-finite state, collinear with the focus) or a cost beyond it: the cap.
+    bad = np.array([scenario.initial_state, [np.nan, 0, 0, 0.001], [7000.0, scenario.target_state[1] + np.pi, 0, 0.001]])
+    capped = two_impulse_delta_v(bad, np.array([scenario.target_state] * 3), np.array([0.0, 100.0, 100.0]),
+                                 scenario.mu, LAMBERT_COST_CAP)
+    np.testing.assert_array_equal(capped, LAMBERT_COST_CAP)
+
+
+def test_lambert_shaping_needs_a_fixed_target_point():
+    from agents.wrappers import TargetDistanceShaping
+
+    with pytest.raises(ValueError, match="lambert.*enforced"):
+        TargetDistanceShaping(OrbitTransferEnv("paper-geo"), towards="lambert")
+
+
+@pytest.mark.parametrize("towards", ["lambert", "coast_lambert"])
+def test_batched_lambert_shaping_equals_the_per_copy_wrapper(towards):
+    from agents.train import make_env, make_vec_env
+
+    config = dict(shaping_weight=1.0, shaping_towards=towards, error_features=True, predicted_miss_features=True,
+                  gamma=1.0, env_kwargs=dict(control_step=10.0, terminal_weight=0.1))
+    batched = make_vec_env("orbit_env/PaperLEO-v0", dict(config, vec_env="batched"), 2, 0)
+    single = make_env("orbit_env/PaperLEO-v0", dict(config, vec_env="dummy"))
+    batched.reset()
+    single.reset(seed=0)
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        action = rng.uniform(-1, 1, 2).astype(np.float32)
+        _, rewards, _, _ = batched.step(np.stack([action, action]))
+        _, reward, _, _, _ = single.step(action)
+        assert rewards[0] == pytest.approx(reward, rel=1e-6, abs=1e-7) and rewards[1] == rewards[0]

@@ -178,7 +178,7 @@ def test_vec_env_switch_is_validated_and_defaults_to_the_dummy_stack():
         apply_overrides(config, ["vec_env=subproc"])
     with pytest.raises(ConfigError, match="shaping_towards 'reference' is not available with vec_env 'batched'"):
         check_config({**config, "vec_env": "batched", "shaping_towards": "reference"}, "test")
-    with pytest.raises(BatchedAidsError, match="allowed: \\('target', 'coast', 'plan'\\)"):
+    with pytest.raises(BatchedAidsError, match="allowed: \\('target', 'coast', 'plan', 'lambert', 'coast_lambert'\\)"):
         BatchedLearningAids(OrbitVecEnv("paper-leo", 2), shaping_weight=1.0, towards="reference")
     assert isinstance(BatchedAidsError("x"), ValueError)
 
