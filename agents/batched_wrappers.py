@@ -28,7 +28,7 @@ from agents.curriculum import PartWayStarts
 from agents.vec_env import OrbitVecEnv
 from agents.config import floor_aids
 from baselines.floor_plan import floor_plan
-from agents.wrappers import (ACTION_MODES, FEEDBACK_BASES, check_residual_base, check_residual_deadzone, check_residual_scale,
+from agents.wrappers import (ACTION_MODES, FEEDBACK_BASES, check_action_deadzone, deadzone_to_thrust, check_residual_base, check_residual_deadzone, check_residual_scale,
                              LAMBERT_TARGETS, check_lambert_shaping, floor_residual_to_thrust, lambert_potential, residual_options,
                              throttle_steering_to_thrust, tracked_base_thrust)
 from orbit_env import ScenarioFamily, decode_observation, get_scenario
@@ -129,7 +129,7 @@ class BatchedLearningAids(VecEnvWrapper):
     def __init__(self, venv: OrbitVecEnv, *, shaping_weight: float = 0.0, gamma: float = 0.99,
                  towards: str = "target", error_features: bool = False, predicted: bool = False,
                  plan: bool = False, action_mode: str = "cartesian", residual_scale: float = 0.1,
-                 residual_base: str = "plan", residual_deadzone: float = 0.0):
+                 residual_base: str = "plan", residual_deadzone: float = 0.0, action_deadzone: float = 0.0):
         if not isinstance(venv, OrbitVecEnv):
             raise BatchedAidsError(f"venv must be an agents.vec_env.OrbitVecEnv, got {type(venv).__name__}")
         if towards not in BATCHED_SHAPING_TARGETS:
@@ -154,6 +154,7 @@ class BatchedLearningAids(VecEnvWrapper):
         self.plan = bool(plan)
         self.action_mode = action_mode
         try:
+            self.action_deadzone = check_action_deadzone(action_deadzone)
             self.residual_scale = check_residual_scale(residual_scale)
             self.residual_base = check_residual_base(residual_base)
             self.residual_deadzone = check_residual_deadzone(residual_deadzone)
@@ -197,6 +198,8 @@ class BatchedLearningAids(VecEnvWrapper):
                                                deadzone=self.residual_deadzone)
             if self._kalman is not None:
                 self._kalman.record_commands(actions)
+        elif self.action_deadzone:
+            actions = deadzone_to_thrust(actions, self.action_deadzone)
         # Finished copies are reset inside the step: their terminal observations belong to the
         # scenarios they are flying now.
         self._before = self._parameters() if self.error_features else None
@@ -484,10 +487,12 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
     venv = OrbitVecEnv(env=batched, render_mode=render_mode)
     shaping = float(config.get("shaping_weight", 0.0))
     features = bool(config.get("error_features", False))
-    if not (shaping or features or action_mode != "cartesian"):
+    deadzone = float(config.get("action_deadzone", 0.0))
+    if not (shaping or features or action_mode != "cartesian" or deadzone):
         return venv
     return BatchedLearningAids(venv, shaping_weight=shaping, gamma=float(config.get("gamma", 0.99)),
                                towards=str(config.get("shaping_towards", "target")), error_features=features,
                                predicted=bool(config.get("predicted_miss_features", False)),
                                plan=bool(config.get("plan_miss_features", False)), action_mode=action_mode,
+                               action_deadzone=deadzone,
                                **{f"residual_{key}": value for key, value in residual_options(config).items()})

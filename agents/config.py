@@ -133,6 +133,8 @@ def _rules() -> dict[str, Rule]:
         "residual_scale": Rule("a number in (0, 1] (the floor_residual steering correction's authority, a fraction of pi)",
                                lambda v: _finite(v) and 0.0 < v <= 1.0),
         "residual_base": _choice(*RESIDUAL_BASES),
+        "action_deadzone": Rule("a number in [0, 0.5) (the cartesian action's magnitude below which it coasts "
+                                "exactly)", lambda v: _finite(v) and 0.0 <= v < 0.5),
         "residual_deadzone": Rule("a number in [0, 0.5) (the floor_residual outputs within it of zero fly the base "
                                   "exactly)", lambda v: _finite(v) and 0.0 <= v < 0.5),
         "train_members": Rule("an integer >= 1 (a family's episodes drawn from its first N training members), or "
@@ -154,7 +156,7 @@ DEFAULTS: dict[str, Any] = {
     "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
     "plan_miss_features": False,
     "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
-    "residual_scale": 0.1, "residual_base": "plan", "residual_deadzone": 0.0,
+    "residual_scale": 0.1, "residual_base": "plan", "residual_deadzone": 0.0, "action_deadzone": 0.0,
     "train_members": None,
     "vec_env": "dummy", "start_part_way": 0.0, "start_along": "floor",
 }
@@ -238,6 +240,9 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
     if out.get("residual_deadzone", 0.0) and out.get("action_mode") != "floor_residual":
         raise ConfigError(f"{where}: residual_deadzone {out['residual_deadzone']!r} needs action_mode: floor_residual, "
                           f"got action_mode {out.get('action_mode', 'cartesian')!r}")
+    if out.get("action_deadzone", 0.0) and out.get("action_mode", "cartesian") != "cartesian":
+        raise ConfigError(f"{where}: action_deadzone {out['action_deadzone']!r} needs action_mode: cartesian, "
+                          f"got action_mode {out.get('action_mode')!r} (floor_residual has residual_deadzone)")
     if out.get("vec_env") == "batched" and out.get("shaping_weight") and out.get("shaping_towards", "target") == "reference":
         raise ConfigError(f"{where}: shaping_towards 'reference' is not available with vec_env 'batched'; "
                           "allowed with it: 'target', 'coast', 'plan', 'lambert', 'coast_lambert' (or use vec_env: dummy)")

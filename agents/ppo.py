@@ -173,6 +173,7 @@ class PPOPolicy:
         residual_scale: float = 0.1,
         residual_base: str = "plan",
         residual_deadzone: float = 0.0,
+        action_deadzone: float = 0.0,
         trained_on: TrainedOn | None = None,
         scenario: Scenario | None = None,
         observation_scale: ObservationScale | None = None,
@@ -188,7 +189,8 @@ class PPOPolicy:
                         f"the normalization statistics {vecnormalize_path}", control_step=control_step,
                         feature_scenario=feature_scenario, predicted_miss=predicted_miss, plan_miss=plan_miss,
                         action_mode=action_mode, residual_scale=residual_scale,
-                        residual_base=residual_base, residual_deadzone=residual_deadzone, trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
+                        residual_base=residual_base, residual_deadzone=residual_deadzone,
+                        action_deadzone=action_deadzone, trained_on=trained_on, scenario=scenario, observation_scale=observation_scale)
 
     @classmethod
     def from_model(cls, model, normalization=None, **options) -> "PPOPolicy":
@@ -205,7 +207,7 @@ class PPOPolicy:
                    control_step: float | None = None, feature_scenario: Scenario | None = None,
                    predicted_miss: bool = False, plan_miss: bool = False, action_mode: str = "cartesian",
                    residual_scale: float = 0.1, residual_base: str = "plan", residual_deadzone: float = 0.0,
-                   trained_on: TrainedOn | None = None,
+                   action_deadzone: float = 0.0, trained_on: TrainedOn | None = None,
                    scenario: Scenario | None = None, observation_scale: ObservationScale | None = None) -> None:
         from agents.features import n_features
         from agents.wrappers import ACTION_MODES
@@ -238,9 +240,10 @@ class PPOPolicy:
         self._flown_scale = ObservationScale.for_scenario(self.scenario) if self.scenario is not None else None
         self._training_scale = observation_scale or self._flown_scale
         self._rescale = self._flown_scale is not None and self._training_scale != self._flown_scale
-        from agents.wrappers import check_residual_base, check_residual_deadzone, check_residual_scale
+        from agents.wrappers import check_action_deadzone, check_residual_base, check_residual_deadzone, check_residual_scale
 
         try:
+            self.action_deadzone = check_action_deadzone(action_deadzone)
             self.residual_scale = check_residual_scale(residual_scale)
             self.residual_base = check_residual_base(residual_base)
             self.residual_deadzone = check_residual_deadzone(residual_deadzone)
@@ -330,6 +333,10 @@ class PPOPolicy:
             from agents.wrappers import throttle_steering_to_thrust
 
             action = throttle_steering_to_thrust(action)
+        elif self.action_deadzone:
+            from agents.wrappers import deadzone_to_thrust
+
+            action = deadzone_to_thrust(action, self.action_deadzone)
         elif planned is not None:
             from agents.wrappers import floor_residual_to_thrust
 
@@ -354,6 +361,7 @@ def policy_options(config: dict, trained_on: TrainedOn, flown: Scenario) -> dict
             "predicted_miss": bool(config.get("predicted_miss_features", False)),
             "plan_miss": bool(config.get("plan_miss_features", False)),
             "action_mode": str(config.get("action_mode", "cartesian")),
+            "action_deadzone": float(config.get("action_deadzone", 0.0)),
             **{f"residual_{key}": value for key, value in residual_options(config).items()},
             "trained_on": trained_on, "scenario": flown, "observation_scale": training_scale}
 

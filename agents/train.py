@@ -60,7 +60,7 @@ TRAINED_AGENT = "trained_agent.json"
 #: Hyperparameters a trained agent's run and the new run must share: they fix the policy's inputs,
 #: outputs and network (the other hyperparameters may change, e.g. the environment's perturbations).
 TRAINED_AGENT_SHARED = ("policy", "net_arch", "use_sde", "error_features", "predicted_miss_features", "action_mode",
-                        "plan_miss_features", "residual_scale", "residual_base", "residual_deadzone",
+                        "plan_miss_features", "residual_scale", "residual_base", "residual_deadzone", "action_deadzone",
                         "normalize_observations")
 #: What ``--resume`` may change: how long to train, how fast to learn and how often to save.
 #: Everything else shapes the saved model, its rollouts, normalization or reward.
@@ -152,7 +152,8 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
 
     import orbit_env  # noqa: F401  (registers the ids)
     from agents.features import ErrorFeatures
-    from agents.wrappers import FloorResidualActions, TargetDistanceShaping, ThrottleSteeringActions, residual_options
+    from agents.wrappers import (DeadzoneActions, FloorResidualActions, TargetDistanceShaping, ThrottleSteeringActions,
+                                 residual_options)
 
     env_kwargs = dict(config.get("env_kwargs", {}))
     if render_mode is not None:
@@ -174,6 +175,8 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
         env = ThrottleSteeringActions(env)
     elif action_mode == "floor_residual":
         env = FloorResidualActions(env, **residual_options(config))
+    elif float(config.get("action_deadzone", 0.0)):
+        env = DeadzoneActions(env, float(config["action_deadzone"]))
     return env
 
 

@@ -164,6 +164,40 @@ def throttle_steering_to_thrust(action):
     return np.stack([throttle * np.sin(steering), throttle * np.cos(steering)], axis=-1).astype(np.float32)
 
 
+def deadzone_to_thrust(action, deadzone: float):
+    """Environment action [u_r, u_theta] / thrust_limit for a Cartesian policy action with a dead zone
+    on its magnitude (``action_deadzone``): ``a * max(0, |a| - deadzone) / ((1 - deadzone) |a|)``, the
+    soft threshold (the L1 proximal map) of the vector. Outputs within ``deadzone`` of zero coast
+    exactly and |a| >= 1 is full thrust (the environment bounds the magnitude), so the fuel-optimal
+    bang-off-bang shape needs no output at exactly 0; noise around a mean inside the zone still
+    leaves it, so a coast keeps its gradient (a saturated throttle of ``throttle_steering`` does not).
+    Shape (..., 2) in, (..., 2) out, float32; ``deadzone`` in [0, 0.5)."""
+    a = np.asarray(action, dtype=np.float64)
+    norm = np.sqrt(np.sum(a * a, axis=-1, keepdims=True))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gain = np.where(norm > deadzone, (norm - deadzone) / ((1.0 - deadzone) * np.where(norm > 0, norm, 1.0)), 0.0)
+    return (a * gain).astype(np.float32)
+
+
+def check_action_deadzone(deadzone) -> float:
+    """``deadzone`` as a float if it is a number in [0, 0.5) (of the policy's output), else a ValueError."""
+    if (isinstance(deadzone, bool) or not isinstance(deadzone, (int, float)) or not math.isfinite(deadzone)
+            or not 0.0 <= float(deadzone) < 0.5):
+        raise ValueError(f"action_deadzone must be a number in [0, 0.5) (of the policy's output), got {deadzone!r}")
+    return float(deadzone)
+
+
+class DeadzoneActions(gym.ActionWrapper):
+    """The policy acts with a Cartesian command whose magnitude has a dead zone (:func:`deadzone_to_thrust`)."""
+
+    def __init__(self, env: gym.Env, deadzone: float):
+        super().__init__(env)
+        self.deadzone = check_action_deadzone(deadzone)
+
+    def action(self, action):
+        return deadzone_to_thrust(action, self.deadzone)
+
+
 class ThrottleSteeringActions(gym.ActionWrapper):
     """The policy acts with [throttle, steering] (see :func:`throttle_steering_to_thrust`)."""
 

@@ -66,6 +66,8 @@ def zoo_entry(config: dict[str, Any]) -> dict[str, Any]:
         from agents.wrappers import residual_options
 
         wrappers.append({"agents.wrappers.FloorResidualActions": residual_options(config)})
+    elif float(config.get("action_deadzone", 0.0)):
+        wrappers.append({"agents.wrappers.DeadzoneActions": {"deadzone": float(config["action_deadzone"])}})
     if wrappers:
         entry["env_wrapper"] = wrappers
     return entry

@@ -317,3 +317,45 @@ def test_batched_lambert_shaping_equals_the_per_copy_wrapper(towards):
         _, rewards, _, _ = batched.step(np.stack([action, action]))
         _, reward, _, _, _ = single.step(action)
         assert rewards[0] == pytest.approx(reward, rel=1e-6, abs=1e-7) and rewards[1] == rewards[0]
+
+
+def test_action_deadzone_coasts_inside_and_keeps_the_direction_and_full_range():
+    from agents.wrappers import DeadzoneActions, deadzone_to_thrust
+
+    thrust = deadzone_to_thrust([[0.0, 0.0], [0.03, -0.03], [0.1, 0.0], [0.6, 0.8], [3.0, 4.0]], 0.05)
+    np.testing.assert_array_equal(thrust[:2], 0.0)  # inside the zone: exactly off
+    assert thrust[2, 0] == pytest.approx(0.05 / 0.95) and thrust[2, 1] == 0.0
+    np.testing.assert_allclose(thrust[3], [0.6, 0.8], rtol=1e-6)  # the unit circle stays full thrust
+    np.testing.assert_allclose(thrust[4] / np.linalg.norm(thrust[4]), [0.6, 0.8], rtol=1e-6)
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(1000, 2))
+    out = deadzone_to_thrust(a, 0.2)
+    outside = np.linalg.norm(a, axis=-1) > 0.2
+    # Same direction, magnitude (|a| - d) / (1 - d): continuous and monotone in |a|.
+    np.testing.assert_allclose(np.linalg.norm(out[outside], axis=-1),
+                               (np.linalg.norm(a[outside], axis=-1) - 0.2) / 0.8, rtol=1e-5)
+    env = DeadzoneActions(OrbitTransferEnv("paper-leo", control_step=10.0), 0.05)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.04, 0.0], np.float32))
+    assert info["delta_v"] == 0.0
+    with pytest.raises(ValueError, match="action_deadzone"):
+        DeadzoneActions(OrbitTransferEnv("paper-leo"), 0.7)
+
+
+def test_action_deadzone_is_the_same_on_the_per_copy_and_batched_stacks():
+    from agents.config import check_config
+    from agents.train import make_env, make_vec_env
+
+    config = dict(shaping_weight=1.0, shaping_towards="coast", error_features=True, gamma=1.0, action_deadzone=0.1,
+                  env_kwargs=dict(control_step=10.0, terminal_weight=0.1))
+    batched = make_vec_env("orbit_env/PaperLEO-v0", dict(config, vec_env="batched"), 2, 0)
+    single = make_env("orbit_env/PaperLEO-v0", dict(config, vec_env="dummy"))
+    batched.reset()
+    single.reset(seed=0)
+    for action in ([0.05, 0.05], [0.3, -0.2], [0.0, 2.0]):
+        action = np.array(action, np.float32)
+        _, rewards, _, _ = batched.step(np.stack([action, action]))
+        _, reward, _, _, _ = single.step(action)
+        assert rewards[0] == pytest.approx(reward, rel=1e-6, abs=1e-9)  # the fuel term is in both
+    with pytest.raises(ConfigError, match="action_deadzone .* needs action_mode: cartesian"):
+        check_config(dict(config, action_mode="throttle_steering"), "test")
