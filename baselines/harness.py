@@ -48,7 +48,8 @@ class EpisodeResult:
 
 
 def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: int = 0,
-                env: OrbitTransferEnv | None = None, plan_from_nominal: bool = False) -> EpisodeResult:
+                env: OrbitTransferEnv | None = None, plan_from_nominal: bool = False,
+                options: dict | None = None) -> EpisodeResult:
     """Fly one episode of ``scenario`` with ``policy`` (anything with SB3's ``predict``).
 
     ``env`` flies it on another environment of the same scenario (e.g. a
@@ -60,6 +61,9 @@ def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: 
     planning controller does not plan from a noisy fix), its action discarded; then it flies
     closed loop on what the environment observes from its first action on. Without navigation
     noise this changes nothing.
+
+    ``options`` go to the environment's ``reset`` (e.g. ``{"initial_state": [r, theta, r_dot,
+    theta_dot]}``: the same problem from another start, its reference solved anew).
     """
     if not callable(getattr(policy, "predict", None)):
         raise OrbitEnvInputError(f"policy must have SB3's predict(observation, state, episode_start, "
@@ -68,7 +72,7 @@ def run_episode(policy, scenario: Scenario, *, method: str | None = None, seed: 
         env = OrbitTransferEnv(scenario)
     elif not isinstance(env, OrbitTransferEnv):
         raise OrbitEnvInputError(f"env must be an OrbitTransferEnv (or a subclass), got {type(env).__name__}")
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=options)
     times, states, thrusts = [info["t"]], [info["state"]], []
     delta_v_t_f = None
     episode_start = True

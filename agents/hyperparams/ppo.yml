@@ -1,13 +1,15 @@
 # PPO hyperparameters keyed by Gymnasium id (plain mappings: nothing here is evaluated as code).
 # Keys and the values each may hold: agents/config.py (_rules; allowed_keys() lists them); anything else is an error.
 # Command-line overrides: python train.py --env ID --hyperparams learning_rate=1e-4 n_steps=512
-# vec_env: dummy (the default, every recipe below) or batched: the copies as one agents.vec_env.OrbitVecEnv
-# with the shaping, features and normalization on arrays (agents/batched_wrappers.py; the same numbers).
-# It is for large batches (docs/ppo.md, "Throughput"), e.g.
-#   python train.py --env orbit_env/PaperLEO-v0 --n-envs 256 --hyperparams vec_env=batched n_steps=64 batch_size=4096 n_epochs=4
+# vec_env: batched (the paper scenarios below): the copies as one agents.vec_env.OrbitVecEnv with the
+# shaping, features and normalization on arrays (agents/batched_wrappers.py; the same numbers as
+# vec_env: dummy, a DummyVecEnv of single environments, ~3 x faster at these batch sizes).
 
 orbit_env/PaperLEO-v0:
+  # The from-scratch recipe since 2026-12-22 (docs/ppo.md, "From scratch"): nothing of the floor in
+  # its inputs, shaping or actions.
   n_timesteps: 3000000
+  vec_env: batched
   n_envs: 8
   policy: MlpPolicy
   net_arch: [64, 64]
@@ -30,14 +32,21 @@ orbit_env/PaperLEO-v0:
   normalize_rewards: false
   # Potential-based shaping on the zero-effort miss: the terminal error the spacecraft would end
   # with if it coasted from here to t_f (agents/wrappers.py).
+  # and the impulsive cost to go (coast_lambert: minus the two-impulse Lambert delta-V from here to
+  # the target over dv_ref, agents.wrappers.lambert_potential): a step that spends its delta-V as the
+  # impulsive solution would earns ~0, so fuel spent mid-course shows at once (1.51 -> 1.26 x the
+  # floor on seed 0 beside the dead zone below, docs/ppo.md).
   shaping_weight: 1.0
-  shaping_towards: coast
+  shaping_towards: coast_lambert
   # The errors on a log scale in tolerance units, now and (predicted) at t_f if coasting
   # (agents/features.py): over the 2,400 s coast the current errors say little about the arrival.
   error_features: true
   predicted_miss_features: true
+  # A dead zone on the command's magnitude: outputs within 0.2 of zero coast exactly (without it the
+  # deterministic policy kept ~3 % thrust through the whole coast, ~14 % of its delta-V).
+  action_deadzone: 0.2
   log_std_init: -1.0
-  checkpoint_freq: 100000
+  checkpoint_freq: 250000
   # 10 s control steps: 279 decisions per episode instead of 2782 (RK4 sub-steps keep the physics).
   env_kwargs:
     control_step: 10.0
@@ -45,6 +54,7 @@ orbit_env/PaperLEO-v0:
 
 orbit_env/PaperGEO-v0:
   n_timesteps: 1000000
+  vec_env: batched
   n_envs: 8
   policy: MlpPolicy
   net_arch: [64, 64]
@@ -69,6 +79,8 @@ orbit_env/PaperGEO-v0:
   shaping_towards: coast
   # The errors on a log scale in tolerance units (agents/features.py); a narrower action noise.
   error_features: true
+  # A narrow dead zone on the command's magnitude (0.2 left seed 0 1-2 km off: the last trims are small).
+  action_deadzone: 0.05
   log_std_init: -1.0
   checkpoint_freq: 100000
   env_kwargs:

@@ -21,9 +21,11 @@ orbit_env/PaperLEO-v0:
   - agents.wrappers.TargetDistanceShaping:
       weight: 1.0
       gamma: 1.0
-      towards: coast
+      towards: coast_lambert
   - agents.features.ErrorFeatures:
       predicted: true
+  - agents.wrappers.DeadzoneActions:
+      deadzone: 0.2
 
 # --env-kwargs control_step:1.0 terminal_weight:0.1
 orbit_env/PaperGEO-v0:
@@ -47,6 +49,8 @@ orbit_env/PaperGEO-v0:
       towards: coast
   - agents.features.ErrorFeatures:
       predicted: false
+  - agents.wrappers.DeadzoneActions:
+      deadzone: 0.05
 
 # --env-kwargs control_step:10.0 terminal_weight:0.1
 orbit_env/RandomLEO-v0:
