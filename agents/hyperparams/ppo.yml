@@ -6,8 +6,7 @@
 # vec_env: dummy, a DummyVecEnv of single environments, ~3 x faster at these batch sizes).
 
 orbit_env/PaperLEO-v0:
-  # The from-scratch recipe since 2026-12-22 (docs/ppo.md, "From scratch"): nothing of the floor in
-  # its inputs, shaping or actions.
+  # From scratch: nothing of the floor in its inputs, shaping or actions.
   n_timesteps: 3000000
   vec_env: batched
   n_envs: 8
@@ -32,21 +31,16 @@ orbit_env/PaperLEO-v0:
   normalize_rewards: false
   # Potential-based shaping on the zero-effort miss: the terminal error the spacecraft would end
   # with if it coasted from here to t_f (agents/wrappers.py).
-  # and the impulsive cost to go (coast_lambert: minus the two-impulse Lambert delta-V from here to
-  # the target over dv_ref, agents.wrappers.lambert_potential): a step that spends its delta-V as the
-  # impulsive solution would earns ~0, so fuel spent mid-course shows at once (1.51 -> 1.26 x the
-  # floor on seed 0 beside the dead zone below, docs/ppo.md).
   shaping_weight: 1.0
-  shaping_towards: coast_lambert
+  shaping_towards: coast
   # The errors on a log scale in tolerance units, now and (predicted) at t_f if coasting
   # (agents/features.py): over the 2,400 s coast the current errors say little about the arrival.
   error_features: true
   predicted_miss_features: true
-  # A dead zone on the command's magnitude: outputs within 0.2 of zero coast exactly (without it the
-  # deterministic policy kept ~3 % thrust through the whole coast, ~14 % of its delta-V).
-  action_deadzone: 0.2
+  # (shaping_towards: coast_lambert with action_deadzone: 0.2 reached 1.10-1.21 x the floor on seed 0
+  # but 1.7-3.9 x on seeds 1-4, none succeeding: docs/ppo.md, "From scratch".)
   log_std_init: -1.0
-  checkpoint_freq: 250000
+  checkpoint_freq: 100000
   # 10 s control steps: 279 decisions per episode instead of 2782 (RK4 sub-steps keep the physics).
   env_kwargs:
     control_step: 10.0

@@ -21,11 +21,9 @@ orbit_env/PaperLEO-v0:
   - agents.wrappers.TargetDistanceShaping:
       weight: 1.0
       gamma: 1.0
-      towards: coast_lambert
+      towards: coast
   - agents.features.ErrorFeatures:
       predicted: true
-  - agents.wrappers.DeadzoneActions:
-      deadzone: 0.2
 
 # --env-kwargs control_step:1.0 terminal_weight:0.1
 orbit_env/PaperGEO-v0:
