@@ -124,7 +124,7 @@ def _potentials(dummy) -> np.ndarray:
 def _compare_stacks(env_id: str, config: dict, n_envs: int, steps: int, seed: int = 0) -> int:
     """Step both stacks on the same random actions; returns how many episodes ended."""
     config = {**config, "normalize_observations": False, "normalize_rewards": False}
-    dummy = make_vec_env(env_id, config, n_envs, seed)
+    dummy = make_vec_env(env_id, {**config, "vec_env": "dummy"}, n_envs, seed)
     batched = make_vec_env(env_id, {**config, "vec_env": "batched"}, n_envs, seed)
     assert isinstance(batched, BatchedLearningAids) and batched.observation_space == dummy.observation_space
     np.testing.assert_allclose(batched.reset(), dummy.reset(), rtol=RTOL, atol=0.0)
@@ -161,7 +161,7 @@ def test_batched_stack_matches_the_per_copy_wrappers_on_paper_geo():
 
 def test_batched_stack_matches_with_target_shaping_and_throttle_steering_across_episodes():
     config = {**load_config("orbit_env/PaperGEO-v0"), "shaping_towards": "target", "action_mode": "throttle_steering",
-              "env_kwargs": {"control_step": 10.0, "terminal_weight": 0.1}}
+              "action_deadzone": 0.0, "env_kwargs": {"control_step": 10.0, "terminal_weight": 0.1}}
     assert _compare_stacks("orbit_env/PaperGEO-v0", config, 2, 100) >= 8
 
 
@@ -171,9 +171,10 @@ def test_batched_stack_matches_on_a_family_where_each_copy_flies_its_own_draw():
     assert _compare_stacks("orbit_env/RandomLEO-v0", config, 3, 60, seed=5) >= 3
 
 
-def test_vec_env_switch_is_validated_and_defaults_to_the_dummy_stack():
+def test_vec_env_switch_is_validated_and_the_paper_recipes_run_batched():
     config = load_config("orbit_env/PaperLEO-v0")
-    assert "vec_env" not in config  # the shipped recipes keep the DummyVecEnv
+    assert config["vec_env"] == "batched"  # since 2026-12-22; the default of a config that omits it is dummy
+    assert "vec_env" not in load_config("orbit_env/RandomLEO-v0")
     with pytest.raises(ConfigError, match=r"vec_env must be one of \('dummy', 'batched'\), got 'subproc'"):
         apply_overrides(config, ["vec_env=subproc"])
     with pytest.raises(ConfigError, match="shaping_towards 'reference' is not available with vec_env 'batched'"):

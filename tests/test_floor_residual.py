@@ -251,7 +251,8 @@ def test_residual_actions_correct_the_plan_in_throttle_logit_and_steering():
 def test_batched_and_per_copy_stacks_agree_with_residual_actions_and_plan_aids():
     from test_batched_training import _compare_stacks
 
-    config = {**load_config("orbit_env/PaperGEO-v0"), "action_mode": "floor_residual", "residual_scale": 0.2,
+    config = {**load_config("orbit_env/PaperGEO-v0"), "action_mode": "floor_residual", "action_deadzone": 0.0,
+              "residual_scale": 0.2,
               "plan_miss_features": True, "predicted_miss_features": True, "shaping_towards": "plan"}
     assert _compare_stacks("orbit_env/PaperGEO-v0", config, 2, 250) >= 2  # (the floor at 1 s solved once: ~6 s)
 

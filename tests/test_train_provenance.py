@@ -177,6 +177,10 @@ def test_each_shipped_model_acts_as_plain_sb3_with_its_saved_statistics(scenario
     for _ in range(25):
         features = error_features(obs, scale, flown, predicted=predicted)
         expected, _ = model.predict(statistics.normalize_obs(np.concatenate([obs, features])), deterministic=True)
+        if policy.action_deadzone:  # the recipe's action mapping, applied after the network
+            from agents.wrappers import deadzone_to_thrust
+
+            expected = deadzone_to_thrust(expected, policy.action_deadzone)
         action, _ = policy.predict(obs)
         np.testing.assert_array_equal(action, expected)
         obs, *_ = env.step(action)
@@ -275,7 +279,10 @@ def test_the_model_and_its_wrappers_must_agree(tmp_path):
 
 @pytest.mark.parametrize("scenario_id", SHIPPED)
 def test_a_shipped_model_refuses_when_its_registered_scenario_has_changed(scenario_id, monkeypatch):
-    # Its config.yml predates trained_on: the fingerprint pinned when it shipped catches the change.
+    # A config.yml that predates trained_on (paper-leo's): the fingerprint pinned when it shipped
+    # catches the change; one that records it (paper-geo's, shipped 2026-12-22) names the difference.
     monkeypatch.setitem(SCENARIOS, scenario_id, SCENARIOS[scenario_id].replace(velocity_tolerance=5e-3))
-    with pytest.raises(ScenarioMismatchError, match=f"the registered {scenario_id!r} has changed since"):
+    message = (f"the registered {scenario_id!r} has changed since" if scenario_id == "paper-leo" else
+               "differs in velocity_tolerance")
+    with pytest.raises(ScenarioMismatchError, match=message):
         shipped_policy(scenario_id)

@@ -127,7 +127,8 @@ def test_agents_load_refuses_what_it_cannot_load_or_was_not_trained_on(monkeypat
     # The id now builds another scenario than the one the model learned: the shipped model's pin
     # catches it (its config.yml predates the recorded trained_on).
     monkeypatch.setitem(SCENARIOS, "paper-geo", SCENARIOS["paper-geo"].replace(thrust_limit=0.5 * G0))
-    with pytest.raises(ScenarioMismatchError, match="the registered 'paper-geo' has changed since"):
+    # (The shipped GEO model's config records what it was trained on: the message names the difference.)
+    with pytest.raises(ScenarioMismatchError, match="trained on scenario 'paper-geo'.*differs in thrust_limit"):
         agents.load("paper-geo")
 
 

@@ -38,7 +38,7 @@ orbit_env/PaperLEO-v0:
   error_features: true
   predicted_miss_features: true
   # (shaping_towards: coast_lambert with action_deadzone: 0.2 reached 1.10-1.21 x the floor on seed 0
-  # but 1.7-3.9 x on seeds 1-4, none succeeding: docs/ppo.md, "From scratch".)
+  # but 1.55-3.88 x on seeds 1-4, no seed succeeding: docs/ppo.md, 2026-12-22.)
   log_std_init: -1.0
   checkpoint_freq: 100000
   # 10 s control steps: 279 decisions per episode instead of 2782 (RK4 sub-steps keep the physics).
