@@ -213,14 +213,29 @@ def _elliptic_newton_error(step, e):
 
 
 def _solve_hyperbolic(mean_anomaly: np.ndarray, e: float) -> np.ndarray:
-    """Hyperbolic anomaly F with e sinh F - F = M (rad)."""
+    """Hyperbolic anomaly F with e sinh F - F = M (rad).
+
+    Newton's iteration, stopped when its step is below the tolerance; just above a parabola
+    (e - 1 ~ 1e-3, F near 0, where the derivative e cosh F - 1 is small) round-off can keep the step
+    above it, and the iterate is then accepted when the error its last step leaves
+    (:func:`_hyperbolic_newton_error`) is below the tolerance, as :func:`_solve_elliptic` does.
+    """
     F = np.arcsinh(mean_anomaly / e)
+    step = np.full(np.shape(F), np.inf)
     for _ in range(_KEPLER_MAX_ITER):
         step = (e * np.sinh(F) - F - mean_anomaly) / (e * np.cosh(F) - 1.0)
         F = F - step
         if np.all(np.abs(step) < _KEPLER_TOL * np.maximum(1.0, np.abs(F))):
             return F
+    if np.all(_hyperbolic_newton_error(step, F, e) < _KEPLER_TOL * np.maximum(1.0, np.abs(F))):
+        return F
     raise errors.OrbitEnvInputError(f"Kepler's equation (hyperbolic, e = {e!r}) did not converge")
+
+
+def _hyperbolic_newton_error(step, F, e):
+    """The error a Newton step of ``step`` (rad) on e sinh F - F = M leaves at the iterate ``F``:
+    ``|f'' / 2 f'| step^2 = e |sinh F| / (2 (e cosh F - 1)) step^2`` (arrays or floats)."""
+    return e * np.abs(np.sinh(F)) / (2.0 * (e * np.cosh(F) - 1.0)) * (step * step)
 
 
 def kepler_propagate(state, dt, mu: float = MU_EARTH) -> np.ndarray:
@@ -336,7 +351,7 @@ def _newton(anomaly: np.ndarray, residual, derivative, mean_anomaly: np.ndarray,
 
     Returns (solution, converged). The scalar solver stops when its (one) element converges; the
     freeze gives every element exactly the iterates the scalar solver would give it.
-    ``last_error(step, index)``: where given, an element still moving after the last iteration
+    ``last_error(step, index, x)``: where given, an element still moving after the last iteration
     converged if this bound on the error its last step left is below the tolerance (as
     :func:`_solve_elliptic` accepts).
     """
@@ -356,7 +371,7 @@ def _newton(anomaly: np.ndarray, residual, derivative, mean_anomaly: np.ndarray,
         active[index[done]] = False
     index = np.flatnonzero(active)
     if index.size and last_error is not None:
-        settled = last_error(step[index], index) < _KEPLER_TOL * np.maximum(1.0, np.abs(x[index]))
+        settled = last_error(step[index], index, x[index]) < _KEPLER_TOL * np.maximum(1.0, np.abs(x[index]))
         active[index[settled]] = False
     return x, ~active
 
@@ -398,7 +413,7 @@ def kepler_propagate_batch(states, durations, mu: float) -> tuple[np.ndarray, np
             M = M - 2.0 * math.pi * revolutions
             start = np.where(ee < 0.8, M + ee * np.sin(M), np.pi * np.sign(M))
             E, converged = _newton(start, lambda v, i: v - ee[i] * np.sin(v), lambda v, i: 1.0 - ee[i] * np.cos(v), M,
-                                   lambda step, i: _elliptic_newton_error(step, ee[i]))
+                                   lambda step, i, _: _elliptic_newton_error(step, ee[i]))
             nu_ell = 2.0 * np.arctan2(np.sqrt(1.0 + ee) * np.sin(E / 2), np.sqrt(1.0 - ee) * np.cos(E / 2))
             nu[ell] = nu_ell + 2.0 * math.pi * revolutions
             ok[ell] = converged
@@ -412,7 +427,8 @@ def kepler_propagate_batch(states, durations, mu: float) -> tuple[np.ndarray, np
             F0 = 2.0 * np.arctanh(np.where(inside, argument, 0.0))
             M = (ee * np.sinh(F0) - F0) + mean_motion * t[hyp]
             F, converged = _newton(np.arcsinh(M / ee), lambda v, i: ee[i] * np.sinh(v) - v,
-                                   lambda v, i: ee[i] * np.cosh(v) - 1.0, M)
+                                   lambda v, i: ee[i] * np.cosh(v) - 1.0, M,
+                                   lambda step, i, v: _hyperbolic_newton_error(step, v, ee[i]))
             nu[hyp] = 2.0 * np.arctan(np.sqrt((ee + 1.0) / (ee - 1.0)) * np.tanh(F / 2))
             ok[hyp] = converged & inside
 

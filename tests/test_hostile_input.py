@@ -18,7 +18,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.configuration import set_hypothesis_home_dir
 
@@ -265,6 +265,9 @@ def _needs_array_inputs(*values) -> bool:
 @given(radius1=st.floats(6600.0, 42000.0), radius2=st.floats(6600.0, 42000.0), angle1=st.floats(0.0, 2 * math.pi),
        sweep=st.floats(0.05, math.pi - 0.05) | st.floats(math.pi + 0.05, 2 * math.pi - 0.05),
        tof=log_uniform(600.0, 86400.0), prograde=st.booleans())
+# Found by a clean-clone CI run (2026-12-22): e = 1.00084, where Newton's step on the hyperbolic
+# Kepler equation stayed above the tolerance by round-off and kepler_propagate refused the coast.
+@example(radius1=6600.0, radius2=6600.0, angle1=0.0, sweep=2.84375, tof=10.0 ** 3.05, prograde=False)
 def test_lambert_round_trip_by_kepler_propagation(radius1, radius2, angle1, sweep, tof, prograde):
     # Well-conditioned geometry (as the benchmark's): propagating (r1, v1) for tof reaches r2.
     direction = 1.0 if prograde else -1.0
