@@ -268,11 +268,9 @@ class BatchedLearningAids(VecEnvWrapper):
 
     def _potential_of(self, state: np.ndarray, coasted: np.ndarray | None, parameters: _CopyParameters) -> np.ndarray:
         """The shaping potential Phi of each copy (TargetDistanceShaping._phi, on arrays)."""
-        env = self.batched
         lambert = 0.0
         if self.towards in LAMBERT_TARGETS:
-            lambert = lambert_potential(state, env._t, env._t_f, parameters.target, env._mu, env._dv_ref,
-                                        self.shaping_weight)
+            lambert = self._lambert_part(parameters)
             if self.towards == "lambert":
                 return lambert
         if self.towards in ("coast", "coast_lambert"):
@@ -286,6 +284,12 @@ class BatchedLearningAids(VecEnvWrapper):
             position, velocity = state_distance_batch(state, parameters.target, free_angle)
         return lambert - self.shaping_weight * self.batched.terminal_weight * terminal_penalty(
             position, velocity, parameters.position_tolerance, parameters.velocity_tolerance)
+
+    def _lambert_part(self, parameters: _CopyParameters) -> np.ndarray:
+        """The Lambert term of each copy's potential (:func:`agents.wrappers.lambert_potential`) at its true state."""
+        env = self.batched
+        return lambert_potential(env._x.T, env._t, env._t_f, parameters.target, env._mu, env._dv_ref,
+                                 self.shaping_weight)
 
     def _aids(self, observations: np.ndarray, parameters: _CopyParameters, terminal: np.ndarray | None,
               done: np.ndarray | None):
@@ -341,9 +345,7 @@ class BatchedLearningAids(VecEnvWrapper):
         if not ok:
             return None
         if lambert:  # the compiled kernel gives the coast part (or none); the Lambert part on arrays
-            env_ = self.batched
-            potential = (0.0 if self.towards == "lambert" else potential) + lambert_potential(
-                env_._x.T.copy(), env_._t, env_._t_f, parameters.target, env_._mu, env_._dv_ref, self.shaping_weight)
+            potential = (0.0 if self.towards == "lambert" else potential) + self._lambert_part(parameters)
         return (out if self.error_features else observations), potential
 
     def _numpy_aids(self, observations: np.ndarray, parameters: _CopyParameters, terminal: np.ndarray | None,

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import re
 from pathlib import Path
 
@@ -64,11 +63,10 @@ def held_out_starts(scenario, episodes: int = EPISODES, seed: int = SEED) -> np.
 def score(policy, scenario, starts: np.ndarray) -> dict:
     """Fly ``policy`` from each start (deterministic); success rate, mean and median delta-V (km/s)."""
     from baselines.harness import run_episode
+    from orbit_env.scenarios import terminal_penalty
 
     results = [run_episode(policy, scenario, options={"initial_state": [float(v) for v in start]})
                for start in starts]
-    from orbit_env.scenarios import terminal_penalty
-
     delta_v = np.array([r.delta_v_t_f_km_s for r in results])
     success = np.array([bool(r.success) for r in results])
     miss = np.array([terminal_penalty(r.terminal_error["position_km"], r.terminal_error["velocity_km_s"],

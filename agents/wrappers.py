@@ -179,12 +179,18 @@ def deadzone_to_thrust(action, deadzone: float):
     return (a * gain).astype(np.float32)
 
 
-def check_action_deadzone(deadzone) -> float:
-    """``deadzone`` as a float if it is a number in [0, 0.5) (of the policy's output), else a ValueError."""
+def _checked_deadzone(deadzone, name: str) -> float:
+    """``deadzone`` as a float if it is a number in [0, 0.5) (of the policy's output), else a
+    ValueError naming ``name``, the value and the range."""
     if (isinstance(deadzone, bool) or not isinstance(deadzone, (int, float)) or not math.isfinite(deadzone)
             or not 0.0 <= float(deadzone) < 0.5):
-        raise ValueError(f"action_deadzone must be a number in [0, 0.5) (of the policy's output), got {deadzone!r}")
+        raise ValueError(f"{name} must be a number in [0, 0.5) (of the policy's output), got {deadzone!r}")
     return float(deadzone)
+
+
+def check_action_deadzone(deadzone) -> float:
+    """``deadzone`` as a float if it is a number in [0, 0.5) (the Cartesian action's dead zone), else a ValueError."""
+    return _checked_deadzone(deadzone, "action_deadzone")
 
 
 class DeadzoneActions(gym.ActionWrapper):
@@ -288,10 +294,7 @@ def floor_residual_to_thrust(action, planned, scale: float = 0.1, *, snap: bool 
 def check_residual_deadzone(deadzone) -> float:
     """``deadzone`` as a float if it is a number in [0, 0.5) (the floor residual's dead zone, in
     units of the policy's output), else a ValueError naming it."""
-    if (isinstance(deadzone, bool) or not isinstance(deadzone, (int, float)) or not math.isfinite(deadzone)
-            or not 0.0 <= float(deadzone) < 0.5):
-        raise ValueError(f"residual_deadzone must be a number in [0, 0.5) (of the policy's output), got {deadzone!r}")
-    return float(deadzone)
+    return _checked_deadzone(deadzone, "residual_deadzone")
 
 
 def residual_options(config) -> dict:

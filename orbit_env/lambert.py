@@ -901,32 +901,31 @@ def two_impulse_delta_v(states: np.ndarray, targets: np.ndarray, tof: np.ndarray
     or a cost above ``cap`` gives ``cap``, so a learning aid built on it stays bounded and finite.
     The compiled solver (:func:`lambert_batch`'s rows) when Numba is installed, else Python.
     """
+    from orbit_env.kepler import polar_to_cartesian
+
     states = np.asarray(states, dtype=np.float64)
     targets = np.asarray(targets, dtype=np.float64)
     n = states.shape[0]
     cap = np.broadcast_to(np.asarray(cap, dtype=np.float64), (n,))
     tof = np.broadcast_to(np.asarray(tof, dtype=np.float64), (n,))
+    # Kepler's polar_to_cartesian refuses states that are not finite or whose Cartesian form
+    # overflows: only rows with every entry below 1e150 go to it (a product of two stays finite).
+    def representable(x):
+        return (np.abs(x) < 1e150).all(axis=-1)
 
-    def cartesian(x):
-        c, s = np.cos(x[:, 1]), np.sin(x[:, 1])
-        v_theta = x[:, 0] * x[:, 3]
-        return (np.stack([x[:, 0] * c, x[:, 0] * s], axis=-1),
-                np.stack([x[:, 2] * c - v_theta * s, x[:, 2] * s + v_theta * c], axis=-1))
-
-    r1, v = cartesian(states)
-    r2, v_target = cartesian(targets)
-    solvable = np.isfinite(r1).all(axis=-1) & np.isfinite(v).all(axis=-1) & np.isfinite(tof) & (tof > 0.0)
+    solvable = representable(states) & representable(targets) & (tof < 1e150) & (tof > 0.0)
     out = cap.copy()
     rows = np.flatnonzero(solvable)
     if rows.size:
-        position1 = np.ascontiguousarray(r1[rows])
-        position2 = np.ascontiguousarray(r2[rows])
-        results = _solve_validated(position1, position2, np.ascontiguousarray(tof[rows]), float(mu),
+        position1, v = polar_to_cartesian(states[rows])
+        position2, v_target = polar_to_cartesian(targets[rows])
+        results = _solve_validated(np.ascontiguousarray(position1), np.ascontiguousarray(position2),
+                                   np.ascontiguousarray(tof[rows]), float(mu),
                                    np.ascontiguousarray(states[rows, 3] > 0.0), 1e-10, 60, _compiled_rows())
         solved = results[:, 0] == _SOLVED
         with np.errstate(invalid="ignore", over="ignore"):
-            cost = (np.hypot(results[:, 1] - v[rows, 0], results[:, 2] - v[rows, 1])
-                    + np.hypot(v_target[rows, 0] - results[:, 3], v_target[rows, 1] - results[:, 4]))
+            cost = (np.hypot(results[:, 1] - v[:, 0], results[:, 2] - v[:, 1])
+                    + np.hypot(v_target[:, 0] - results[:, 3], v_target[:, 1] - results[:, 4]))
         cost = np.where(solved & np.isfinite(cost), cost, np.inf)
         out[rows] = np.minimum(cost, cap[rows])
     return out
