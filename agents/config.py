@@ -53,13 +53,29 @@ def _int_at_least(low: int) -> Rule:
     return Rule(f"an integer >= {low}", lambda v: _integer(v) and v >= low)
 
 
+def _int_in(low: int, high: int) -> Rule:
+    return Rule(f"an integer in [{low}, {high}]", lambda v: _integer(v) and low <= v <= high)
+
+
+#: Upper limits of the sizes a config may ask for, sized to what this 2-core machine does in
+#: hours at most (and to memory: the rollout buffer holds n_steps * n_envs observations).
+MAX_TIMESTEPS = 10**10
+MAX_ENVS = 4096
+MAX_ROLLOUT = 2**22
+MAX_LAYERS, MAX_WIDTH = 16, 4096
+
+
 def _in_range(low: float, high: float) -> Rule:
     return Rule(f"a number in [{low}, {high}]", lambda v: _finite(v) and low <= v <= high)
 
 
+def _log_std(value: Any) -> bool:
+    """A log std SB3 can start from: exp() of it is a usable noise scale (e^-20 to e^5 of the bound)."""
+    return _finite(value) and -20.0 <= value <= 5.0
+
+
 _POSITIVE = Rule("a finite number > 0", lambda v: _finite(v) and v > 0)
 _NON_NEGATIVE = Rule("a finite number >= 0", lambda v: _finite(v) and v >= 0)
-_FINITE = Rule("a finite number", _finite)
 _BOOL = Rule("true or false", lambda v: isinstance(v, bool), numeric=False)
 
 
@@ -96,39 +112,40 @@ def _rules() -> dict[str, Rule]:
     from agents.wrappers import ACTION_MODES, RESIDUAL_BASES, SHAPING_TARGETS
 
     return {
-        "n_timesteps": Rule("a whole number >= 1 (e.g. 100000 or 1.0e+5)", lambda v: _whole(v) and v >= 1),
-        "n_envs": _int_at_least(1),
+        "n_timesteps": Rule(f"a whole number in [1, {MAX_TIMESTEPS:.0e}] (e.g. 100000 or 1.0e+5)",
+                            lambda v: _whole(v) and 1 <= v <= MAX_TIMESTEPS),
+        "n_envs": _int_in(1, MAX_ENVS),
         "policy": _choice("MlpPolicy"),
-        "net_arch": Rule("a non-empty list of integers >= 1, e.g. [64, 64]",
-                         lambda v: isinstance(v, list) and bool(v) and all(_integer(n) and n >= 1 for n in v),
-                         numeric=False),
-        "learning_rate": _POSITIVE,
+        "net_arch": Rule(f"a list of 1 to {MAX_LAYERS} integers in [1, {MAX_WIDTH}], e.g. [64, 64]",
+                         lambda v: isinstance(v, list) and 1 <= len(v) <= MAX_LAYERS
+                         and all(_integer(n) and 1 <= n <= MAX_WIDTH for n in v), numeric=False),
+        "learning_rate": Rule("a number in (0, 1]", lambda v: _finite(v) and 0 < v <= 1),
         "learning_rate_schedule": _choice("constant", "linear"),
-        "n_steps": _int_at_least(1),
-        "batch_size": _int_at_least(2),
-        "n_epochs": _int_at_least(1),
+        "n_steps": _int_in(1, MAX_ROLLOUT),
+        "batch_size": _int_in(2, MAX_ROLLOUT),
+        "n_epochs": _int_in(1, 1000),
         "gamma": _in_range(0.0, 1.0),
         "gae_lambda": _in_range(0.0, 1.0),
-        "clip_range": _POSITIVE,
-        "ent_coef": _NON_NEGATIVE,
-        "vf_coef": _NON_NEGATIVE,
-        "max_grad_norm": _POSITIVE,
+        "clip_range": Rule("a number in (0, 10]", lambda v: _finite(v) and 0 < v <= 10),
+        "ent_coef": _in_range(0.0, 100.0),
+        "vf_coef": _in_range(0.0, 100.0),
+        "max_grad_norm": Rule("a number in (0, 1e6]", lambda v: _finite(v) and 0 < v <= 1e6),
         "normalize_observations": _BOOL,
         "normalize_rewards": _BOOL,
-        "checkpoint_freq": _int_at_least(1),
+        "checkpoint_freq": _int_in(1, MAX_TIMESTEPS),
         "env_kwargs": Rule(f"a mapping of {sorted(ENV_KWARGS_RULES)} "
                            f"({'; '.join(f'{k}: {r.allowed}' for k, r in ENV_KWARGS_RULES.items())})",
                            _env_kwargs_ok, numeric=False),
-        "shaping_weight": _FINITE,
+        "shaping_weight": _in_range(-1000.0, 1000.0),
         "shaping_towards": _choice(*SHAPING_TARGETS),
         "error_features": _BOOL,
         "predicted_miss_features": _BOOL,
         "plan_miss_features": _BOOL,
-        "log_std_init": Rule("a finite number, or a list of two (one per action dimension: the initial log std of "
-                             "each output)", lambda v: _finite(v) or (isinstance(v, list) and len(v) == 2
-                                                                     and all(_finite(x) for x in v)), numeric=False),
+        "log_std_init": Rule("a number in [-20, 5], or a list of two (one per action dimension: the initial log std "
+                             "of each output)", lambda v: _log_std(v) or (isinstance(v, list) and len(v) == 2
+                                                                         and all(_log_std(x) for x in v)), numeric=False),
         "use_sde": _BOOL,
-        "sde_sample_freq": _int_at_least(-1),
+        "sde_sample_freq": _int_in(-1, MAX_ROLLOUT),
         "action_mode": _choice(*ACTION_MODES),
         "residual_scale": Rule("a number in (0, 1] (the floor_residual steering correction's authority, a fraction of pi)",
                                lambda v: _finite(v) and 0.0 < v <= 1.0),
@@ -138,7 +155,7 @@ def _rules() -> dict[str, Rule]:
         "residual_deadzone": Rule("a number in [0, 0.5) (the floor_residual outputs within it of zero fly the base "
                                   "exactly)", lambda v: _finite(v) and 0.0 <= v < 0.5),
         "train_members": Rule("an integer >= 1 (a family's episodes drawn from its first N training members), or "
-                              "null (a new member every episode)", lambda v: v is None or (_integer(v) and v >= 1),
+                              "null (a new member every episode)", lambda v: v is None or (_integer(v) and 1 <= v <= 100_000),
                               numeric=False),
         "vec_env": _choice(*VEC_ENVS),
         "start_part_way": _in_range(0.0, 1.0),
@@ -230,6 +247,9 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
             raise ConfigError(f"{where}: {key} must be {rule.allowed}, got {value!r}{hint}")
     if "n_timesteps" in out:
         out["n_timesteps"] = int(out["n_timesteps"])
+    if int(out.get("n_steps", 1)) * int(out.get("n_envs", 1)) > MAX_ROLLOUT:
+        raise ConfigError(f"{where}: n_steps * n_envs (the rollout buffer) must be at most {MAX_ROLLOUT}, got "
+                          f"{out.get('n_steps')} * {out.get('n_envs', 1)}")
     if out.get("predicted_miss_features") and not out.get("error_features"):
         raise ConfigError(f"{where}: predicted_miss_features needs error_features: true")
     if out.get("plan_miss_features") and not out.get("error_features"):
@@ -263,14 +283,11 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
 
 
 def _read_yaml(path: Path, what: str) -> Any:
-    import yaml
+    """A YAML file read as plain data: a regular file of at most 1 MiB, no aliases, bounded nesting
+    (orbit_env.files)."""
+    from orbit_env.files import parse_yaml, read_text_file
 
-    try:
-        return yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{what} {path} is not valid YAML: {' '.join(str(exc).split())}") from exc
+    return parse_yaml(read_text_file(path, what, ConfigError), f"{what} {path}", ConfigError)
 
 
 def load_config(env_id: str, path: str | Path | None = None) -> dict[str, Any]:
@@ -288,17 +305,14 @@ def load_config(env_id: str, path: str | Path | None = None) -> dict[str, Any]:
 
 def apply_overrides(config: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """``key=value`` strings (values parsed as YAML scalars/lists) applied over ``config``."""
-    import yaml
+    from orbit_env.files import parse_yaml
 
     out = dict(config)
     for item in overrides:
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"override {item!r} is not of the form key=value")
-        try:
-            value = yaml.safe_load(raw)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"override {item!r}: the value is not valid YAML: {' '.join(str(exc).split())}") from exc
+        value = parse_yaml(raw, f"override {key.strip()!r}", ConfigError)
         # On the command line 1e-4 means the number (as in YAML 1.2 and Python), not the string
         # YAML 1.1 reads; in a YAML file it stays an error that says so.
         if _looks_numeric(value):

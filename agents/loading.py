@@ -15,6 +15,9 @@ from typing import Any
 
 from agents.errors import ModelLoadError
 
+#: The most environment copies :func:`load` builds (each is a full environment stack).
+MAX_LOAD_ENVS = 1024
+
 
 def run_folder(run: str | Path) -> Path:
     """The folder ``run`` names: a ``train.py`` run folder, or the shipped model of a scenario id
@@ -39,24 +42,23 @@ def run_folder(run: str | Path) -> Path:
 
 
 def model_files(path: str | Path) -> tuple[Path, Path, Path | None]:
-    """``(run folder, model .zip, VecNormalize pickle or None)`` of a model ``path`` names: a
+    """``(run folder, model .zip, statistics .npz or None)`` of a model ``path`` names: a
     ``train.py`` run folder (its final model), its ``best/`` folder, a checkpoint
-    ``RUN/checkpoints/step_N.zip`` (statistics ``step_N_vecnormalize.pkl`` beside it) or a
+    ``RUN/checkpoints/step_N.zip`` (statistics ``step_N_vecnormalize.npz`` beside it) or a
     ``model.zip`` of those. The statistics are None when there are none: a run that normalized its
-    observations needs them (:func:`check_statistics`)."""
+    observations needs them (:func:`check_statistics`). A folder with SB3's pickled statistics
+    (``vecnormalize.pkl``) instead is refused with the command that converts it (agents.archive)."""
+    from agents.archive import refuse_pickled_statistics, statistics_path_for
+
     path = Path(path)
     if path.is_file() and path.suffix == ".zip":
         folder = path.parent
         if folder.name in ("checkpoints", "best") and not (folder / "config.yml").is_file():
             folder = folder.parent
-        # A checkpoint's statistics are saved beside it under its name; a final or best/ model's
-        # as vecnormalize.pkl.
-        statistics = path.with_name(path.stem + "_vecnormalize.pkl") if path.parent.name == "checkpoints" \
-            else path.with_name("vecnormalize.pkl")
         model = path
     elif path.is_dir():
         folder = path.parent if path.name == "best" and not (path / "config.yml").is_file() else path
-        model, statistics = path / "model.zip", path / "vecnormalize.pkl"
+        model = path / "model.zip"
     elif path.name == "best" and (path.parent / "config.yml").is_file():
         raise ModelLoadError(f"the run {str(path.parent)!r} has no best/ model yet (it is written at the first "
                              "checkpoint evaluation)")
@@ -67,17 +69,19 @@ def model_files(path: str | Path) -> tuple[Path, Path, Path | None]:
         raise ModelLoadError(f"{str(path)!r}: no config.yml in {str(folder)!r}, so not from a train.py run folder")
     if not model.is_file():
         raise ModelLoadError(f"{str(path)!r}: no model at {str(model)!r} (has the run saved one yet?)")
+    statistics = statistics_path_for(model)
+    refuse_pickled_statistics(statistics)
     return folder, model, statistics if statistics.is_file() else None
 
 
 def check_statistics(config: dict, model: Path, statistics: Path | None) -> None:
     """Raise :class:`ModelLoadError` when a run that normalized its observations has no statistics
     for ``model`` (the model would see raw observations it never saw in training)."""
+    from agents.archive import statistics_path_for
+
     if config.get("normalize_observations") and statistics is None:
-        expected = (model.with_name(model.stem + "_vecnormalize.pkl") if model.parent.name == "checkpoints"
-                    else model.with_name("vecnormalize.pkl"))
-        raise ModelLoadError(f"{str(model)!r}: its run normalized the observations, but {str(expected)!r} "
-                             "(the statistics the model was trained with) is missing")
+        raise ModelLoadError(f"{str(model)!r}: its run normalized the observations, but "
+                             f"{str(statistics_path_for(model))!r} (the statistics the model was trained with) is missing")
 
 
 def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
@@ -98,17 +102,20 @@ def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
     import gymnasium as gym
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from agents.archive import read_model, read_statistics
     from agents.config import hyperparameters
-    from agents.ppo import load_normalization, load_sb3_model, read_run
+    from agents.ppo import read_run
     from agents.train import make_vec_env
 
+    if not isinstance(n_envs, int) or isinstance(n_envs, bool) or not 1 <= n_envs <= MAX_LOAD_ENVS:
+        raise ModelLoadError(f"n_envs must be an integer in [1, {MAX_LOAD_ENVS}], got {n_envs!r}")
     folder = run_folder(run)
     config, trained_on = read_run(folder)
     env_id, hyper = config["env_id"], hyperparameters(config)
-    models = folder / "best" if best else folder
+    _, model_path, statistics_path = model_files(folder / "best" if best else folder)
     probe = gym.make(env_id, **dict(hyper.get("env_kwargs") or {}))
     try:
-        trained_on.check(probe.unwrapped.base_scenario, what=f"the PPO model in {models}")
+        trained_on.check(probe.unwrapped.base_scenario, what=f"the PPO model {model_path}")
         from agents.config import uses_floor_plan
 
         if uses_floor_plan(hyper):
@@ -123,20 +130,10 @@ def load(run: str | Path, *, best: bool = False, n_envs: int = 1, seed: int = 0,
     venv = make_vec_env(env_id, {**hyper, "shaping_weight": 0.0, "vec_env": "dummy"}, n_envs, seed,
                         render_mode=render_mode)
     bare = venv.venv if isinstance(venv, VecNormalize) else venv
-    statistics_path = models / "vecnormalize.pkl"
-    if statistics_path.is_file():
-        statistics = load_normalization(statistics_path)
-        try:
-            statistics.set_venv(bare)
-        except (ValueError, AssertionError, AttributeError) as exc:
-            raise ModelLoadError(f"the normalization statistics {statistics_path} do not fit {env_id}: {exc}") from exc
-        statistics.training = False
-        statistics.norm_reward = False
-        venv = statistics
-    elif hyper.get("normalize_observations"):
-        raise ModelLoadError(f"{models} has no vecnormalize.pkl, but the run normalized its observations")
+    check_statistics(hyper, model_path, statistics_path)
+    if statistics_path is not None:
+        venv = read_statistics(statistics_path, bare)
+        venv.norm_reward = False
     else:
         venv = bare
-    model = load_sb3_model(models / "model.zip", env=venv, device="cpu",
-                           custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
-    return model, venv
+    return read_model(model_path, hyper, venv), venv

@@ -7,15 +7,14 @@ batched physics). It reproduces SB3's arithmetic operation by operation, so its 
 normalized observations equal VecNormalize's bit for bit (tests/test_normalization.py checks it
 against VecNormalize itself): NumPy's float32 mean and variance over the copies (row by row,
 in float32), the float64 parallel-variance update of ``RunningMeanStd.update_from_moments``, and
-for the (n,) returns NumPy's pairwise summation. It saves as a plain VecNormalize, so a run's
-``vecnormalize.pkl`` loads with SB3 alone. Without Numba, or for anything but a Box observation,
+for the (n,) returns NumPy's pairwise summation. Its statistics are saved as plain arrays
+(agents.archive.save_statistics), as a VecNormalize's are. Without Numba, or for anything but a Box observation,
 it is VecNormalize.
 """
 
 from __future__ import annotations
 
 import inspect
-import pickle
 import sys
 
 import numpy as np
@@ -235,16 +234,9 @@ class BatchedVecNormalize(VecNormalize):
             self.returns[dones] = 0
         return obs, rewards, dones, infos
 
-    def save(self, save_path: str) -> None:
-        """Save as a plain VecNormalize (loads with ``VecNormalize.load``, no orbit-env needed)."""
-        plain = VecNormalize.__new__(VecNormalize)
-        plain.__dict__.update(self.__dict__)  # VecNormalize's __getstate__ leaves out the environment
-        with open(save_path, "wb") as file_handler:
-            pickle.dump(plain, file_handler)
-
 
 def compiled_normalization(statistics: VecNormalize) -> BatchedVecNormalize:
-    """A loaded VecNormalize (``VecNormalize.load``, e.g. to resume a run) as a BatchedVecNormalize
+    """A VecNormalize (agents.archive.read_statistics around an environment, to resume a run) as a BatchedVecNormalize
     with the same statistics, settings and wrapped environment."""
     fast = BatchedVecNormalize.__new__(BatchedVecNormalize)
     fast.__dict__.update(statistics.__dict__)

@@ -13,8 +13,6 @@ config), and refuses any other scenario with :class:`ScenarioMismatchError` (a
 
 from __future__ import annotations
 
-import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +36,6 @@ SHIPPED_FINGERPRINTS = {
     "orbit_env__PaperLEO-v0": "b1b4923ee657e4ccebd789080e2041bc87dfc29962d29fa76977e33f21b2137e",
     "orbit_env__PaperGEO-v0": "637547f597628163bc0627531d97e627d34d3298e3c5f487f738c12140142026",
 }
-#: What an SB3 model archive must hold to be loadable.
-_MODEL_ARCHIVE_ENTRIES = ("data", "policy.pth")
 
 
 def _run_folder_name(env_id: str) -> str:
@@ -76,60 +72,15 @@ def read_run(folder: str | Path) -> tuple[dict, TrainedOn]:
     return config, read_trained_on(folder, config)
 
 
-def check_model_archive(path: Path) -> None:
-    """Raise :class:`ModelLoadError` unless ``path`` is a complete SB3 model archive.
-
-    SB3 itself reports a truncated archive with a bare AssertionError ("No data found").
-    """
-    if not Path(path).is_file():
-        raise ModelLoadError(f"no model file at {path}")
-    try:
-        with zipfile.ZipFile(path) as archive:
-            names = set(archive.namelist())
-            damaged = archive.testzip()
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise ModelLoadError(f"cannot load the PPO model {path}: not a complete zip archive ({exc}); "
-                             "was it truncated? Use a checkpoint of the run or retrain") from exc
-    missing = [name for name in _MODEL_ARCHIVE_ENTRIES if name not in names]
-    if missing or damaged:
-        what = f"lacks {missing}" if missing else f"has a damaged entry {damaged!r}"
-        raise ModelLoadError(f"cannot load the PPO model {path}: the archive {what} (truncated or not saved by "
-                             "stable-baselines3)")
-
-
-def load_sb3_model(path: str | Path, **kwargs):
-    """``PPO.load`` with every failure of a bad file turned into a :class:`ModelLoadError`."""
-    from stable_baselines3 import PPO
-
-    path = Path(path)
-    if not path.is_file():
-        raise ModelLoadError(f"no model file at {path}")
-    check_model_archive(path)
-    try:
-        return PPO.load(path, **kwargs)
-    except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, OSError, AssertionError,
-            pickle.UnpicklingError) as exc:
-        raise ModelLoadError(f"cannot load the PPO model {path}: {type(exc).__name__}: {exc}") from exc
-
-
-def load_normalization(path: str | Path):
-    """A VecNormalize pickle (without its environment), or a :class:`ModelLoadError`."""
-    path = Path(path)
-    if not path.is_file():
-        raise ModelLoadError(f"no normalization statistics at {path}")
-    try:
-        with open(path, "rb") as fh:
-            return pickle.load(fh)
-    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, ImportError) as exc:
-        raise ModelLoadError(f"cannot load normalization statistics {path}: {exc}") from exc
-
-
 class PPOPolicy:
     """A stable-baselines3 PPO model (+ observation normalization) acting like a controller.
 
     Args:
         model_path: the model's ``.zip``.
-        vecnormalize_path: the VecNormalize pickle saved beside it, or None.
+        vecnormalize_path: the normalization statistics saved beside it (``vecnormalize.npz``), or None.
+        config: the run's validated config (:func:`agents.config.read_run_config`), from which the
+            network is rebuilt before the archive's tensors are loaded into it (agents.archive:
+            nothing in a model folder is unpickled); None: the default network.
         control_step: the control step (s) the agent was trained with; the harness flies the
             scenario on that grid.
         feature_scenario: the scenario whose error features (agents.features) the model was
@@ -165,6 +116,7 @@ class PPOPolicy:
         model_path: str | Path,
         vecnormalize_path: str | Path | None = None,
         *,
+        config: dict[str, Any] | None = None,
         control_step: float | None = None,
         feature_scenario: Scenario | None = None,
         predicted_miss: bool = False,
@@ -178,13 +130,11 @@ class PPOPolicy:
         scenario: Scenario | None = None,
         observation_scale: ObservationScale | None = None,
     ):
+        from agents.archive import read_model, read_statistics
+
         model_path = Path(model_path)
-        # The schedules are only needed to train on: acting must not depend on unpickling them.
-        model = load_sb3_model(model_path, device="cpu", custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
-        normalization = None
-        if vecnormalize_path is not None:
-            normalization = load_normalization(vecnormalize_path)
-            normalization.training = False
+        model = read_model(model_path, config if config is not None else {})
+        normalization = read_statistics(vecnormalize_path) if vecnormalize_path is not None else None
         self._configure(model, normalization, f"the PPO model {model_path}",
                         f"the normalization statistics {vecnormalize_path}", control_step=control_step,
                         feature_scenario=feature_scenario, predicted_miss=predicted_miss, plan_miss=plan_miss,
@@ -294,7 +244,7 @@ class PPOPolicy:
             from agents.floor_plan import preload_plan
 
             preload_plan(folder, flown)  # the run's saved plan, when it is this scenario's
-        return cls(model, statistics, **policy_options(config, trained_on, flown))
+        return cls(model, statistics, config=config, **policy_options(config, trained_on, flown))
 
     def check_scenario(self, scenario: Scenario | ScenarioFamily) -> None:
         """Raise :class:`ScenarioMismatchError` unless the model was trained on ``scenario``
@@ -465,8 +415,11 @@ class RunPolicies:
             raise ImportError("stable-baselines3 is not installed")
         self.path = str(path)
         self.name = self.PREFIX + self.path
+        from agents.archive import check_model_archive
+
         self._folder, model, statistics = model_files(path)
         check_statistics(read_run(self._folder)[0], model, statistics)
+        check_model_archive(model)  # a truncated archive fails here, before any flight
 
     def scenario_for_protocol(self, scenario: Scenario, protocol: str) -> Scenario:
         """``scenario`` on the run's control grid (as :meth:`ShippedPolicies.scenario_for_protocol`)."""

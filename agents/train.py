@@ -8,16 +8,17 @@ A run folder (``--log-dir``) holds everything needed to understand and continue 
   id plus overrides) and ``trained_on``, what the policy learns to fly (agents.provenance: the
   scenario's or family's physics fields and fingerprint, the control step);
 * ``command.txt``: the exact command line, one line per invocation (resumes append);
-* ``checkpoints/``: ``step_<n>.zip`` and ``step_<n>_vecnormalize.pkl`` every ``checkpoint_freq``
+* ``checkpoints/``: ``step_<n>.zip`` and ``step_<n>_vecnormalize.npz`` every ``checkpoint_freq``
   steps, and ``latest.json`` naming the newest complete pair (with the wall time spent training
   up to it); each file is written to a temporary name and renamed, so a run killed mid-write
   never leaves a truncated checkpoint behind;
 * ``evaluations.csv``: at every checkpoint, one deterministic episode on the scenario (no
   shaping): delta-V, terminal errors, success; one row per step count;
-* ``best/``: ``model.zip``, ``vecnormalize.pkl`` and ``evaluation.json`` of the best of those
+* ``best/``: ``model.zip``, ``vecnormalize.npz`` and ``evaluation.json`` of the best of those
   evaluations (a success beats a miss; then the lower delta-V; among misses, the lower terminal
   penalty), as SB3's EvalCallback keeps a best model;
-* ``model.zip`` and ``vecnormalize.pkl``: the final model and its normalization statistics;
+* ``model.zip`` and ``vecnormalize.npz``: the final model and its normalization statistics (plain
+  arrays: agents.archive, which reads a model folder as data, never as code);
 * ``training_time.txt``: the step count and the wall time spent training, summed over every
   invocation (an interrupted or killed one counts up to its last checkpoint);
 * ``tb/``: TensorBoard logs;
@@ -50,7 +51,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.config import DEFAULTS, ConfigError, apply_overrides, check_config, hyperparameters, load_config, read_run_config
+from agents.config import DEFAULTS, MAX_ENVS, MAX_TIMESTEPS, ConfigError, apply_overrides, check_config, hyperparameters, load_config, read_run_config
+from agents.archive import STATISTICS_NAME, statistics_path_for
 from agents.errors import ModelLoadError
 
 CHECKPOINT_MANIFEST = "latest.json"
@@ -92,9 +94,9 @@ def _atomic_save_model(model, path: Path) -> None:
 
 
 def _atomic_save_normalization(vec_normalize, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    vec_normalize.save(tmp)
-    os.replace(tmp, path)
+    from agents.archive import save_statistics
+
+    save_statistics(vec_normalize, path)  # atomic: a temporary file renamed
 
 
 def _scenario_of(env_id: str, env_kwargs: dict[str, Any]):
@@ -193,37 +195,6 @@ def _normalized(venv, config: dict[str, Any]):
             gamma=float(config.get("gamma", 0.99)),
         )
     return venv
-
-
-class LinearSchedule:
-    """The linear learning-rate schedule of models saved before SB3's own was used: kept so that
-    plain ``PPO.load`` of those files can unpickle it. Clamped at 0 past the end of the run.
-
-    New runs use ``stable_baselines3.common.utils.LinearSchedule`` (see :func:`learning_rate_schedules`).
-    """
-
-    def __init__(self, initial: float):
-        self.initial = float(initial)
-
-    def __call__(self, progress_remaining: float) -> float:
-        return self.initial * max(progress_remaining, 0.0)
-
-
-def learning_rate_schedules(config: dict[str, Any]) -> dict[str, Any]:
-    """PPO's learning_rate (and the model's lr_schedule) for the config's learning_rate_schedule.
-
-    The linear schedule is SB3's, from the rate to 0 over the run and 0 after it: PPO's last
-    rollout overshoots ``n_timesteps`` (whole rollouts), so its update runs at progress
-    remaining < 0, where an unclamped line would give a negative learning rate.
-    """
-    from stable_baselines3.common.utils import ConstantSchedule
-    from stable_baselines3.common.utils import LinearSchedule as SB3LinearSchedule
-
-    rate = float(config.get("learning_rate", DEFAULTS["learning_rate"]))
-    if config.get("learning_rate_schedule", "constant") == "linear":
-        schedule = SB3LinearSchedule(start=rate, end=0.0, end_fraction=1.0)
-        return {"learning_rate": schedule, "lr_schedule": schedule}
-    return {"learning_rate": rate, "lr_schedule": ConstantSchedule(rate)}
 
 
 @dataclass
@@ -331,7 +302,7 @@ def record_evaluation(run_dir: Path, model, task: EvaluationTask, vec_normalize,
         best_dir.mkdir(parents=True, exist_ok=True)
         _atomic_save_model(model, best_dir / "model.zip")
         if vec_normalize is not None:
-            _atomic_save_normalization(vec_normalize, best_dir / "vecnormalize.pkl")
+            _atomic_save_normalization(vec_normalize, best_dir / STATISTICS_NAME)
         _atomic_write_text(best_file, json.dumps(result, indent=1))
     return result
 
@@ -456,7 +427,7 @@ def save_checkpoint(model, run_dir: Path, vec_normalize, wall_time_s: float | No
     _atomic_save_model(model, model_path)
     manifest: dict[str, Any] = {"num_timesteps": steps, "model": model_path.name, "vecnormalize": None}
     if vec_normalize is not None:
-        norm_path = folder / f"step_{steps}_vecnormalize.pkl"
+        norm_path = statistics_path_for(model_path)
         _atomic_save_normalization(vec_normalize, norm_path)
         manifest["vecnormalize"] = norm_path.name
     if wall_time_s is not None:
@@ -508,17 +479,38 @@ def read_training_time(run_dir: Path) -> tuple[int, float]:
 
 # -- the command line ------------------------------------------------------------------------------
 
-def _int_at_least(low: int):
+def _int_in(low: int, high: int):
     def parse(text: str) -> int:
+        if len(text) > 30:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text[:30]!r}...")
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {value}")
         return value
 
     return parse
+
+
+#: Seeds NumPy, torch and Gymnasium all take (SB3 seeds torch with it: 32 bits).
+MAX_SEED = 2**32 - 1
+
+
+def check_log_dir(path: str) -> None:
+    """Raise :class:`ConfigError` unless ``path`` is a folder that exists or can be made here: its
+    nearest existing ancestor a writable folder (not a file, not /proc or another read-only place)."""
+    target = Path(path)
+    if not str(path).strip():
+        raise ConfigError("--log-dir: the path is empty")
+    if target.exists() and not target.is_dir():
+        raise ConfigError(f"--log-dir {path!r}: exists and is not a folder")
+    existing = next((p for p in (target, *target.parents) if p.exists()), Path("."))
+    if not existing.is_dir():
+        raise ConfigError(f"--log-dir {path!r}: {str(existing)!r} is a file, so no folder can be made under it")
+    if not os.access(existing, os.W_OK | os.X_OK) or str(existing.resolve()).startswith(("/proc", "/sys")):
+        raise ConfigError(f"--log-dir {path!r}: {str(existing)!r} is not writable")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -530,11 +522,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--env", metavar="ID",
                         help="Gymnasium id, e.g. orbit_env/PaperLEO-v0 or orbit_env/PaperGEO-v0 (required, "
                              "except with --resume, which takes the run's)")
-    parser.add_argument("--timesteps", type=_int_at_least(1),
+    parser.add_argument("--timesteps", type=_int_in(1, MAX_TIMESTEPS),
                         help="total environment steps to train for (default: the YAML's n_timesteps)")
-    parser.add_argument("--seed", type=_int_at_least(0),
+    parser.add_argument("--seed", type=_int_in(0, MAX_SEED),
                         help="random seed of the envs and the policy (default 0; --resume keeps the run's)")
-    parser.add_argument("--n-envs", type=_int_at_least(1), help="number of environment copies (default: the YAML's n_envs)")
+    parser.add_argument("--n-envs", type=_int_in(1, MAX_ENVS), help="number of environment copies (default: the YAML's n_envs)")
     parser.add_argument("--log-dir", required=True, metavar="DIR",
                         help="the run folder: config, command, checkpoints, model, statistics, TensorBoard logs")
     parser.add_argument("--resume", action="store_true",
@@ -544,9 +536,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", metavar="YAML", help="hyperparameter file (default agents/hyperparams/ppo.yml)")
     parser.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE",
                         help="overrides of the YAML entry, e.g. learning_rate=1e-4 n_steps=256")
-    parser.add_argument("--checkpoint-freq", type=_int_at_least(1),
+    parser.add_argument("--checkpoint-freq", type=_int_in(1, MAX_TIMESTEPS),
                         help="steps between checkpoints (default: the YAML's checkpoint_freq)")
-    parser.add_argument("--torch-threads", type=_int_at_least(1), default=1,
+    parser.add_argument("--torch-threads", type=_int_in(1, 256), default=1,
                         help="torch CPU threads (default 1: small MLPs train faster with one on 2 cores)")
     parser.add_argument("--no-progress-bar", action="store_true", help="do not show the progress bar")
     parser.add_argument("--trained-agent", metavar="PATH",
@@ -563,7 +555,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--sweep", nargs="+", default=None, metavar="KEY=V1,V2",
                        help="a grid over hyperparameters, e.g. learning_rate=1e-4,3e-4 n_envs=256,512: every "
                             "combination x every seed, in DIR/<key>-<value>_.../seed<k>/")
-    sweep.add_argument("--cpus-per-trial", type=_int_at_least(1), default=1,
+    sweep.add_argument("--cpus-per-trial", type=_int_in(1, 256), default=1,
                        help="CPUs Ray reserves for each trial (default 1; with --torch-threads 1, one trial per core)")
     sweep.add_argument("--ray-address", metavar="ADDRESS",
                        help="run the trials on the Ray cluster at ADDRESS (default: RAY_ADDRESS if set, else a "
@@ -656,7 +648,7 @@ def _plan_fresh(args: argparse.Namespace, run_dir: Path) -> RunPlan:
 def _trained_agent(path: str, config: dict[str, Any]) -> tuple:
     """``--trained-agent PATH`` checked against the new run's config: (path, model, statistics)."""
     from agents.loading import model_files
-    from agents.ppo import check_model_archive
+    from agents.archive import check_model_archive
 
     try:
         folder, model, statistics = model_files(path)
@@ -682,7 +674,7 @@ def _plan_resume(args: argparse.Namespace, run_dir: Path) -> RunPlan:
     manifest = latest_checkpoint(run_dir)
     if manifest is None:
         raise ConfigError(f"--resume: no checkpoint in {run_dir / 'checkpoints'}")
-    from agents.ppo import check_model_archive
+    from agents.archive import check_model_archive
 
     check_model_archive(run_dir / "checkpoints" / str(manifest["model"]))
     run = read_run_config(run_dir)
@@ -742,8 +734,8 @@ def _resumed_model(plan: RunPlan, n_envs: int, clock: WallClock):
     """The checkpointed model and its environments (normalization restored), reseeded; sets the clock's past."""
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from agents.archive import read_model, read_statistics
     from agents.normalization import compiled_normalization
-    from agents.ppo import load_normalization, load_sb3_model
 
     run_dir, config = plan.run_dir, plan.config
     folder, manifest = run_dir / "checkpoints", plan.manifest
@@ -755,15 +747,11 @@ def _resumed_model(plan: RunPlan, n_envs: int, clock: WallClock):
     seed = _resume_seed(plan.seed, step)
     venv = make_vec_env(plan.env_id, config, n_envs, seed)
     if manifest.get("vecnormalize"):
-        statistics = load_normalization(folder / manifest["vecnormalize"])
-        try:
-            statistics.set_venv(venv.venv if isinstance(venv, VecNormalize) else venv)
-        except (ValueError, AssertionError, AttributeError) as exc:
-            raise ModelLoadError(f"the normalization statistics {folder / manifest['vecnormalize']} do not fit "
-                                 f"the environment: {exc}") from exc
+        statistics = read_statistics(folder / manifest["vecnormalize"],
+                                     venv.venv if isinstance(venv, VecNormalize) else venv)
+        statistics.training = True
         venv = compiled_normalization(statistics)
-    model = load_sb3_model(folder / manifest["model"], env=venv, device="cpu",
-                           tensorboard_log=str(run_dir / "tb"), custom_objects=learning_rate_schedules(config))
+    model = read_model(folder / manifest["model"], config, venv, tensorboard_log=str(run_dir / "tb"))
     model.set_random_seed(seed)
     print(f"resuming {run_dir} from step {model.num_timesteps}")
     for change in plan.changes:
@@ -773,39 +761,16 @@ def _resumed_model(plan: RunPlan, n_envs: int, clock: WallClock):
 
 def _new_model(plan: RunPlan, n_envs: int):
     """A fresh PPO model on new environments, as the config says."""
-    from stable_baselines3 import PPO
+    from agents.archive import build_ppo
 
     run_dir, config = plan.run_dir, plan.config
     venv = make_vec_env(plan.env_id, config, n_envs, plan.seed)
-    ppo_keys = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
-                "clip_range", "ent_coef", "vf_coef", "max_grad_norm", "use_sde", "sde_sample_freq")
-    model = PPO(
-        config.get("policy", "MlpPolicy"),
-        venv,
-        seed=plan.seed,
-        verbose=0,
-        tensorboard_log=str(run_dir / "tb"),
-        policy_kwargs={"net_arch": list(config.get("net_arch", [64, 64])),
-                       "log_std_init": _first(config.get("log_std_init", 0.0))},
-        device="cpu",
-        **{k: config[k] for k in ppo_keys if k in config},
-        learning_rate=learning_rate_schedules(config)["learning_rate"],
-    )
-    if isinstance(config.get("log_std_init"), list):  # one per output: SB3 takes one for all
-        import torch
-
-        with torch.no_grad():
-            model.policy.log_std.copy_(torch.tensor([float(v) for v in config["log_std_init"]]))
+    model = build_ppo(config, venv, seed=plan.seed, tensorboard_log=str(run_dir / "tb"))
     if str(config.get("action_mode", "cartesian")) == "floor_residual":
         zero_residual(model)
     if plan.trained_agent is not None:
         _start_from_trained_agent(plan, model, venv)
     return model, venv
-
-
-def _first(value) -> float:
-    """A number, or the first of a list of numbers, as a float."""
-    return float(value[0] if isinstance(value, list) else value)
 
 
 def zero_residual(model) -> None:
@@ -831,16 +796,16 @@ def _start_from_trained_agent(plan: RunPlan, model, venv) -> None:
 
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.ppo import load_normalization, load_sb3_model
+    from agents.archive import read_model, read_statistics
 
     path, model_path, statistics_path = plan.trained_agent
-    source = load_sb3_model(model_path, device="cpu", custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
+    source = read_model(model_path, plan.config)
     try:
         model.policy.load_state_dict(source.policy.state_dict())
     except RuntimeError as exc:  # shapes that differ although the config keys agree
         raise ModelLoadError(f"--trained-agent {path!r}: its policy does not fit this run's: {exc}") from None
     if isinstance(venv, VecNormalize) and statistics_path is not None:
-        statistics = load_normalization(statistics_path)
+        statistics = read_statistics(statistics_path)
         if statistics.obs_rms.mean.shape != venv.obs_rms.mean.shape:
             raise ModelLoadError(f"--trained-agent {path!r}: its observation statistics are for shape "
                                  f"{statistics.obs_rms.mean.shape}, this run observes {venv.obs_rms.mean.shape}")
@@ -908,7 +873,7 @@ def run_training(plan: RunPlan) -> Path:
         record_evaluation(run_dir, model, task, vec_normalize, wall_time_s=seconds)
         _atomic_save_model(model, run_dir / "model.zip")
         if vec_normalize is not None:
-            _atomic_save_normalization(vec_normalize, run_dir / "vecnormalize.pkl")
+            _atomic_save_normalization(vec_normalize, run_dir / STATISTICS_NAME)
     print(f"trained {plan.env_id} to {model.num_timesteps} steps in {seconds:.1f} s in total; run folder {run_dir}")
     return run_dir
 
@@ -934,6 +899,7 @@ def _main_sweep(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
     if getattr(args, "trained_agent", None):
         parser.error("--trained-agent starts one run; sweeps do not take it (run each seed with --seed)")
     try:
+        check_log_dir(args.log_dir)
         plan = plan_sweep(args)
         import_ray()
         return run_sweep(plan)
@@ -956,6 +922,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--cpus-per-trial and --ray-address go with a sweep (--seeds / --sweep)")
     try:
         # Everything that can be wrong with the command line shows here, before torch loads.
+        check_log_dir(args.log_dir)
         plan = plan_run(args)
         run_training(plan)
     except (ConfigError, ModelLoadError) as exc:

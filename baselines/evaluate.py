@@ -394,19 +394,16 @@ def results_json(results: dict) -> dict:
 
 
 def _check_output_file(parser: argparse.ArgumentParser, option: str, path: str | None) -> None:
-    """Exit 2 before any work when ``path`` cannot be written as a file."""
+    """Exit 2 before any work when ``path`` cannot be written as a regular file
+    (:func:`orbit_env.files.check_output_file`: a device, FIFO or directory refused, a link followed)."""
+    from orbit_env.files import check_output_file
+
     if path is None:
         return
-    target = Path(path)
-    if not path.strip():
-        parser.error(f"{option}: the path is empty")
-    if target.is_dir():
-        parser.error(f"{option} {path!r}: is a directory; give a file path")
-    parent = target.parent if str(target.parent) else Path(".")
-    if not parent.is_dir():
-        parser.error(f"{option} {path!r}: the folder {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
-        parser.error(f"{option} {path!r}: not writable")
+    try:
+        check_output_file(path, option)
+    except ValueError as exc:
+        parser.error(str(exc))
 
 
 def _check_output_dir(parser: argparse.ArgumentParser, option: str, path: str | None) -> None:
@@ -423,15 +420,23 @@ def _check_output_dir(parser: argparse.ArgumentParser, option: str, path: str | 
         parser.error(f"{option} {path!r}: {str(existing)!r} is not writable")
 
 
-def _whole_number(minimum: int):
-    """An argparse type: a whole number >= ``minimum``."""
+#: Most episodes one command flies (a family's members or a preset's draws): ~10 s of flight each
+#: for the slowest methods, so hours on this 2-core machine at the bound.
+MAX_EPISODES = 10_000
+#: Largest seed (NumPy's SeedSequence takes any, Gymnasium's reset 64 bits: the smaller).
+MAX_SEED = 2**63 - 1
+
+
+def _whole_number(minimum: int, maximum: int):
+    """An argparse type: a whole number in [``minimum``, ``maximum``]."""
     def parse(text: str) -> int:
         try:
-            value = int(text)
+            value = int(text) if len(text) <= 30 else None
         except ValueError:
             value = None
-        if value is None or value < minimum:
-            raise argparse.ArgumentTypeError(f"expected a whole number >= {minimum}, got {text!r}")
+        if value is None or not minimum <= value <= maximum:
+            shown = text if len(text) <= 30 else text[:30] + "..."
+            raise argparse.ArgumentTypeError(f"expected a whole number in [{minimum}, {maximum}], got {shown!r}")
         return value
     return parse
 
@@ -458,9 +463,9 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"fly every method under model error and disturbances (one of {sorted(PRESETS)}; "
                              "see docs/perturbations.md): --episodes independent draws per scenario, or one "
                              "draw per member with --family; success is strict (at t_f)")
-    parser.add_argument("--episodes", type=_whole_number(1), default=100,
+    parser.add_argument("--episodes", type=_whole_number(1, MAX_EPISODES), default=100,
                         help="with --family: how many members; with --perturb: how many draws (default 100)")
-    parser.add_argument("--seed", type=_whole_number(0), default=0,
+    parser.add_argument("--seed", type=_whole_number(0, MAX_SEED), default=0,
                         help="with --family: the first member's index; with --perturb: the draws' root "
                              "seed (default 0)")
     parser.add_argument("--protocol", choices=[*PROTOCOLS, "both"], default=None,
@@ -476,7 +481,7 @@ def main(argv: list[str] | None = None) -> int:
                              "needs the rl extra)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
     parser.add_argument("--plots", metavar="DIR", help="also write figures as PNGs into DIR")
-    parser.add_argument("--workers", type=_whole_number(1), default=1, metavar="N",
+    parser.add_argument("--workers", type=_whole_number(1, 1024), default=1, metavar="N",
                         help="fly the episodes (family members with their floors, Monte-Carlo draws, methods) "
                              "as Ray tasks on N local CPUs (default 1: serially, no Ray); the results equal "
                              "the serial run's, in the same order. Needs the scale extra")
@@ -621,13 +626,10 @@ def _write_json(path: str, document: dict) -> None:
         OutputError: when the file system refuses (the temporary file is removed, ``path`` is
             left as it was).
     """
-    target = Path(path)
-    tmp = target.with_name(f".{target.name}.tmp")
+    from orbit_env.files import write_text_atomically
+
     try:
-        with open(tmp, "w") as fh:
-            json.dump(document, fh, indent=2, default=float)
-        tmp.replace(target)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"cannot write --json {path!r}: {exc.strerror or exc}") from None
+        write_text_atomically(path, json.dumps(document, indent=2, default=float), "--json")
+    except ValueError as exc:
+        raise OutputError(str(exc)) from None
     print(f"wrote {path}")

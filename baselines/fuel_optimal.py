@@ -32,6 +32,7 @@ import functools
 import hashlib
 import json
 import math
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -149,7 +150,9 @@ class FuelOptimalSolution:
         states: polar states at ``times``, propagated through the environment's own RK4 step
             from the initial state under ``controls``; shape (n + 1, 4).
         primer: the discrete primer vector p_k of each step (polar frame, dimensionless): see the
-            module docstring; shape (n, 2).
+            module docstring; shape (n, 2). None for a family member's floor read from the split's
+            cache, which keeps the histories but not the multipliers (its conditions were checked
+            when it was solved: ``stats``).
         delta_v: sum |u_k| dt_k, km/s.
         terminal_error: ``scenario.terminal_error`` of the propagated final state.
         burns: the burns, in time order.
@@ -165,7 +168,7 @@ class FuelOptimalSolution:
     angle: np.ndarray
     controls: np.ndarray
     states: np.ndarray
-    primer: np.ndarray
+    primer: np.ndarray | None
     delta_v: float
     terminal_error: object
     burns: tuple[Burn, ...]
@@ -276,7 +279,7 @@ def _assemble(scenario: Scenario, times, throttle, angle, primer, stats, from_ca
         angle=angle,
         controls=controls,
         states=states,
-        primer=np.asarray(primer, dtype=float),
+        primer=None if primer is None else np.asarray(primer, dtype=float),
         delta_v=float(np.sum(throttle * np.diff(times))) * u_max,
         terminal_error=scenario.terminal_error(states[-1]),
         burns=burns,
@@ -608,6 +611,21 @@ def _stage_stats(solver, seconds: float) -> dict:
             "seconds": round(seconds, 3), "success": bool(stats["success"])}
 
 
+def _solve_options(*, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = False,
+                   progress: bool | None = None, **unknown) -> None:
+    """Raise :class:`FuelOptimalError` unless these are options :func:`solve_fuel_optimal` takes."""
+    if unknown:
+        raise FuelOptimalError(f"unknown option(s) {sorted(unknown)}; allowed: tol, max_iter, verbose, progress")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (0.0 < tol < 1.0):
+        raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {tol!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= 10**6:
+        raise FuelOptimalError(f"max_iter must be a whole number in [1, 1000000], got {max_iter!r}")
+    if not isinstance(verbose, bool):
+        raise FuelOptimalError(f"verbose must be True or False, got {verbose!r}")
+    if progress is not None and not isinstance(progress, bool):
+        raise FuelOptimalError(f"progress must be True, False or None, got {progress!r}")
+
+
 def solve_fuel_optimal(
     scenario: Scenario, *, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = False,
     progress: bool | None = None,
@@ -645,10 +663,7 @@ def solve_fuel_optimal(
             conditions beyond their tolerances, or the flown result misses the success criterion.
     """
     scenario = _one_scenario(scenario)
-    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (0.0 < tol < 1.0):
-        raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {tol!r}")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
-        raise FuelOptimalError(f"max_iter must be a whole number >= 1, got {max_iter!r}")
+    _solve_options(tol=tol, max_iter=max_iter, verbose=verbose, progress=progress)
     n_steps = scenario.grid_to_final_time().size - 1
     if n_steps > MAX_STEPS:
         raise FuelOptimalError(
@@ -657,8 +672,6 @@ def solve_fuel_optimal(
             "use a longer control step"
         )
     started = time.perf_counter()
-    if progress is not None and not isinstance(progress, bool):
-        raise FuelOptimalError(f"progress must be True, False or None, got {progress!r}")
     log = _progress_printer(scenario, started, progress)
     solved = _solve(scenario, _ipopt_options(tol, max_iter, verbose), log)
     tx = solved.tx
@@ -1148,13 +1161,24 @@ def _exact(value) -> str:
     return repr(value)
 
 
+def _file_stem(name: str) -> str:
+    """``name`` as part of a cache file's name: as it is when it is a short plain identifier (the
+    registered ones), else a hash of it (a name may be any string: long, with separators, ...)."""
+    if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}", name):
+        return name
+    return "h" + hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:24]
+
+
 def cache_path(scenario: Scenario) -> Path:
-    """The data file of ``scenario``'s cached solution (named after the scenario)."""
-    return DATA_DIR / f"fuel_optimal_{scenario.name}.npz"
+    """The data file of ``scenario``'s cached solution (named after the scenario: :func:`_file_stem`)."""
+    return DATA_DIR / f"fuel_optimal_{_file_stem(scenario.name)}.npz"
 
 
 def save_solution(solution: FuelOptimalSolution, path: Path | None = None) -> Path:
     """Write ``solution`` as a compressed .npz: the scenario key, throttle, angle, primer, stats."""
+    if solution.primer is None:
+        raise FuelOptimalError(f"the solution of {solution.scenario.name!r} has no primer (read from a family's "
+                               "cache): solve it (solve_fuel_optimal) to save it as a scenario's own")
     path = Path(path) if path is not None else cache_path(solution.scenario)
     path.parent.mkdir(parents=True, exist_ok=True)
     fields = {f.name: getattr(solution.scenario, f.name) for f in dataclasses.fields(solution.scenario)}
@@ -1186,8 +1210,10 @@ def load_solution(scenario: Scenario, path: Path | None = None) -> FuelOptimalSo
 
 
 def fuel_optimal_solution(scenario: Scenario, *, use_cache: bool = True, **options) -> FuelOptimalSolution:
-    """The cached solution of ``scenario`` when one matches exactly, otherwise a fresh solve."""
+    """The cached solution of ``scenario`` when one matches exactly, otherwise a fresh solve
+    (``options``: :func:`solve_fuel_optimal`'s, checked whether or not the cache answers)."""
     scenario = _one_scenario(scenario)
+    _solve_options(**options)
     if use_cache:
         cached = load_solution(scenario) or load_family_solution(scenario)
         if cached is not None:
@@ -1207,7 +1233,7 @@ TEST_SPLIT_SIZE = 100
 
 def family_cache_path(family: ScenarioFamily, split: str = "test") -> Path:
     """The data file of the cached floors of ``family``'s ``split``."""
-    return DATA_DIR / f"fuel_optimal_{family.name}_{split}.npz"
+    return DATA_DIR / f"fuel_optimal_{_file_stem(family.name)}_{split}.npz"
 
 
 def save_family_solutions(family: ScenarioFamily, split: str, solutions: list[FuelOptimalSolution]) -> Path:
@@ -1278,8 +1304,7 @@ def load_family_solution(scenario: Scenario) -> FuelOptimalSolution | None:
         return None
     lo, hi = cache["offsets"][index], cache["offsets"][index + 1]
     times, _ = _grid(scenario)
-    primer = np.full((hi - lo, 2), np.nan)  # not cached (see save_family_solutions)
-    return _assemble(scenario, times, cache["throttle"][lo:hi], cache["angle"][lo:hi], primer,
+    return _assemble(scenario, times, cache["throttle"][lo:hi], cache["angle"][lo:hi], None,  # primer: not cached
                      cache["stats"][index], from_cache=True)
 
 

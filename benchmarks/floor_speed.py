@@ -86,6 +86,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--independent", action="store_true",
                         help="also solve each case by the independent N-burn shooting (tests/independent_min_fuel.py)")
     args = parser.parse_args(argv)
+    if args.json:
+        from orbit_env.files import check_output_file
+
+        try:  # before the solves
+            check_output_file(args.json, "--json")
+        except ValueError as exc:
+            parser.error(str(exc))
     results = []
     for name in args.case or list(table):
         row = run_case(name, table[name], args.progress, args.independent)
@@ -99,8 +106,9 @@ def main(argv: list[str] | None = None) -> int:
         report = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                               "python": platform.python_version(), "load_average": os.getloadavg()},
                   "results": results}
-        with open(args.json, "w", encoding="utf-8") as handle:
-            json.dump(report, handle, indent=2)
+        from orbit_env.files import write_text_atomically
+
+        write_text_atomically(args.json, json.dumps(report, indent=2), "--json")
     return 0
 
 

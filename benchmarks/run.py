@@ -525,6 +525,13 @@ def main(argv: list[str] | None = None) -> int:
     # NaN fails every comparison: test for the accepted range, not against the rejected one.
     if not (math.isfinite(seconds) and seconds > 0) or repeats < 1:
         parser.error(f"--seconds must be a finite number > 0 (got {seconds!r}) and --repeats >= 1 (got {repeats!r})")
+    if args.json:
+        from orbit_env.files import check_output_file
+
+        try:  # before any work: a path that cannot be written fails now, not after the timings
+            check_output_file(args.json, "--json")
+        except ValueError as exc:
+            parser.error(str(exc))
     sizes = QUICK_BATCH_SIZES if quick else BATCH_SIZES
 
     report: dict[str, Any] = {"machine": machine(), "settings": {
@@ -578,8 +585,13 @@ def main(argv: list[str] | None = None) -> int:
                 + (f", environment {r['env_share']:.1%} of learn()" if "env_share" in r else ""))
 
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(report, fh, indent=2, default=float)
+        from orbit_env.files import write_text_atomically
+
+        try:
+            write_text_atomically(args.json, json.dumps(report, indent=2, default=float), "--json")
+        except ValueError as exc:
+            print(f"orbit-env benchmark: error: {exc}", file=sys.stderr)
+            return 1
         print(f"\nwrote {args.json}")
     return 0
 

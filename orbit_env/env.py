@@ -145,9 +145,14 @@ def end_code(r, theta, r_dot, theta_dot, past_final_step, escape_radius, speed_s
 
 
 def encode_observation(state, target, t: float, t_f: float, scale: ObservationScale) -> np.ndarray:
-    """Normalized float32 observation of a polar state and target (km, rad, km/s, rad/s) at t (s)."""
-    return np.array(_observation_entries(state, target, t, t_f, scale.length, scale.speed, scale.time, scale.horizon),
-                    dtype=np.float32)
+    """Normalized float32 observation of a polar state and target (km, rad, km/s, rad/s) at t (s);
+    an :class:`OrbitEnvInputError` when an entry is not finite (a NaN or infinite input)."""
+    observation = np.array(_observation_entries(state, target, t, t_f, scale.length, scale.speed, scale.time,
+                                                scale.horizon), dtype=np.float32)
+    if not np.isfinite(observation).all():
+        raise OrbitEnvInputError(f"encode_observation: the state, target and times must be finite numbers; got "
+                                 f"state {errors.describe(state)}, target {errors.describe(target)}, t {t!r}, t_f {t_f!r}")
+    return observation
 
 
 def encode_observations(states, targets, t, t_f, scale: ObservationScale, out: np.ndarray | None = None) -> np.ndarray:
@@ -186,6 +191,8 @@ def decode_observation(observation, scale: ObservationScale) -> DecodedObservati
     obs = errors.real_array(observation, "observation")
     if obs.shape[-1:] != (OBS_SIZE,):
         raise OrbitEnvInputError(f"an observation has {OBS_SIZE} entries, got shape {obs.shape}")
+    if not np.isfinite(obs).all():
+        raise OrbitEnvInputError(f"an observation's entries must be finite; got {errors.describe(observation)}")
     if not isinstance(scale, ObservationScale):
         raise OrbitEnvInputError(f"scale must be an ObservationScale; got {errors.describe(scale)}")
     state, error, t, t_f = _decoded_entries(np.moveaxis(obs, -1, 0), scale.length, scale.speed, scale.time, scale.horizon)
@@ -336,14 +343,14 @@ class OrbitTransferEnv(gym.Env):
 
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        # A failed reset (a bad seed or option included) leaves no episode to step on.
+        self._ended = True
         seed = errors.seed(seed)
         options = errors.options_mapping(options, ("initial_state", "initial_time"))
         initial_state = None
         if "initial_state" in options:
             initial_state = _polar_state("options['initial_state']", options["initial_state"])
         super().reset(seed=seed)
-        # A failed reset leaves no episode to step on.
-        self._ended = True
         if isinstance(self.base_scenario, ScenarioFamily):
             scenario = self.base_scenario.sample(self.np_random)
         else:

@@ -26,7 +26,7 @@ from gymnasium.error import ResetNeeded as _GymnasiumResetNeeded
 
 __all__ = [
     "MAX_ABS_ANGLE", "MAX_NUM_ENVS", "MAX_RADIUS", "MAX_SPEED", "MAX_STEPS_PER_EPISODE",
-    "MAX_SUBSTEPS_PER_STEP", "MAX_TERMINAL_WEIGHT", "MAX_THRUST_LIMIT", "MIN_POSITION_TOLERANCE",
+    "MAX_SUBSTEPS_PER_STEP", "MAX_TERMINAL_WEIGHT", "MAX_THRUST_LIMIT", "MIN_POSITION_TOLERANCE", "MIN_TRANSFER_TIME",
     "MIN_VELOCITY_TOLERANCE", "MU_RANGE", "OrbitEnvInputError", "ResetNeeded",
 ]
 
@@ -60,19 +60,28 @@ MU_RANGE = (1e-3, 1e10)
 #: divides by them.
 MIN_POSITION_TOLERANCE = 1e-6
 MIN_VELOCITY_TOLERANCE = 1e-9
+#: Shortest accepted transfer time t_f, s: no thrust-bounded maneuver is shorter, and the
+#: success criterion cannot tell a shorter one from the start.
+MIN_TRANSFER_TIME = 1.0
 #: Largest accepted terminal-reward weight (dimensionless).
 MAX_TERMINAL_WEIGHT = 1e6
 #: Most control steps in one episode: t_end / control_step. The time grid is held in memory.
 MAX_STEPS_PER_EPISODE = 1_000_000
 #: Most RK4 sub-steps in one control step: ceil(control_step / max_integration_step).
 MAX_SUBSTEPS_PER_STEP = 10_000
-#: Most copies of a batched environment.
-MAX_NUM_ENVS = 1_000_000
+#: Most copies of a batched environment: a family's reset draws a member per copy (~0.5 ms each
+#: on a 2-core machine, so ~35 s at this size); PPO here uses 8-256.
+MAX_NUM_ENVS = 65_536
 
 
 def describe(value: object) -> str:
     """``repr`` of a value for an error message, shortened, with its type."""
-    text = repr(value)
+    if isinstance(value, int) and value.bit_length() > 400:  # repr() of a huge int is slow or refused
+        return f"an integer of about {int(value.bit_length() * 0.30103)} digits (int)"
+    try:
+        text = repr(value)
+    except ValueError:  # e.g. a container holding a huge int
+        text = f"<{type(value).__name__} that cannot be shown>"
     if len(text) > 120:
         text = text[:117] + "..."
     return f"{text} ({type(value).__name__})"

@@ -222,7 +222,7 @@ class PerturbationConfig:
         check(self, "missed_thrust_duration", (low, high))
         if self.specific_impulse_s is not None:
             check(self, "specific_impulse_s", errors.real_number(
-                self.specific_impulse_s, "specific_impulse_s", "s", low=0.0, high=1e6, low_inclusive=False))
+                self.specific_impulse_s, "specific_impulse_s", "s", low=1.0, high=1e6))
         check(self, "propellant_budget", errors.real_number(
             self.propellant_budget, "propellant_budget", "x impulsive delta-V", low=0.0, high=1e3,
             low_inclusive=False))
@@ -323,6 +323,26 @@ _ACTUATOR, _MISSED, _NAVIGATION = 0, 1, 2
 _N_STREAMS = 3
 
 
+#: The largest propellant delta-V a config may load, in exhaust velocities (ln m_0 / m_dry): 20
+#: is a dry mass of 2e-9 m_0, beyond any vehicle; more underflows the mass to zero.
+MAX_LOG_MASS_RATIO = 20.0
+
+
+def dry_mass_ratio(config: PerturbationConfig, scenario) -> float:
+    """m_dry / m_0 = exp(-propellant_budget * dv_ref / (I_sp g_0)) for ``scenario`` (1.0 without
+    propellant modelling); an :class:`~orbit_env.errors.OrbitEnvInputError` beyond
+    :data:`MAX_LOG_MASS_RATIO`."""
+    if config.specific_impulse_s is None:
+        return 1.0
+    log_ratio = config.propellant_budget * fuel_reference(scenario) / (config.specific_impulse_s * G0)
+    if not log_ratio <= MAX_LOG_MASS_RATIO:
+        raise errors.OrbitEnvInputError(
+            f"specific_impulse_s {config.specific_impulse_s!r} s with propellant_budget {config.propellant_budget!r} "
+            f"loads {log_ratio:.3g} exhaust velocities of delta-V on {getattr(scenario, 'name', scenario)!r} "
+            f"(ln m_0/m_dry); at most {MAX_LOG_MASS_RATIO:g} allowed: raise the I_sp or lower the budget")
+    return math.exp(-log_ratio)
+
+
 class PerturbationModel:
     """One spacecraft's perturbations: its seeded draws and what a step carries to the next.
 
@@ -369,10 +389,7 @@ class PerturbationModel:
             length = (low + (high - low) * length_unit) * t_f
             start = start_unit * (t_f - length)
             window = (start, start + length)
-        dry = 1.0
-        if config.specific_impulse_s is not None:
-            dry = math.exp(-config.propellant_budget * fuel_reference(scenario)
-                           / (config.specific_impulse_s * G0))
+        dry = dry_mass_ratio(config, scenario)
         self.draws = EpisodeDraws(magnitude_bias, pointing_bias, window, dry)
         self.mass_ratio = 1.0
         self._pending = deque([(0.0, 0.0)] * config.control_delay_steps)

@@ -20,7 +20,7 @@ import numpy as np
 
 from orbit_env.array_forms import rebind_globals
 from orbit_env.constants import G0, MU_EARTH, R_EARTH
-from orbit_env.errors import OrbitEnvInputError
+from orbit_env.errors import OrbitEnvInputError, describe, integer, real_number
 from orbit_env.kepler import circular_state
 
 if TYPE_CHECKING:
@@ -176,6 +176,7 @@ class Scenario(EpisodeSettings):
                      "position_tolerance", "velocity_tolerance", "mu"):
             set_(self, name, errors.real_number(getattr(self, name), name, low=0.0, low_inclusive=False))
         set_(self, "overrun", errors.real_number(self.overrun, "overrun", "s", low=0.0))
+        errors.real_number(self.t_f, "t_f", "s", low=errors.MIN_TRANSFER_TIME)
         mu_low, mu_high = errors.MU_RANGE
         errors.real_number(self.mu, "mu", "km^3/s^2", low=mu_low, high=mu_high)
         errors.real_number(self.thrust_limit, "thrust_limit", "km/s^2", high=errors.MAX_THRUST_LIMIT)
@@ -469,6 +470,12 @@ SPLITS = ("train", "test")
 #: Draws that miss a family's feasibility margins are redrawn; this many misses in a row mean
 #: the ranges and margins leave (almost) nothing feasible, a configuration error.
 MAX_REDRAWS = 1000
+#: Longest scenario name a file may give (names label tables and logs).
+MAX_NAME_LENGTH = 100
+#: Most members one ``members`` call builds (each a Lambert solve, ~0.1 ms; a split is 100).
+MAX_MEMBERS = 100_000
+#: Largest member index (a seed NumPy takes).
+MAX_MEMBER_INDEX = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -537,9 +544,9 @@ class ScenarioFamily(EpisodeSettings):
     @staticmethod
     def _range(name: str, values, low_exclusive: float) -> tuple[float, float]:
         try:
-            lo, hi = (float(v) for v in values)
+            lo, hi = (real_number(v, f"{name} entry") for v in values)
         except (TypeError, ValueError):
-            raise OrbitEnvInputError(f"{name} must be two numbers (low, high), got {values!r}") from None
+            raise OrbitEnvInputError(f"{name} must be two real numbers (low, high), got {describe(values)}") from None
         if not (low_exclusive < lo <= hi and math.isfinite(hi)):
             raise OrbitEnvInputError(f"{name} must satisfy {low_exclusive} < low <= high < inf, got {values!r}")
         return lo, hi
@@ -619,13 +626,14 @@ class ScenarioFamily(EpisodeSettings):
         """
         if split not in SPLITS:
             raise OrbitEnvInputError(f"split must be one of {SPLITS}, got {split!r}")
-        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
-            raise OrbitEnvInputError(f"index must be an integer >= 0, got {index!r}")
+        index = integer(index, "index", low=0, high=MAX_MEMBER_INDEX)
         entropy = int(index) if split == "train" else [TEST_SPLIT_ENTROPY, int(index)]
         return self._draw(np.random.default_rng(entropy), name=f"{self.name}/{split}/{int(index)}")
 
     def members(self, split: str, count: int, start: int = 0) -> list[Scenario]:
-        """Members ``start`` .. ``start + count - 1`` of ``split``."""
+        """Members ``start`` .. ``start + count - 1`` of ``split`` (``count`` in [0, :data:`MAX_MEMBERS`])."""
+        count = integer(count, "count", low=0, high=MAX_MEMBERS)
+        start = integer(start, "start", low=0, high=MAX_MEMBER_INDEX)
         return [self.member(split, i) for i in range(start, start + count)]
 
     def contains(self, scenario: "Scenario") -> bool:
@@ -799,8 +807,10 @@ def _scenario_from_entry(entry: dict, where: str) -> Scenario:
         raise ScenarioFileError(f"{where}: missing key {missing[0]!r} (required: {list(SCENARIO_FILE_REQUIRED)})")
     if ("thrust_limit" in entry) == ("thrust_limit_g" in entry):
         raise ScenarioFileError(f"{where}: give exactly one of 'thrust_limit_g' (g) or 'thrust_limit' (km/s^2)")
-    if not isinstance(entry["name"], str) or not entry["name"] or "/" in entry["name"]:
-        raise ScenarioFileError(f"{where}: key 'name' must be a non-empty string without '/', got {_short(entry['name'])}")
+    if (not isinstance(entry["name"], str) or not entry["name"] or "/" in entry["name"]
+            or len(entry["name"]) > MAX_NAME_LENGTH or not entry["name"].isprintable()):
+        raise ScenarioFileError(f"{where}: key 'name' must be a non-empty printable string of at most "
+                                f"{MAX_NAME_LENGTH} characters without '/', got {_short(entry['name'])}")
     kwargs: dict = {"name": entry["name"]}
     for key in ("initial_state", "target_state"):
         value = entry[key]
@@ -842,35 +852,50 @@ def load_scenario_file(path) -> list[Scenario]:
     import json
     from pathlib import Path
 
+    from orbit_env.files import check_nesting, parse_yaml, read_text_file
+
     path = Path(path)
     if path.suffix.lower() not in (".yml", ".yaml", ".json"):
         raise ScenarioFileError(f"{path}: a scenario file must end in .yml, .yaml or .json")
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioFileError(f"cannot read the scenario file {str(path)!r}: {exc}") from None
+    text = read_text_file(path, "the scenario file", ScenarioFileError)
     if path.suffix.lower() in (".yml", ".yaml"):
         try:
-            import yaml
+            import yaml  # noqa: F401
         except ImportError:
             raise ScenarioFileError(f"{path}: reading YAML needs PyYAML (pip install pyyaml), or write JSON") from None
-        try:
-            document = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ScenarioFileError(f"{path}: not valid YAML: {exc}") from None
+        document = parse_yaml(text, str(path), ScenarioFileError)
     else:
         try:
             document = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ScenarioFileError(f"{path}: not valid JSON: {exc}") from None
+        except ValueError as exc:  # an integer of more than 4300 digits
+            raise ScenarioFileError(f"{path}: a value JSON cannot read: {exc}") from None
+        except RecursionError:
+            raise ScenarioFileError(f"{path}: nested too deeply to read") from None
+        check_nesting(document, str(path), ScenarioFileError)
     return scenarios_from_document(document, str(path))
 
 
+def _repr_or_kind(value) -> str:
+    try:
+        return repr(value)
+    except ValueError:  # a container holding an integer too large to show
+        return f"<{type(value).__name__}>"
+
+
 def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    """A real number float64 holds (a 400-digit integer is not: float() would overflow)."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
 
 
 def _short(value) -> str:
-    text = repr(value)
+    text = describe(value).rsplit(" (", 1)[0] if isinstance(value, int) else _repr_or_kind(value)
     return text if len(text) <= 80 else text[:77] + "..."
 

@@ -508,7 +508,7 @@ _SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "agents" / "models" / "or
 
 
 def case_model_load(rng):
-    from agents.ppo import load_normalization, load_sb3_model
+    from agents.archive import read_model, read_statistics
 
     _layer_family()
     path = _TMP / f"m{int(rng.integers(10**6))}.zip"
@@ -525,9 +525,9 @@ def case_model_load(rng):
     else:
         path.write_bytes(b"")
     if rng.uniform() < 0.8:
-        load_sb3_model(path, device="cpu")
+        read_model(path, {})
     else:
-        load_normalization(path)
+        read_statistics(path)
 
 
 SCENARIOS_LIST = [orbit_env.SCENARIOS["paper-leo"], orbit_env.SCENARIOS["paper-geo"], orbit_env.SCENARIOS["random-leo"]]

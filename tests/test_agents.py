@@ -30,8 +30,8 @@ def test_tiny_training_run_produces_a_model_that_loads_and_acts(tmp_path):
     result = _train(tmp_path / "run", "--timesteps", "256", "--seed", "3", *TINY)
     assert result.returncode == 0, result.stderr
     run = tmp_path / "run"
-    for name in ("config.yml", "command.txt", "model.zip", "vecnormalize.pkl", "evaluations.csv",
-                 "best/model.zip", "best/vecnormalize.pkl", "best/evaluation.json"):
+    for name in ("config.yml", "command.txt", "model.zip", "vecnormalize.npz", "evaluations.csv",
+                 "best/model.zip", "best/vecnormalize.npz", "best/evaluation.json"):
         assert (run / name).is_file(), name
     assert "train.py" in (run / "command.txt").read_text()
     # The final evaluation is the last row: a deterministic episode of the true (unshaped) task.

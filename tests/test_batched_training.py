@@ -189,7 +189,7 @@ def test_train_py_trains_on_the_batched_stack(tmp_path):
     assert main(["--env", "orbit_env/PaperLEO-v0", "--log-dir", str(run), "--timesteps", "128", "--n-envs", "8",
                  "--no-progress-bar", "--hyperparams", "vec_env=batched", "n_steps=16", "batch_size=64",
                  "n_epochs=1"]) == 0
-    assert (run / "model.zip").is_file() and (run / "vecnormalize.pkl").is_file()
+    assert (run / "model.zip").is_file() and (run / "vecnormalize.npz").is_file()
     assert "vec_env: batched" in (run / "config.yml").read_text()
 
 

@@ -178,7 +178,7 @@ def test_cli_family_under_perturbation_one_draw_per_member(tmp_path):
     (["--split", "train"], "--split goes with --family"),
     (["--perturb", "realistic", "--protocol", "both"], "one protocol"),
     (["--perturb", "gentle"], "invalid choice"),
-    (["--family", "random-leo", "--episodes", "0"], "whole number >= 1"),
+    (["--family", "random-leo", "--episodes", "0"], "whole number in [1, 10000]"),
     (["--family", "paper-leo"], "invalid choice"),
     (["--method", "warp"], "unknown method"),
 ])

@@ -108,7 +108,7 @@ def test_impossible_margins_are_a_clear_error():
         tight.sample(np.random.default_rng(0))
     with pytest.raises(ValueError, match="split must be one of"):
         family.member("validation", 0)
-    with pytest.raises(ValueError, match="index must be an integer"):
+    with pytest.raises(ValueError, match=r"index must be in \[0, "):
         family.member("test", -1)
 
 

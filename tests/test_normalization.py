@@ -1,6 +1,5 @@
 """BatchedVecNormalize: SB3's VecNormalize bit for bit, faster, saved as a plain VecNormalize."""
 
-import pickle
 
 import gymnasium as gym
 import numpy as np
@@ -92,17 +91,23 @@ def test_evaluation_mode_is_vecnormalizes_own_step():
     assert fast.obs_rms.count == count
 
 
-def test_it_saves_as_a_plain_vecnormalize_and_resumes_compiled(tmp_path):
-    fast = BatchedVecNormalize(RandomSteps(32, 6))
+def test_it_saves_as_plain_arrays_and_resumes_compiled(tmp_path):
+    from agents.archive import read_statistics, save_statistics
+
+    fast = BatchedVecNormalize(RandomSteps(32, 6), norm_reward=True, gamma=0.97)
     fast.reset()
     for _ in range(5):
         fast.step(np.zeros((32, 2)))
-    path = tmp_path / "vecnormalize.pkl"
-    fast.save(str(path))
-    with open(path, "rb") as handle:
-        assert type(pickle.load(handle)) is VecNormalize
-    loaded = VecNormalize.load(str(path), RandomSteps(32, 6))
-    assert np.array_equal(loaded.obs_rms.mean, fast.obs_rms.mean) and loaded.obs_rms.count == fast.obs_rms.count
+    path = tmp_path / "vecnormalize.npz"
+    save_statistics(fast, path)
+    with np.load(path, allow_pickle=False) as data:  # plain arrays: nothing there needs unpickling
+        assert all(data[name].dtype != object for name in data.files)
+    loaded = read_statistics(path, RandomSteps(32, 6))
+    assert type(loaded) is VecNormalize and not loaded.training
+    for mine, theirs in ((loaded.obs_rms, fast.obs_rms), (loaded.ret_rms, fast.ret_rms)):
+        assert np.array_equal(mine.mean, theirs.mean) and np.array_equal(mine.var, theirs.var) and mine.count == theirs.count
+    assert (loaded.gamma, loaded.norm_reward, loaded.clip_obs, loaded.epsilon) == (0.97, True, fast.clip_obs, fast.epsilon)
+    loaded.training = True
     resumed = compiled_normalization(loaded)
     assert isinstance(resumed, BatchedVecNormalize) and resumed.venv is loaded.venv
     resumed.step(np.zeros((32, 2)))

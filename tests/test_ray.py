@@ -65,7 +65,7 @@ def test_a_killed_sweep_resumes_to_two_complete_runs_and_the_table(tmp_path):
     assert (sweep / "seed0" / "model.zip").read_bytes() == seed0_model
     for seed in (0, 1):
         run = sweep / f"seed{seed}"
-        for name in ("model.zip", "vecnormalize.pkl", "config.yml", "training_time.txt", "best/evaluation.json"):
+        for name in ("model.zip", "vecnormalize.npz", "config.yml", "training_time.txt", "best/evaluation.json"):
             assert (run / name).is_file(), f"{run / name} missing"
         steps = [int(line.split(",")[0]) for line in (run / "evaluations.csv").read_text().splitlines()[1:]]
         assert steps == [512, 1024, 1536, 2048], (seed, steps)

@@ -25,7 +25,10 @@ from orbit_env import G0, SCENARIOS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 GEO_ID = "orbit_env/PaperGEO-v0"
-TINY = ["--n-envs", "2", "--checkpoint-freq", "128", "--hyperparams", "n_steps=64", "batch_size=64", "n_epochs=1"]
+# No dead zone: an untrained policy's outputs (~0.01-0.05) would all coast inside the recipe's, and two
+# models would fly the same (empty) flight.
+TINY = ["--n-envs", "2", "--checkpoint-freq", "128", "--hyperparams", "n_steps=64", "batch_size=64", "action_deadzone=0.0",
+        "n_epochs=1"]
 
 
 def _steps_evaluated(run: Path) -> list[int]:
@@ -97,7 +100,7 @@ def test_a_fresh_run_into_a_non_empty_folder_is_refused(run_copy, capsys):
     (["--hyperparams", "n_steps=32"], "--resume cannot change n_steps 64 -> 32"),
     (["--hyperparams", "gamma=0.99", "ent_coef=0.01"], "--resume cannot change ent_coef 0.0 -> 0.01; gamma 1.0 -> 0.99"),
     (["--n-envs", "4"], "--resume cannot change n_envs 2 -> 4"),
-    (["--config", str(ROOT / "agents" / "hyperparams" / "ppo.yml")], "--resume cannot change batch_size 64 -> 256"),
+    (["--config", str(ROOT / "agents" / "hyperparams" / "ppo.yml")], "--resume cannot change action_deadzone 0.0 -> 0.05; batch_size 64 -> 256"),
 ])
 def test_resume_refuses_another_env_seed_or_a_change_that_is_not_safe(run_copy, capsys, argv, message):
     before = (run_copy / "config.yml").read_text()
@@ -197,7 +200,7 @@ def test_report_best_shows_the_best_checkpoints_step_count(run_copy):
     # Make the best model the step-128 checkpoint, as a run whose later evaluations got worse has.
     best = run_copy / "best"
     shutil.copy(run_copy / "checkpoints" / "step_128.zip", best / "model.zip")
-    shutil.copy(run_copy / "checkpoints" / "step_128_vecnormalize.pkl", best / "vecnormalize.pkl")
+    shutil.copy(run_copy / "checkpoints" / "step_128_vecnormalize.npz", best / "vecnormalize.npz")
     evaluation = json.loads((best / "evaluation.json").read_text())
     (best / "evaluation.json").write_text(json.dumps(dict(evaluation, num_timesteps=128)))
     (final,) = summarize([run_copy])
@@ -259,11 +262,11 @@ def test_evaluate_scores_a_users_run_folder_checkpoint_and_best_beside_the_metho
 def test_evaluate_refuses_a_checkpoint_without_its_statistics(run_copy, capsys):
     from baselines.evaluate import main as evaluate_main
 
-    (run_copy / "checkpoints" / "step_128_vecnormalize.pkl").unlink()
+    (run_copy / "checkpoints" / "step_128_vecnormalize.npz").unlink()
     with pytest.raises(SystemExit) as exit_info:
         evaluate_main(["--scenario", "paper-geo", "--model", str(run_copy / "checkpoints" / "step_128.zip")])
     assert exit_info.value.code == 2
-    assert "step_128_vecnormalize.pkl' (the statistics the model was trained with) is missing" in capsys.readouterr().err
+    assert "step_128_vecnormalize.npz' (the statistics the model was trained with) is missing" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("bad, message", [
@@ -284,7 +287,7 @@ def test_a_new_run_starts_from_a_trained_agents_weights_and_statistics(tiny_run,
     import torch
     from stable_baselines3 import PPO
 
-    from agents.ppo import load_normalization
+    from agents.archive import read_statistics
 
     run = tmp_path / "fine-tuned"
     # A learning rate of 1e-12: one update moves each weight by <= ~1e-11, so the weights stay the
@@ -296,7 +299,7 @@ def test_a_new_run_starts_from_a_trained_agents_weights_and_statistics(tiny_run,
     source, tuned = (PPO.load(path / "model.zip", device="cpu") for path in (tiny_run, run))
     for (name, a), b in zip(source.policy.state_dict().items(), tuned.policy.state_dict().values()):
         assert torch.allclose(a, b, rtol=0.0, atol=1e-8), name
-    before, after = (load_normalization(path / "vecnormalize.pkl").obs_rms for path in (tiny_run, run))
+    before, after = (read_statistics(path / "vecnormalize.npz").obs_rms for path in (tiny_run, run))
     # Continued from the agent's statistics: + 128 steps' and the 2 copies' first observations.
     assert after.count == pytest.approx(before.count + 128 + 2)
     recorded = json.loads((run / "trained_agent.json").read_text())

@@ -14,29 +14,30 @@ pytest.importorskip("stable_baselines3")
 from agents.config import ConfigError, apply_overrides, load_config, read_run_config  # noqa: E402
 from agents.errors import ModelLoadError  # noqa: E402
 from agents.ppo import MODELS_DIR, PPOPolicy  # noqa: E402
-from agents.train import LinearSchedule, learning_rate_schedules, main  # noqa: E402
+from agents.archive import learning_rate  # noqa: E402
+from agents.train import main  # noqa: E402
 
 GEO_ID = "orbit_env/PaperGEO-v0"
 SHIPPED_GEO = MODELS_DIR / "orbit_env__PaperGEO-v0"
 
 #: (override, what the message must say): each names the key, the value and what is allowed.
 BAD_OVERRIDES = [
-    ("checkpoint_freq=0", "checkpoint_freq must be an integer >= 1, got 0"),
-    ("checkpoint_freq=-5", "checkpoint_freq must be an integer >= 1, got -5"),
-    ("n_envs=0", "n_envs must be an integer >= 1, got 0"),
-    ("learning_rate=.nan", "learning_rate must be a finite number > 0, got nan"),
-    ("learning_rate=0", "learning_rate must be a finite number > 0, got 0"),
+    ("checkpoint_freq=0", "checkpoint_freq must be an integer in [1, 10000000000], got 0"),
+    ("checkpoint_freq=-5", "checkpoint_freq must be an integer in [1, 10000000000], got -5"),
+    ("n_envs=0", "n_envs must be an integer in [1, 4096], got 0"),
+    ("learning_rate=.nan", "learning_rate must be a number in (0, 1], got nan"),
+    ("learning_rate=0", "learning_rate must be a number in (0, 1], got 0"),
     ("gamma=2", "gamma must be a number in [0.0, 1.0], got 2"),
     ("gae_lambda=-0.1", "gae_lambda must be a number in [0.0, 1.0], got -0.1"),
-    ("n_timesteps=-1", "n_timesteps must be a whole number >= 1"),
-    ("n_timesteps=1000.5", "n_timesteps must be a whole number >= 1"),
-    ("batch_size=1", "batch_size must be an integer >= 2, got 1"),
+    ("n_timesteps=-1", "n_timesteps must be a whole number in [1, 1e+10]"),
+    ("n_timesteps=1000.5", "n_timesteps must be a whole number in [1, 1e+10]"),
+    ("batch_size=1", "batch_size must be an integer in [2, 4194304], got 1"),
     ("env_kwargs=5", "env_kwargs must be a mapping of ['control_step', 'perturbations', 'scenario', 'terminal_weight']"),
     ("env_kwargs={control_step: -1}", "env_kwargs must be a mapping"),
     ("env_kwargs={dt: 1}", "env_kwargs must be a mapping"),
-    ("net_arch=[64, 0]", "net_arch must be a non-empty list of integers >= 1"),
+    ("net_arch=[64, 0]", "net_arch must be a list of 1 to 16 integers in [1, 4096]"),
     ("normalize_rewards=1", "normalize_rewards must be true or false, got 1"),
-    ("n_steps=true", "n_steps must be an integer >= 1, got True (a boolean)"),
+    ("n_steps=true", "n_steps must be an integer in [1, 4194304], got True (a boolean)"),
     ("policy=CnnPolicy", "policy must be one of ('MlpPolicy',), got 'CnnPolicy'"),
     ("learning_rate_schedule=cosine", "learning_rate_schedule must be one of ('constant', 'linear')"),
 ]
@@ -86,7 +87,7 @@ def test_exponent_numbers_in_a_yaml_file_are_strings_and_the_error_says_so(tmp_p
     with pytest.raises(ConfigError) as caught:
         load_config(GEO_ID, path)
     message = str(caught.value)
-    assert "n_timesteps must be a whole number >= 1" in message and "got '1e5'" in message
+    assert "n_timesteps must be a whole number in [1, 1e+10]" in message and "got '1e5'" in message
     assert "this is the string '1e5'" in message and "write it as 1.0e+5 (or 100000)" in message
     path.write_text(f"{GEO_ID}:\n  n_timesteps: 1.0e5\n")
     with pytest.raises(ConfigError, match=r"this is the string '1.0e5'.*write it as 1.0e\+5"):
@@ -100,7 +101,7 @@ def test_exponent_numbers_on_the_command_line_are_numbers():
     config = apply_overrides(load_config(GEO_ID), ["learning_rate=1e-4", "n_timesteps=2e5"])
     assert config["learning_rate"] == 1e-4 and config["n_timesteps"] == 200000
     assert isinstance(config["n_timesteps"], int)
-    with pytest.raises(ConfigError, match=r"learning_rate must be a finite number > 0, got 'nan'$"):
+    with pytest.raises(ConfigError, match=r"learning_rate must be a number in \(0, 1\], got 'nan'$"):
         apply_overrides(load_config(GEO_ID), ["learning_rate=nan"])
 
 
@@ -114,13 +115,13 @@ def test_a_malformed_yaml_file_is_a_config_error(tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--timesteps", "-1"], "argument --timesteps: expected an integer >= 1, got -1"),
-    (["--timesteps", "0"], "argument --timesteps: expected an integer >= 1, got 0"),
-    (["--n-envs", "0"], "argument --n-envs: expected an integer >= 1, got 0"),
-    (["--checkpoint-freq", "0"], "argument --checkpoint-freq: expected an integer >= 1, got 0"),
-    (["--seed", "-3"], "argument --seed: expected an integer >= 0, got -3"),
-    (["--hyperparams", "checkpoint_freq=0"], "checkpoint_freq must be an integer >= 1, got 0"),
-    (["--hyperparams", "learning_rate=.nan"], "learning_rate must be a finite number > 0, got nan"),
+    (["--timesteps", "-1"], "argument --timesteps: expected an integer in [1, 10000000000], got -1"),
+    (["--timesteps", "0"], "argument --timesteps: expected an integer in [1, 10000000000], got 0"),
+    (["--n-envs", "0"], "argument --n-envs: expected an integer in [1, 4096], got 0"),
+    (["--checkpoint-freq", "0"], "argument --checkpoint-freq: expected an integer in [1, 10000000000], got 0"),
+    (["--seed", "-3"], "argument --seed: expected an integer in [0, 4294967295], got -3"),
+    (["--hyperparams", "checkpoint_freq=0"], "checkpoint_freq must be an integer in [1, 10000000000], got 0"),
+    (["--hyperparams", "learning_rate=.nan"], "learning_rate must be a number in (0, 1], got nan"),
     (["--hyperparams", "gamma=2"], "gamma must be a number in [0.0, 1.0], got 2"),
     (["--hyperparams", "env_kwargs=5"], "env_kwargs must be a mapping"),
     (["--hyperparams", "env_kwargs={control_step: 500}"], "control_step (500.0 s) exceeds t_f"),
@@ -158,7 +159,7 @@ def test_a_malformed_run_config_is_a_clear_error(run_copy):
 @pytest.mark.parametrize("edit, message", [
     (("env_kwargs:\n  control_step: 1.0\n  terminal_weight: 0.1\n", "env_kwargs: 5\n"), "env_kwargs must be a mapping"),
     (("seed: 0\n", "seed: zero\n"), "seed must be an integer, got 'zero'"),
-    (("n_envs: 8\n", "n_envs: 0\n"), "n_envs must be an integer >= 1, got 0"),
+    (("n_envs: 8\n", "n_envs: 0\n"), "n_envs must be an integer in [1, 4096], got 0"),
     (("n_timesteps: 1000000\n", "n_timesteps: 1e6\n"), "this is the string '1e6'"),
 ])
 def test_a_bad_value_in_a_run_config_is_a_clear_error(run_copy, edit, message):
@@ -210,12 +211,10 @@ def test_a_truncated_checkpoint_makes_resume_exit_2(tmp_path, capsys):
 def test_the_linear_schedule_ends_at_its_end_value():
     from stable_baselines3.common.utils import LinearSchedule as SB3LinearSchedule
 
-    schedule = learning_rate_schedules({"learning_rate": 3e-4, "learning_rate_schedule": "linear"})["learning_rate"]
+    schedule = learning_rate({"learning_rate": 3e-4, "learning_rate_schedule": "linear"})
     assert isinstance(schedule, SB3LinearSchedule)
     assert schedule(1.0) == pytest.approx(3e-4) and schedule(0.5) == pytest.approx(1.5e-4)
     # PPO's last rollout overshoots n_timesteps, so its update runs at progress remaining < 0.
     assert schedule(0.0) == 0.0 and schedule(-0.0099) == 0.0
-    assert learning_rate_schedules({"learning_rate": 1e-3})["learning_rate"] == 1e-3
-    # The schedule pickled in models saved before: clamped the same way.
-    assert LinearSchedule(3e-4)(-0.0099) == 0.0 and LinearSchedule(3e-4)(0.5) == pytest.approx(1.5e-4)
+    assert learning_rate({"learning_rate": 1e-3}) == 1e-3
     assert not math.isnan(schedule(-1.0))

@@ -6,7 +6,6 @@ and they must load and act exactly as before.
 
 import dataclasses
 import math
-import pickle
 
 import numpy as np
 import pytest
@@ -167,8 +166,10 @@ def test_each_shipped_model_acts_as_plain_sb3_with_its_saved_statistics(scenario
     folder = shipped_model_dir(scenario_id)
     model = PPO.load(folder / "model.zip", device="cpu",
                      custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
-    with open(folder / "vecnormalize.pkl", "rb") as fh:
-        statistics = pickle.load(fh)
+    with np.load(folder / "vecnormalize.npz", allow_pickle=False) as data:  # the statistics as plain arrays
+        mean, var, epsilon, clip = (data[name] for name in ("obs_mean", "obs_var", "epsilon", "clip_obs"))
+    def normalize(obs):  # VecNormalize.normalize_obs's formula
+        return np.clip((obs - mean) / np.sqrt(var + epsilon), -clip, clip).astype(np.float32)
     flown = shipped_policy.scenario_for_protocol(SCENARIOS[scenario_id], "strict")
     policy = shipped_policy(flown)
     scale, predicted = ObservationScale.for_scenario(flown), scenario_id == "paper-leo"
@@ -176,7 +177,7 @@ def test_each_shipped_model_acts_as_plain_sb3_with_its_saved_statistics(scenario
     obs, _ = env.reset(seed=0)
     for _ in range(25):
         features = error_features(obs, scale, flown, predicted=predicted)
-        expected, _ = model.predict(statistics.normalize_obs(np.concatenate([obs, features])), deterministic=True)
+        expected, _ = model.predict(normalize(np.concatenate([obs, features])), deterministic=True)
         if policy.action_deadzone:  # the recipe's action mapping, applied after the network
             from agents.wrappers import deadzone_to_thrust
 

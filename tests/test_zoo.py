@@ -38,8 +38,8 @@ def test_the_zoo_trains_the_geo_recipe(tmp_path):
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     run = tmp_path / "ppo" / "orbit_env-PaperGEO-v0_1"
     assert (run / "orbit_env-PaperGEO-v0" / "vecnormalize.pkl").is_file()
-    from agents.ppo import load_sb3_model
+    from stable_baselines3 import PPO
 
-    model = load_sb3_model(run / "orbit_env-PaperGEO-v0.zip", device="cpu")
+    model = PPO.load(run / "orbit_env-PaperGEO-v0.zip", device="cpu")  # the zoo's own files, made here
     assert model.observation_space.shape == (16,)  # the 12 entries + the 4 error features of the recipe
     assert model.num_timesteps == 512
