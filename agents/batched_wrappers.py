@@ -30,7 +30,7 @@ from agents.config import floor_aids
 from baselines.floor_plan import floor_plan
 from agents.wrappers import (ACTION_MODES, FEEDBACK_BASES, check_action_deadzone, deadzone_to_thrust, check_residual_base, check_residual_deadzone, check_residual_scale,
                              LAMBERT_TARGETS, check_lambert_shaping, floor_residual_to_thrust, lambert_potential, residual_options,
-                             throttle_steering_to_thrust, tracked_base_thrust)
+                             SHAPING_SCALES, penalty_potential, throttle_steering_to_thrust, tracked_base_thrust)
 from orbit_env import ScenarioFamily, decode_observation, get_scenario
 from orbit_env.vector import BatchedOrbitTransferEnv
 from orbit_env.scenarios import Scenario, state_distance_batch, terminal_penalty
@@ -129,7 +129,8 @@ class BatchedLearningAids(VecEnvWrapper):
     def __init__(self, venv: OrbitVecEnv, *, shaping_weight: float = 0.0, gamma: float = 0.99,
                  towards: str = "target", error_features: bool = False, predicted: bool = False,
                  plan: bool = False, action_mode: str = "cartesian", residual_scale: float = 0.1,
-                 residual_base: str = "plan", residual_deadzone: float = 0.0, action_deadzone: float = 0.0):
+                 residual_base: str = "plan", residual_deadzone: float = 0.0, action_deadzone: float = 0.0,
+                 shaping_scale: str = "linear"):
         if not isinstance(venv, OrbitVecEnv):
             raise BatchedAidsError(f"venv must be an agents.vec_env.OrbitVecEnv, got {type(venv).__name__}")
         if towards not in BATCHED_SHAPING_TARGETS:
@@ -146,6 +147,9 @@ class BatchedLearningAids(VecEnvWrapper):
             raise BatchedAidsError("predicted=True needs error_features=True")
         if plan and not error_features:
             raise BatchedAidsError("plan=True needs error_features=True")
+        if shaping_scale not in SHAPING_SCALES:
+            raise BatchedAidsError(f"shaping_scale must be one of {SHAPING_SCALES}, got {shaping_scale!r}")
+        self.shaping_scale = shaping_scale
         self.shaping_weight = float(shaping_weight)
         self.gamma = float(gamma)
         self.towards = towards
@@ -282,8 +286,9 @@ class BatchedLearningAids(VecEnvWrapper):
             free_angle = parameters.enforced.copy()
             free_angle[..., 1] = False
             position, velocity = state_distance_batch(state, parameters.target, free_angle)
-        return lambert - self.shaping_weight * self.batched.terminal_weight * terminal_penalty(
-            position, velocity, parameters.position_tolerance, parameters.velocity_tolerance)
+        return lambert + penalty_potential(terminal_penalty(position, velocity, parameters.position_tolerance,
+                                                            parameters.velocity_tolerance),
+                                           self.shaping_weight, self.batched.terminal_weight, self.shaping_scale)
 
     def _lambert_part(self, parameters: _CopyParameters) -> np.ndarray:
         """The Lambert term of each copy's potential (:func:`agents.wrappers.lambert_potential`) at its true state."""
@@ -340,10 +345,13 @@ class BatchedLearningAids(VecEnvWrapper):
         ok = kernel.aids_rows(env._x, env._t, env._t_f, np.ascontiguousarray(observations), target, enforced,
                               position_tolerance, velocity_tolerance, along_weight, scale.length, scale.speed,
                               scale.time, scale.horizon, env._mu, shaping,
-                              -self.shaping_weight * env.terminal_weight, self.error_features, self.predicted,
+                              1.0, self.error_features, self.predicted,
                               kepler._KEPLER_TOL, kepler._KEPLER_MAX_ITER, kepler._PARABOLIC_TOL, raw, potential, out)
         if not ok:
             return None
+        # The kernel gives the terminal penalty itself (weight 1); the potential is one formula's.
+        potential = (penalty_potential(potential, self.shaping_weight, env.terminal_weight, self.shaping_scale)
+                     if shaping != kernel.SHAPING_NONE else potential)
         if lambert:  # the compiled kernel gives the coast part (or none); the Lambert part on arrays
             potential = (0.0 if self.towards == "lambert" else potential) + self._lambert_part(parameters)
         return (out if self.error_features else observations), potential
@@ -496,5 +504,5 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
                                towards=str(config.get("shaping_towards", "target")), error_features=features,
                                predicted=bool(config.get("predicted_miss_features", False)),
                                plan=bool(config.get("plan_miss_features", False)), action_mode=action_mode,
-                               action_deadzone=deadzone,
+                               action_deadzone=deadzone, shaping_scale=str(config.get("shaping_scale", "linear")),
                                **{f"residual_{key}": value for key, value in residual_options(config).items()})

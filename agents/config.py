@@ -109,7 +109,7 @@ START_ALONG = ("floor", "reference")
 
 
 def _rules() -> dict[str, Rule]:
-    from agents.wrappers import ACTION_MODES, RESIDUAL_BASES, SHAPING_TARGETS
+    from agents.wrappers import ACTION_MODES, RESIDUAL_BASES, SHAPING_SCALES, SHAPING_TARGETS
 
     return {
         "n_timesteps": Rule(f"a whole number in [1, {MAX_TIMESTEPS:.0e}] (e.g. 100000 or 1.0e+5)",
@@ -138,6 +138,7 @@ def _rules() -> dict[str, Rule]:
                            _env_kwargs_ok, numeric=False),
         "shaping_weight": _in_range(-1000.0, 1000.0),
         "shaping_towards": _choice(*SHAPING_TARGETS),
+        "shaping_scale": _choice(*SHAPING_SCALES),
         "error_features": _BOOL,
         "predicted_miss_features": _BOOL,
         "plan_miss_features": _BOOL,
@@ -170,7 +171,7 @@ DEFAULTS: dict[str, Any] = {
     "learning_rate_schedule": "constant", "n_steps": 2048, "batch_size": 64, "n_epochs": 10, "gamma": 0.99,
     "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5,
     "normalize_observations": False, "normalize_rewards": False, "checkpoint_freq": 100_000, "env_kwargs": {},
-    "shaping_weight": 0.0, "shaping_towards": "target", "error_features": False, "predicted_miss_features": False,
+    "shaping_weight": 0.0, "shaping_towards": "target", "shaping_scale": "linear", "error_features": False, "predicted_miss_features": False,
     "plan_miss_features": False,
     "log_std_init": 0.0, "use_sde": False, "sde_sample_freq": -1, "action_mode": "cartesian",
     "residual_scale": 0.1, "residual_base": "plan", "residual_deadzone": 0.0, "action_deadzone": 0.0,

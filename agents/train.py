@@ -168,7 +168,8 @@ def make_env(env_id: str, config: dict[str, Any], *, shaping: bool = True, monit
     weight = float(config.get("shaping_weight", 0.0))
     if shaping and weight:
         env = TargetDistanceShaping(env, weight=weight, gamma=float(config.get("gamma", 0.99)),
-                                    towards=str(config.get("shaping_towards", "target")))
+                                    towards=str(config.get("shaping_towards", "target")),
+                                    scale=str(config.get("shaping_scale", "linear")))
     if config.get("error_features", False):
         env = ErrorFeatures(env, predicted=bool(config.get("predicted_miss_features", False)),
                             plan=bool(config.get("plan_miss_features", False)))

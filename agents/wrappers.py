@@ -19,11 +19,24 @@ SHAPING_TARGETS = ("target", "reference", "coast", "plan", "lambert", "coast_lam
 #: The targets whose potential includes the impulsive cost to go (``"coast_lambert"``: the
 #: zero-effort miss's potential plus the Lambert one).
 LAMBERT_TARGETS = ("lambert", "coast_lambert")
+#: How a distance potential grows with the terminal penalty p (tolerance units): ``"linear"``,
+#: -weight * terminal_weight * p (the terminal reward's units); ``"log"``, -weight * log(1 + p)
+#: (the fuel reward's units), which halving the miss credits the same at 5,000 km as at 2 km.
+SHAPING_SCALES = ("linear", "log")
 #: The Lambert potential's cost to go is capped at this many times dv_ref (the impulsive delta-V of
 #: the whole transfer): a state with no arc, or one far off, is "as bad as three transfers", which
 #: keeps the potential bounded (an overshoot of the target angle asks for a near-full revolution
 #: in the time left, a hyperbola of tens of km/s).
 LAMBERT_COST_CAP = 3.0
+
+
+def penalty_potential(penalty, weight: float, terminal_weight: float, scale: str = "linear"):
+    """The distance part of a shaping potential for terminal penalties ``penalty`` (tolerance units,
+    :func:`orbit_env.scenarios.terminal_penalty`; a float or an array): see :data:`SHAPING_SCALES`.
+    The one formula of the per-copy wrapper, the batched NumPy path and the compiled kernel's caller."""
+    if scale == "log":
+        return -float(weight) * np.log1p(penalty)
+    return -float(weight) * float(terminal_weight) * penalty
 
 
 def lambert_potential(states, t, t_f, targets, mu: float, dv_ref, weight: float) -> np.ndarray:
@@ -76,10 +89,14 @@ class TargetDistanceShaping(gym.Wrapper):
     ``gamma = 1``). The term goes to ``info["reward_shaping"]``.
     """
 
-    def __init__(self, env: gym.Env, weight: float = 1.0, gamma: float = 0.99, *, towards: str = "target"):
+    def __init__(self, env: gym.Env, weight: float = 1.0, gamma: float = 0.99, *, towards: str = "target",
+                 scale: str = "linear"):
         super().__init__(env)
         if towards not in SHAPING_TARGETS:
             raise ValueError(f"towards must be one of {SHAPING_TARGETS}, got {towards!r}")
+        if scale not in SHAPING_SCALES:
+            raise ValueError(f"scale must be one of {SHAPING_SCALES}, got {scale!r}")
+        self.scale = scale
         if towards in LAMBERT_TARGETS:
             check_lambert_shaping(env.unwrapped.base_scenario)
         self.weight = float(weight)
@@ -116,8 +133,9 @@ class TargetDistanceShaping(gym.Wrapper):
         else:
             free_angle = (scenario.enforced[0], False, *scenario.enforced[2:])
             position, velocity = state_distance(state, scenario.target_state, free_angle)
-        return lambert - self.weight * base.terminal_weight * terminal_penalty(
-            position, velocity, scenario.position_tolerance, scenario.velocity_tolerance)
+        return lambert + float(penalty_potential(terminal_penalty(position, velocity, scenario.position_tolerance,
+                                                                  scenario.velocity_tolerance),
+                                                 self.weight, base.terminal_weight, self.scale))
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)

@@ -52,7 +52,8 @@ def zoo_entry(config: dict[str, Any]) -> dict[str, Any]:
     if float(config.get("shaping_weight", 0.0)):
         wrappers.append({"agents.wrappers.TargetDistanceShaping": {
             "weight": float(config["shaping_weight"]), "gamma": float(config.get("gamma", 0.99)),
-            "towards": str(config.get("shaping_towards", "target"))}})
+            "towards": str(config.get("shaping_towards", "target")),
+            **({"scale": str(config["shaping_scale"])} if config.get("shaping_scale", "linear") != "linear" else {})}})
     if config.get("error_features"):
         features = {"predicted": bool(config.get("predicted_miss_features"))}
         if config.get("plan_miss_features"):

@@ -161,11 +161,14 @@ def test_no_shipped_model_is_a_clear_error_for_the_harness(tmp_path, monkeypatch
         shipped_policy(SCENARIOS["paper-geo"])
 
 
-@pytest.mark.parametrize("towards", ["target", "reference", "coast", "lambert", "coast_lambert"])
-def test_shaping_is_potential_based_and_telescopes(towards):
+@pytest.mark.parametrize("towards, scale", [("target", "linear"), ("reference", "linear"), ("coast", "linear"),
+                                           ("lambert", "linear"), ("coast_lambert", "linear"), ("coast", "log"),
+                                           ("coast_lambert", "log")])
+def test_shaping_is_potential_based_and_telescopes(towards, scale):
     from agents.wrappers import TargetDistanceShaping
 
-    env = TargetDistanceShaping(OrbitTransferEnv("paper-leo", control_step=10.0), gamma=1.0, towards=towards)
+    env = TargetDistanceShaping(OrbitTransferEnv("paper-leo", control_step=10.0), gamma=1.0, towards=towards,
+                                scale=scale)
     _, info = env.reset(seed=0)
     start_potential = env.potential
     total, terminated = 0.0, False
@@ -177,6 +180,18 @@ def test_shaping_is_potential_based_and_telescopes(towards):
     assert total == pytest.approx(-start_potential, rel=1e-9)
     with pytest.raises(ValueError, match="towards"):
         TargetDistanceShaping(OrbitTransferEnv("paper-leo"), towards="moon")
+    with pytest.raises(ValueError, match="scale must be one of"):
+        TargetDistanceShaping(OrbitTransferEnv("paper-leo"), towards="coast", scale="cubic")
+
+
+def test_the_log_potential_credits_each_halving_of_the_miss_alike():
+    from agents.wrappers import penalty_potential
+
+    linear = penalty_potential(np.array([1000.0, 2000.0]), 1.0, 0.1)
+    assert linear[0] - linear[1] == pytest.approx(100.0)  # the terminal reward's slope, 0.1 per tolerance
+    log = penalty_potential(np.array([1.0, 3.0, 4999.0, 9999.0]), 2.0, 0.1, "log")
+    # Halving 1 + p earns 2 log 2 whether the miss is 2 tolerances or 5,000.
+    assert log[0] - log[1] == pytest.approx(log[2] - log[3], rel=1e-4) == pytest.approx(2.0 * np.log(2.0), rel=1e-4)
 
 
 def test_error_features_extend_the_space_and_resolve_the_tolerance():
@@ -301,12 +316,13 @@ def test_lambert_shaping_needs_a_fixed_target_point():
         TargetDistanceShaping(OrbitTransferEnv("paper-geo"), towards="lambert")
 
 
-@pytest.mark.parametrize("towards", ["lambert", "coast_lambert"])
-def test_batched_lambert_shaping_equals_the_per_copy_wrapper(towards):
+@pytest.mark.parametrize("towards, scale", [("lambert", "linear"), ("coast_lambert", "linear"),
+                                           ("coast_lambert", "log"), ("coast", "log")])
+def test_batched_lambert_shaping_equals_the_per_copy_wrapper(towards, scale):
     from agents.train import make_env, make_vec_env
 
-    config = dict(shaping_weight=1.0, shaping_towards=towards, error_features=True, predicted_miss_features=True,
-                  gamma=1.0, env_kwargs=dict(control_step=10.0, terminal_weight=0.1))
+    config = dict(shaping_weight=1.0, shaping_towards=towards, shaping_scale=scale, error_features=True,
+                  predicted_miss_features=True, gamma=1.0, env_kwargs=dict(control_step=10.0, terminal_weight=0.1))
     batched = make_vec_env("orbit_env/PaperLEO-v0", dict(config, vec_env="batched"), 2, 0)
     single = make_env("orbit_env/PaperLEO-v0", dict(config, vec_env="dummy"))
     batched.reset()
