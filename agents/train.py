@@ -938,3 +938,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{Path(args.log_dir) / 'checkpoints'})", file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

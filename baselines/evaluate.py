@@ -626,8 +626,10 @@ def _write_json(path: str, document: dict) -> None:
         OutputError: when the file system refuses (the temporary file is removed, ``path`` is
             left as it was).
     """
+    from orbit_env.cli import provenance
     from orbit_env.files import write_text_atomically
 
+    document = {**document, "generated_by": provenance()}
     try:
         write_text_atomically(path, json.dumps(document, indent=2, default=float), "--json")
     except ValueError as exc:

@@ -588,7 +588,10 @@ def main(argv: list[str] | None = None) -> int:
         from orbit_env.files import write_text_atomically
 
         try:
-            write_text_atomically(args.json, json.dumps(report, indent=2, default=float), "--json")
+            from orbit_env.cli import provenance
+
+            write_text_atomically(args.json, json.dumps({**report, "generated_by": provenance()}, indent=2,
+                                                        default=float), "--json")
         except ValueError as exc:
             print(f"orbit-env benchmark: error: {exc}", file=sys.stderr)
             return 1

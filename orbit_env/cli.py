@@ -1,27 +1,65 @@
 """The ``orbit-env`` command line.
 
-The core package owns the entry point but not every command: ``evaluate`` lives in ``baselines``
-and is named here by module path, resolved only when that command runs (the way Gymnasium names
-environment entry points), so importing ``orbit_env`` never imports ``baselines`` or ``agents``.
+The core package owns the entry point but not every command: each command is an entry point of
+the group ``orbit_env.commands`` (pyproject.toml), registered by the layer that implements it
+(``evaluate`` by baselines, ``train`` by agents, ``benchmark`` by benchmarks), and imported only when
+it runs; so the core names no upper module and importing ``orbit_env`` imports none of them.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
+from importlib.metadata import PackageNotFoundError, entry_points, version
 
-#: command -> ("module:function", one-line help). Each function takes the remaining argv.
-COMMANDS: dict[str, tuple[str, str]] = {
-    "benchmark": ("benchmarks.run:main", "measure the speed of stepping, batched stepping, Lambert, controllers and PPO"),
-    "evaluate": ("baselines.evaluate:main", "run the reference methods on the paper's scenarios and print the table"),
-    "scenarios": ("orbit_env.cli:list_scenarios", "list the registered scenarios and Gymnasium ids"),
+#: One-line help of the known commands (the entry points say where each lives).
+HELP: dict[str, str] = {
+    "benchmark": "measure the speed of stepping, batched stepping, Lambert, controllers and PPO",
+    "evaluate": "run the reference methods on the paper's scenarios and print the table",
+    "scenarios": "list the registered scenarios and Gymnasium ids",
+    "train": "train PPO on a scenario (the same as python train.py)",
 }
+#: Which extra each command needs beyond the core, for the message when it is missing.
+EXTRAS = {"evaluate": "baselines", "train": "rl", "benchmark": "rl"}
+
+
+def commands() -> dict:
+    """The installed commands: name -> entry point."""
+    return {entry.name: entry for entry in entry_points(group="orbit_env.commands")}
+
+
+def provenance(argv: list[str] | None = None) -> dict:
+    """What made a results file: the package version, the git commit of the tree it ran from (None
+    outside a checkout, "+dirty" when it has uncommitted changes) and the command line."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    commit = None
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)
+        if head.returncode == 0:
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                                   capture_output=True, text=True, timeout=10)
+            commit = head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"package": "orbit-env", "version": package_version(), "commit": commit,
+            "command": " ".join(sys.argv if argv is None else argv)}
+
+
+def package_version() -> str:
+    """The installed orbit-env's version (``"unknown"`` when run from a tree that is not installed)."""
+    try:
+        return version("orbit-env")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 def list_scenarios(argv: list[str]) -> int:
     """Print each registered scenario with its Gymnasium id, reference and impulsive delta-V."""
-    argparse.ArgumentParser(prog="orbit-env scenarios", description=COMMANDS["scenarios"][1]).parse_args(argv)
+    argparse.ArgumentParser(prog="orbit-env scenarios", description=HELP["scenarios"]).parse_args(argv)
     import math
 
     from orbit_env import ENV_IDS, SCENARIOS, Scenario
@@ -43,18 +81,28 @@ def list_scenarios(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    available = commands()
     parser = argparse.ArgumentParser(
         prog="orbit-env",
         description="orbit-env: thrust-bounded orbital maneuvers after Lee & Cochran (1997).",
         epilog="Run 'orbit-env COMMAND --help' for a command's options.",
     )
-    parser.add_argument("command", choices=sorted(COMMANDS), help="; ".join(f"{k}: {v[1]}" for k, v in sorted(COMMANDS.items())))
+    parser.add_argument("--version", action="version", version=f"orbit-env {package_version()}")
+    parser.add_argument("command", choices=sorted(available),
+                        help="; ".join(f"{name}: {HELP.get(name, '')}" for name in sorted(available)))
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
         return 0 if argv else 2
+    if argv[0] == "--version":
+        parser.parse_args(argv[:1])  # prints the version and exits 0
     args = parser.parse_args(argv[:1])
-    module_name, function_name = COMMANDS[args.command][0].split(":")
-    function = getattr(importlib.import_module(module_name), function_name)
+    try:
+        function = available[args.command].load()
+    except ImportError as exc:
+        extra = EXTRAS.get(args.command)
+        hint = f": pip install 'orbit-env[{extra}]'" if extra else ""
+        print(f"orbit-env {args.command}: needs a package that is not installed ({exc}){hint}", file=sys.stderr)
+        return 2
     return int(function(argv[1:]) or 0)
 
 

@@ -138,7 +138,7 @@ def test_evaluate_writes_its_json_through_a_link(tmp_path):
     target.write_text("{}")
     link.symlink_to(target)
     assert main(["--scenario", "paper-geo", "--method", "impulsive", "--json", str(link)]) == 0
-    assert link.is_symlink() and set(json.loads(target.read_text())) == {"paper", "strict"}
+    assert link.is_symlink() and set(json.loads(target.read_text())) == {"paper", "strict", "generated_by"}
 
 
 def test_benchmark_refuses_an_unwritable_json_before_timing():

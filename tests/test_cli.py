@@ -1,0 +1,55 @@
+"""The command line: `orbit-env` and its commands found through entry points, --version,
+`python -m orbit_env`, `orbit-env train` the same as train.py, results stamped with what made them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*args, timeout=120):
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def test_version_and_module_entry():
+    from orbit_env.cli import package_version
+
+    result = _run("-m", "orbit_env", "--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"orbit-env {package_version()}"
+    assert package_version() != "unknown"
+    assert _run("-m", "orbit_env", "--help").stdout.count("evaluate") >= 1
+
+
+def test_every_command_is_an_entry_point_and_train_is_one():
+    from orbit_env.cli import commands
+
+    assert set(commands()) >= {"evaluate", "benchmark", "scenarios", "train"}
+    result = _run("-m", "orbit_env", "train", "--help")
+    assert result.returncode == 0 and "--log-dir" in result.stdout
+    assert "--log-dir" in _run("-m", "agents.train", "--help").stdout  # no longer silent
+
+
+def test_the_core_names_no_upper_module():
+    source = (ROOT / "orbit_env" / "cli.py").read_text()
+    assert "baselines." not in source and "agents." not in source and "benchmarks." not in source
+
+
+def test_the_wheel_carries_the_recipes():
+    import tomllib
+
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["agents"]
+    assert {"hyperparams/*.yml", "hyperparams/zoo/*.yml", "models/**/*"} <= set(data)
+
+
+def test_a_results_file_says_what_made_it(tmp_path):
+    from baselines.evaluate import main
+
+    out = tmp_path / "r.json"
+    assert main(["--scenario", "paper-geo", "--method", "impulsive", "--json", str(out)]) == 0
+    stamp = json.loads(out.read_text())["generated_by"]
+    assert stamp["package"] == "orbit-env" and stamp["version"]
+    assert stamp["commit"] is None or len(stamp["commit"].split("+")[0]) == 40
