@@ -9,7 +9,8 @@
   device, FIFO or socket is refused before any work. The text goes to a temporary file beside the
   target, renamed over it, so a killed run never leaves half a file.
 
-Every refusal is the caller's ``ValueError`` subclass (``error=``) naming the path and what is allowed.
+Every refusal is the caller's ``ValueError`` subclass (``error=``; :class:`FileError` by default)
+naming the path and what is allowed.
 """
 
 from __future__ import annotations
@@ -17,6 +18,13 @@ from __future__ import annotations
 import os
 import stat
 from pathlib import Path
+
+from orbit_env.errors import OrbitEnvInputError
+
+
+class FileError(OrbitEnvInputError):
+    """A file that cannot be read as input, or a path that cannot be written as output (the default
+    ``error`` of this module's functions; callers pass their own family's subclass)."""
 
 #: The largest scenario, config or run file read (bytes): every such file here is a few kB.
 MAX_INPUT_BYTES = 1 << 20
@@ -32,7 +40,7 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
-def read_text_file(path: str | os.PathLike, what: str, error: type[ValueError] = ValueError) -> str:
+def read_text_file(path: str | os.PathLike, what: str, error: type[ValueError] = FileError) -> str:
     """The UTF-8 text of the regular file ``path`` (links followed), at most :data:`MAX_INPUT_BYTES`;
     anything else raises ``error`` naming ``what`` (e.g. "the scenario file") and the path."""
     path = Path(path)
@@ -57,7 +65,7 @@ def read_text_file(path: str | os.PathLike, what: str, error: type[ValueError] =
         raise error(f"cannot read {what} {str(path)!r}: not UTF-8 text (byte {exc.start})") from None
 
 
-def check_nesting(document, what: str, error: type[ValueError] = ValueError, limit: int = MAX_NESTING) -> None:
+def check_nesting(document, what: str, error: type[ValueError] = FileError, limit: int = MAX_NESTING) -> None:
     """Raise ``error`` if ``document`` nests lists and mappings deeper than ``limit``."""
     stack = [(document, 1)]
     while stack:
@@ -69,7 +77,7 @@ def check_nesting(document, what: str, error: type[ValueError] = ValueError, lim
             stack.extend((child, depth + 1) for child in children)
 
 
-def parse_yaml(text: str, what: str, error: type[ValueError] = ValueError):
+def parse_yaml(text: str, what: str, error: type[ValueError] = FileError):
     """``yaml.safe_load(text)`` with aliases refused and nesting bounded (PyYAML needed)."""
     import yaml
 
@@ -98,7 +106,7 @@ def parse_yaml(text: str, what: str, error: type[ValueError] = ValueError):
         raise error(f"{what}: a value YAML cannot read: {exc}") from None
 
 
-def check_output_file(path: str | os.PathLike, option: str, error: type[ValueError] = ValueError) -> Path:
+def check_output_file(path: str | os.PathLike, option: str, error: type[ValueError] = FileError) -> Path:
     """The file ``path`` resolves to (a symlink's target), checked writable as a regular file
     before any work: a new file in an existing, writable folder, or an existing regular file."""
     text = os.fspath(path)
@@ -121,7 +129,7 @@ def check_output_file(path: str | os.PathLike, option: str, error: type[ValueErr
     return target
 
 
-def write_text_atomically(path: str | os.PathLike, text: str, option: str, error: type[ValueError] = ValueError) -> Path:
+def write_text_atomically(path: str | os.PathLike, text: str, option: str, error: type[ValueError] = FileError) -> Path:
     """Write ``text`` to ``path`` (checked by :func:`check_output_file`; a symlink written through)
     by a temporary file renamed over it; returns the file written. The file system's refusal
     raises ``error``, leaving ``path`` as it was."""

@@ -12,7 +12,15 @@ the outcome:
 * ``outside_space``: an observation outside ``observation_space``, a thrust above the bound, or a
   ``step`` accepted after the episode ended;
 * ``non_family_exceptions``: any other exception (a traceback about Python internals);
-* ``hangs``: a case that ran longer than ``--timeout`` seconds (10 by default).
+* ``hangs``: a case that ran longer than ``--timeout`` seconds (10 by default);
+* ``unsafe_loads``: a payload planted in a model folder ran while it was loaded.
+
+Categories beyond the core: the ``orbit-env evaluate`` command line, training configs and
+overrides, damaged model files, hostile input files (FIFOs, links to devices, alias bombs, deep
+nesting, huge integers, non-UTF-8, oversized), output paths (devices, FIFOs, folders, links: a
+replaced one counts as ``outside_space``), train.py's options up to the training, model folders
+with planted payloads through every loader, and counts and numbers past their limits (an accepted
+one counts as ``outside_space``).
 
 Usage: ``python scripts/fuzz.py [--cases 10000] [--seed 0] [--json fuzz.json] [--timeout 10]``.
 It prints a progress line every 500 cases and writes the counts (in all and per category) with
@@ -56,7 +64,7 @@ from orbit_env.constants import G0  # noqa: E402
 from orbit_env.dynamics import angular_momentum, gravity_terms, specific_energy, state_derivative  # noqa: E402
 
 FAMILY = (OrbitEnvInputError, ResetNeeded)
-OUTCOMES = ("ok", "family_errors", "nan_inf", "outside_space", "non_family_exceptions", "hangs")
+OUTCOMES = ("ok", "family_errors", "nan_inf", "outside_space", "non_family_exceptions", "hangs", "unsafe_loads")
 EXAMPLES_KEPT = 5  # per kind of failure and category
 
 
@@ -530,12 +538,248 @@ def case_model_load(rng):
         read_statistics(path)
 
 
+def _hostile_file_text(rng) -> bytes:
+    """Hostile contents for a scenario or config file."""
+    kind = rng.integers(9)
+    if kind == 0:  # an alias bomb of random depth and width
+        width, depth = int(rng.integers(2, 10)), int(rng.integers(1, 12))
+        lines = ["a0: &a0 [" + ", ".join(["x"] * width) + "]"]
+        lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * width) + "]" for i in range(1, depth)]
+        return ("\n".join(lines) + "\n").encode()
+    if kind == 1:  # deep nesting
+        depth = int(rng.integers(10, 60000))
+        return ("[" * depth + "]" * depth).encode()
+    if kind == 2:  # a huge integer where a number goes
+        digits = int(rng.integers(300, 6000))
+        return json.dumps({"scenarios": [{"name": "x", "initial_state": [6678.0, 0.0, 0.0, 0.0011],
+                                          "target_state": [7078.0, 3.0, 0.0, 0.001], "t_f": 1.0,
+                                          "thrust_limit_g": 0.1}]}).replace('"t_f": 1.0', '"t_f": ' + "9" * digits).encode()
+    if kind == 3:  # not UTF-8
+        return b"scenarios:\n  - name: \xff\xfe\n"
+    if kind == 4:  # over the size limit
+        return b" " * (1024 * 1024 + int(rng.integers(1, 1000)))
+    if kind == 5:  # a long or odd name
+        name = ["n" * int(rng.integers(90, 400)), "a\x00b", "../../x", "\u202e", ""][rng.integers(5)]
+        return json.dumps({"scenarios": [{"name": name, "initial_state": [6678.0, 0.0, 0.0, 0.0011],
+                                          "target_state": [7078.0, 3.0, 0.0, 0.001], "t_f": 2782.0,
+                                          "thrust_limit_g": 0.1}]}).encode()
+    if kind == 6:
+        return rng.bytes(int(rng.integers(0, 2048)))
+    if kind == 7:  # an alias in a config
+        return b"orbit_env/PaperLEO-v0:\n  net_arch: &n [64, 64]\n  other: *n\n"
+    return b"orbit_env/PaperLEO-v0:\n  n_envs: " + str(int(rng.integers(-5, 10**6))).encode() + b"\n"
+
+
+def _hostile_input_path(rng, suffix: str) -> Path:
+    """A path to read: a regular file of hostile text, a FIFO, a link to an endless device, a folder."""
+    import os
+
+    kind = rng.integers(6)
+    path = _TMP / f"in{int(rng.integers(10**9))}{suffix}"
+    if kind == 0:
+        os.mkfifo(path)
+    elif kind == 1:
+        path.symlink_to(["/dev/zero", "/dev/urandom", "/dev/null"][rng.integers(3)])
+    elif kind == 2:
+        path.mkdir()
+    elif kind == 3:
+        path.symlink_to(_TMP / "dangling-target")
+    else:
+        path.write_bytes(_hostile_file_text(rng))
+    return path
+
+
+def case_input_files(rng):
+    """Scenario files, hyperparameter files and run configs that are not what they should be."""
+    from agents.config import load_config, read_run_config
+    from orbit_env.scenarios import load_scenario_file
+
+    _layer_family()
+    what = rng.integers(3)
+    if what == 0:
+        load_scenario_file(_hostile_input_path(rng, [".json", ".yml", ".yaml"][rng.integers(3)]))
+    elif what == 1:
+        load_config("orbit_env/PaperLEO-v0", _hostile_input_path(rng, ".yml"))
+    else:
+        folder = _TMP / f"run{int(rng.integers(10**9))}"
+        folder.mkdir()
+        source = _hostile_input_path(rng, ".yml")
+        (folder / "config.yml").symlink_to(source)
+        read_run_config(folder)
+
+
+class _Destroyed(Exception):
+    pass
+
+
+def case_output_paths(rng):
+    """--json onto a device, FIFO, folder, link or missing folder: refused before work, or written
+    as a regular file; never a device, FIFO or link replaced."""
+    import os
+    import stat
+
+    from orbit_env.files import write_text_atomically
+
+    kind = rng.integers(7)
+    path = _TMP / f"out{int(rng.integers(10**9))}.json"
+    if kind == 0:
+        path = Path(["/dev/null", "/dev/zero", "/dev/full"][rng.integers(3)])
+    elif kind == 1:
+        os.mkfifo(path)
+    elif kind == 2:
+        path.mkdir()
+    elif kind == 3:
+        path.symlink_to(["/dev/null", str(_TMP), str(_TMP / "real.json"), str(_TMP / "nowhere" / "x")][rng.integers(4)])
+    elif kind == 4:
+        path = _TMP / "no-such-folder" / "x.json"
+    elif kind == 5:
+        (_TMP / "a-file").write_text("")
+        path = _TMP / "a-file" / "x.json"
+    before = os.lstat(path) if os.path.lexists(path) else None
+    try:
+        write_text_atomically(path, "{}", "--json")
+    finally:
+        if before is not None:
+            after = os.lstat(path)
+            if stat.S_IFMT(after.st_mode) != stat.S_IFMT(before.st_mode):
+                raise Violation("outside_space", f"{path} was replaced: {stat.filemode(before.st_mode)} -> "
+                                                 f"{stat.filemode(after.st_mode)}")
+
+
+def case_train_options(rng):
+    """train.py's command line, checked up to (not including) the training: plan_run, no torch."""
+    from agents.train import build_parser, check_log_dir, plan_run
+
+    _layer_family()
+    log_dir = [str(_TMP / f"r{int(rng.integers(10**9))}"), "/proc/x", str(_TMP / "a-file" / "r"), ""][rng.integers(4)]
+    (_TMP / "a-file").write_text("")
+    argv = ["--env", ["orbit_env/PaperGEO-v0", "orbit_env/PaperLEO-v0", "orbit_env/Nope-v0"][rng.integers(3)],
+            "--log-dir", log_dir]
+    option = rng.integers(6)
+    if option == 0:
+        argv += ["--seed", str([-1, 2**32, 2**64, 10**400, 0][rng.integers(5)])]
+    elif option == 1:
+        argv += ["--n-envs", str([0, 4097, 10**6, 2][rng.integers(4)])]
+    elif option == 2:
+        argv += ["--timesteps", ["9" * int(rng.integers(1, 500)), "0", "1e5"][rng.integers(3)]]
+    keys = ["learning_rate", "clip_range", "log_std_init", "net_arch", "n_steps", "batch_size", "n_envs", "n_epochs",
+            "max_grad_norm", "shaping_weight", "checkpoint_freq"]
+    values = ["1e300", "-1e300", ".nan", ".inf", "0", "-1", "1000", "-1000", "[1000000000]", "[64, 64]", "1000000000",
+              "0.5", "3.0e-4"]
+    argv += ["--hyperparams", *[f"{keys[rng.integers(len(keys))]}={values[rng.integers(len(values))]}"
+                                for _ in range(int(rng.integers(1, 3)))]]
+    parser = build_parser()
+    import contextlib
+    import io
+
+    with contextlib.redirect_stderr(io.StringIO()):
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exit_:
+            raise CommandLineExit(str(argv)) from None
+    check_log_dir(args.log_dir)
+    plan_run(args)  # everything train.py checks before torch loads; a valid plan is "ok"
+
+
+def _payload_folder(rng, marker: Path) -> Path:
+    """A copy of the shipped paper-geo model with a pickle payload planted somewhere."""
+    import base64
+    import pickle
+    import shutil
+    import zipfile
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    folder = _TMP / f"p{int(rng.integers(10**9))}"
+    shutil.copytree(_SHIPPED_MODEL.parent, folder)
+    payload = pickle.dumps(Payload())
+    where = rng.integers(3)
+    if where == 0:  # the archive's serialized entries (what PPO.load would unpickle)
+        with zipfile.ZipFile(folder / "model.zip") as archive:
+            entries = {name: archive.read(name) for name in archive.namelist()}
+        data = json.loads(entries["data"])
+        for value in data.values():
+            if isinstance(value, dict) and ":serialized:" in value and rng.uniform() < 0.7:
+                value[":serialized:"] = base64.b64encode(payload).decode()
+        entries["data"] = json.dumps(data).encode()
+        with zipfile.ZipFile(folder / "model.zip", "w") as archive:
+            for name, content in entries.items():
+                archive.writestr(name, content)
+    elif where == 1:  # pickled statistics where the arrays should be
+        (folder / "vecnormalize.npz").unlink()
+        (folder / "vecnormalize.pkl").write_bytes(payload)
+    else:  # the tensor file
+        with zipfile.ZipFile(folder / "model.zip") as archive:
+            entries = {name: archive.read(name) for name in archive.namelist()}
+        entries["policy.pth"] = payload
+        with zipfile.ZipFile(folder / "model.zip", "w") as archive:
+            for name, content in entries.items():
+                archive.writestr(name, content)
+    return folder
+
+
+def case_payload_loading(rng):
+    """A model folder with a planted payload, through every loader: the payload must never run."""
+    marker = _TMP / f"PAYLOAD_RAN_{int(rng.integers(10**9))}"
+    folder = _payload_folder(rng, marker)
+    _layer_family()
+    try:
+        loader = rng.integers(3)
+        if loader == 0:
+            from agents.ppo import PPOPolicy
+
+            PPOPolicy.from_path(folder, "paper-geo")
+        elif loader == 1:
+            from agents.archive import read_model
+
+            read_model(folder / "model.zip", {})
+        else:
+            import agents
+
+            agents.load(folder)
+    finally:
+        if marker.exists():
+            raise Violation("unsafe_loads", f"a payload planted in {folder} ran")
+
+
+def case_bounds(rng):
+    """Counts, sizes and numbers past their limits."""
+    from orbit_env.env import encode_observation
+    from orbit_env.perturbations import PerturbationConfig
+
+    family = orbit_env.SCENARIOS["random-leo"]
+    kind = rng.integers(6)
+    if kind == 0:
+        family.members("test", [10**9, -5, 2**63, 1.5, True][rng.integers(5)])
+    elif kind == 1:
+        BatchedOrbitTransferEnv("random-leo", int([10**6, 65537, 10**9][rng.integers(3)]))
+    elif kind == 2:
+        orbit_env.SCENARIOS["paper-leo"].replace(t_f=[1e-6, 10**400, 10**5000, 0.5][rng.integers(4)])
+    elif kind == 3:
+        PerturbationConfig(specific_impulse_s=float(rng.choice([1e-3, 0.0, -1.0, 1e7])))
+    elif kind == 4:
+        scale = orbit_env.ObservationScale.for_scenario(orbit_env.SCENARIOS["paper-leo"])
+        state = list(rng.normal(size=4))
+        state[int(rng.integers(4))] = float(rng.choice([np.nan, np.inf, -np.inf]))
+        encode_observation(state, state, 0.0, 100.0, scale)
+    else:
+        scale = orbit_env.ObservationScale.for_scenario(orbit_env.SCENARIOS["paper-leo"])
+        obs = rng.normal(size=12).astype(np.float32)
+        obs[int(rng.integers(12))] = np.nan
+        orbit_env.decode_observation(obs, scale)
+    raise Violation("outside_space", f"bounds case {kind} was accepted")
+
+
 SCENARIOS_LIST = [orbit_env.SCENARIOS["paper-leo"], orbit_env.SCENARIOS["paper-geo"], orbit_env.SCENARIOS["random-leo"]]
 CATEGORIES = {
     "scenario": case_scenario, "family": case_family, "constructor": case_constructor, "reset": case_reset,
     "step": case_step, "batched": case_batched, "lambert": case_lambert, "lambert_batch": case_lambert_batch,
     "kepler_dynamics": case_kepler, "calling_order": case_order,
     "evaluate_cli": case_evaluate_cli, "train_config": case_train_config, "model_load": case_model_load,
+    "input_files": case_input_files, "output_paths": case_output_paths, "train_options": case_train_options,
+    "payload_loading": case_payload_loading, "bounds": case_bounds,
 }
 
 
@@ -579,7 +823,7 @@ def run(cases: int, seed: int, timeout: float, progress_every: int = 500) -> dic
         if (index + 1) % progress_every == 0 or index + 1 == cases:
             totals = {k: sum(c[k] for c in counts.values()) for k in OUTCOMES}
             print(f"[fuzz] {index + 1}/{cases} cases, {totals['nan_inf']} nan/inf, {totals['outside_space']} outside, "
-                  f"{totals['non_family_exceptions']} non-family, {totals['hangs']} hangs, "
+                  f"{totals['non_family_exceptions']} non-family, {totals['hangs']} hangs, {totals['unsafe_loads']} unsafe loads, "
                   f"{time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
     totals = {k: sum(c[k] for c in counts.values()) for k in ("cases",) + OUTCOMES}
     return {"seed": seed, "timeout_s": timeout, "seconds": time.perf_counter() - start, **totals,
@@ -619,7 +863,8 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.json).write_text(json.dumps(report, indent=2, default=str))
     print(json.dumps({k: report[k] for k in ("cases",) + OUTCOMES}))
     print(f"wrote {args.json}")
-    return 0 if report["nan_inf"] + report["outside_space"] + report["non_family_exceptions"] + report["hangs"] == 0 else 1
+    failures = ("nan_inf", "outside_space", "non_family_exceptions", "hangs", "unsafe_loads")
+    return 0 if sum(report[k] for k in failures) == 0 else 1
 
 
 if __name__ == "__main__":
