@@ -493,7 +493,8 @@ def batched_training_env(scenario: Any, config: dict[str, Any], n_envs: int, *, 
     starts = PartWayStarts(fraction, along) if fraction else None
     batched = BatchedOrbitTransferEnv(scenario, n_envs, control_step=env_kwargs.get("control_step"),
                                       terminal_weight=float(env_kwargs.get("terminal_weight", 0.1)), backend=backend,
-                                      episode_starts=starts, perturbations=env_kwargs.get("perturbations"))
+                                      episode_starts=starts, perturbations=env_kwargs.get("perturbations"),
+                                      render_mode=render_mode)
     venv = OrbitVecEnv(env=batched, render_mode=render_mode)
     shaping = float(config.get("shaping_weight", 0.0))
     features = bool(config.get("error_features", False))

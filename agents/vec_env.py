@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from orbit_env.errors import ResetNeeded
 from orbit_env.vector import PERTURBED_INFO_KEYS, BatchedOrbitTransferEnv
 
 #: What ``render_mode`` may be: frames come from ``get_images`` (SB3 tiles them for "human").
@@ -80,7 +81,10 @@ class OrbitVecEnv(VecEnv):
         if env is None:
             env = BatchedOrbitTransferEnv(scenario, num_envs, control_step=control_step,
                                           terminal_weight=terminal_weight, backend=backend,
-                                          perturbations=perturbations)
+                                          perturbations=perturbations, render_mode=render_mode)
+        elif env.render_mode != render_mode:
+            raise ValueError(f"render_mode {render_mode!r} differs from the wrapped env's {env.render_mode!r}: "
+                             "build the BatchedOrbitTransferEnv with the same render_mode")
         self.env = env
         self.full_info = bool(full_info)
         self._actions: np.ndarray | None = None
@@ -89,10 +93,6 @@ class OrbitVecEnv(VecEnv):
         self._episode_returns = np.zeros(n)
         self._episode_lengths = np.zeros(n, dtype=np.int64)
         self._t_start = time.time()
-        # Per-copy path, last thrust and renderer, kept only when rendering.
-        self._paths: list[list[np.ndarray]] = [[] for _ in range(n)]
-        self._last_thrust = np.zeros((n, 2))
-        self._renderers: list[Any] = [None] * n
         #: The last step's rewards in float64 (``step_wait`` returns them as float32, as SB3 does).
         self.last_rewards = np.zeros(n)
         super().__init__(n, env.single_observation_space, env.single_action_space)
@@ -107,9 +107,6 @@ class OrbitVecEnv(VecEnv):
         self._reset_options()
         self._episode_returns[:] = 0.0
         self._episode_lengths[:] = 0
-        if self._render_mode is not None:
-            for i in range(self.num_envs):
-                self._start_path(i)
         return observations
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -125,10 +122,6 @@ class OrbitVecEnv(VecEnv):
         infos = self._copy_infos(info, np.arange(n)) if self.full_info else [{} for _ in range(n)]
         self._episode_returns += rewards
         self._episode_lengths += 1
-        if self._render_mode is not None:
-            for i in range(n):
-                self._paths[i].append(np.array(info["state"][i], dtype=float))
-                self._last_thrust[i] = info["thrust"][i]
         if dones.any():
             index = np.flatnonzero(dones)
             done = index.tolist()
@@ -155,9 +148,6 @@ class OrbitVecEnv(VecEnv):
                 entry["episode"] = {"r": round(returns[k], 6), "l": int(lengths[k]), "t": elapsed}
             self._episode_returns[index] = 0.0
             self._episode_lengths[index] = 0
-            if self._render_mode is not None:
-                for i in done:
-                    self._start_path(i)
         # The float64 rewards, before SB3's float32: wrappers that add to them do so at full precision.
         self.last_rewards = rewards
         return observations, rewards.astype(np.float32), dones, infos
@@ -188,26 +178,14 @@ class OrbitVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        """Each copy's frame (its path so far, as ``OrbitTransferEnv.render``), or None when not rendering."""
+        """Each copy's frame (its path so far, as ``OrbitTransferEnv.render``: the batched env's
+        ``render()``), or None when not rendering."""
         if self._render_mode is None:
             return [None for _ in range(self.num_envs)]
-        from orbit_env.rendering import OrbitRenderer
-
-        frames = []
-        for i, scenario in enumerate(self.env.scenarios):
-            if scenario is None or not self._paths[i]:
-                raise RuntimeError("call reset() before get_images()")
-            renderer = self._renderers[i]
-            if renderer is None or renderer.scenario is not scenario:
-                renderer = self._renderers[i] = OrbitRenderer(scenario, scenario.reference_trajectory)
-            frames.append(renderer.draw(self._paths[i], self._paths[i][-1], tuple(self._last_thrust[i])))
-        return frames
-
-    # -- helpers -------------------------------------------------------------------------------
-    def _start_path(self, i: int) -> None:
-        """Copy ``i`` has just started an episode: its path is its scenario's initial state."""
-        self._paths[i] = [np.array(self.env.scenarios[i].initial_state, dtype=float)]
-        self._last_thrust[i] = 0.0
+        try:
+            return list(self.env.render())
+        except ResetNeeded:
+            raise RuntimeError("call reset() before get_images()") from None
 
     def _get_indices(self, indices: VecEnvIndices) -> list[int]:
         return list(super()._get_indices(indices))

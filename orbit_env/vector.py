@@ -237,7 +237,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
     ``PerturbedOrbitTransferEnv(...).reset(seed=s + i)`` and its steps bit for bit.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
 
     def __init__(
         self,
@@ -249,8 +249,13 @@ class BatchedOrbitTransferEnv(VectorEnv):
         backend: str = "auto",
         episode_starts: EpisodeStarts | None = None,
         perturbations: PerturbationConfig | str | None = None,
+        render_mode: str | None = None,
     ) -> None:
         num_envs = errors.integer(num_envs, "num_envs", low=1, high=errors.MAX_NUM_ENVS)
+        if render_mode not in (None, "rgb_array"):
+            raise OrbitEnvInputError(f"render_mode must be None or 'rgb_array' (one frame per copy from render()), "
+                                     f"got {errors.describe(render_mode)}; for a window use OrbitTransferEnv(render_mode='human')")
+        self.render_mode = render_mode
         self.perturbations = perturbation_config(perturbations)
         if episode_starts is not None and not callable(episode_starts):
             raise OrbitEnvInputError(f"episode_starts must be callable (scenario, rng) -> (t0, state) or None, "
@@ -298,6 +303,9 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._delta_v = np.zeros(n)
         self._thrust = np.zeros((2, n))
         self._started = False
+        # Each copy's path this episode and its renderer, kept only when rendering.
+        self._paths: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self._renderers: list = [None] * n
         config = self.perturbations
         #: One perturbation model per copy (None: the unperturbed environment's own step).
         self._models = [PerturbationModel(config) for _ in range(n)] if config.active else None
@@ -342,6 +350,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
             self._enter_episodes(indices, initial_times, initial_states)
         self._start_perturbations(indices)
         self._started = True
+        self._start_paths(indices)
         observations = self._observations()
         if initial_states is not None or self._navigation_x is not None:
             # A start beyond the bounds (it ends at the first step) or seen beyond them by the
@@ -394,6 +403,9 @@ class BatchedOrbitTransferEnv(VectorEnv):
             terminal_errors, success, reward_terminal = compiled_terminal
         else:
             reward_terminal = np.zeros(n)
+        if self.render_mode is not None:
+            for i in range(n):
+                self._paths[i].append(self._x[:, i].copy())
         if not done.size:
             info = self._info(reward_fuel, reward_terminal)
             return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
@@ -418,6 +430,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
             info[f"_{key}"] = terminated
         self._start_episodes(done, None)
         self._start_perturbations(done)
+        self._start_paths(done)
         observations[done] = self._observations(done)
         if self._navigation_x is not None:
             observations[done] = np.clip(observations[done], self.single_observation_space.low,
@@ -426,6 +439,33 @@ class BatchedOrbitTransferEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release: the copies hold no windows or processes."""
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """With ``render_mode="rgb_array"``: one RGB frame per copy, its path this episode, craft and
+        last thrust, as :meth:`OrbitTransferEnv.render` draws them (a copy that has just finished
+        shows its new episode's start, as same-step autoreset leaves it); None otherwise."""
+        if self.render_mode is None:
+            return None
+        if not self._started:
+            raise ResetNeeded("call reset() before render()")
+        from orbit_env.rendering import OrbitRenderer
+
+        frames = []
+        for i, scenario in enumerate(self.scenarios):
+            renderer = self._renderers[i]
+            if renderer is None or renderer.scenario is not scenario:
+                renderer = self._renderers[i] = OrbitRenderer(scenario, scenario.reference_trajectory)
+            path = self._paths[i]
+            thrust = (0.0, 0.0) if len(path) == 1 else tuple(self._thrust[:, i])  # a new episode: no thrust yet
+            frames.append(renderer.draw(path, path[-1], thrust))
+        return tuple(frames)
+
+    def _start_paths(self, indices: np.ndarray) -> None:
+        """The copies ``indices`` have just started an episode: each path is its start state."""
+        if self.render_mode is None:
+            return
+        for i in np.asarray(indices).tolist():
+            self._paths[i] = [self._x[:, i].copy()]
 
     # -- internals -----------------------------------------------------------------------------
     def _diverged(self, copies: np.ndarray) -> None:

@@ -1,5 +1,6 @@
 """OrbitVecEnv as SB3 expects a VecEnv: Monitor's episode entries, rgb_array frames; agents.load."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -147,3 +148,20 @@ def test_agents_load_refuses_a_run_whose_environment_now_builds_another_scenario
     monkeypatch.setitem(SCENARIOS, "paper-geo", SCENARIOS["paper-geo"].replace(thrust_limit=0.5 * G0))
     with pytest.raises(ScenarioMismatchError, match="differs in thrust_limit"):
         agents.load(run)
+
+
+def test_make_vec_renders_each_copy_as_the_single_environment():
+    """gym.make_vec(id, render_mode="rgb_array"): the core batched env draws one frame per copy."""
+    ours = gym.make_vec("orbit_env/PaperGEO-v0", num_envs=2, render_mode="rgb_array", control_step=5.0)
+    single = gym.make("orbit_env/PaperGEO-v0", render_mode="rgb_array", control_step=5.0)
+    ours.reset(seed=0)
+    single.reset(seed=0)
+    action = np.array([0.3, 1.0], np.float32)
+    for _ in range(7):
+        ours.step(np.stack([action, action]))
+        single.step(action)
+    frames = ours.render()
+    assert isinstance(frames, tuple) and len(frames) == 2
+    np.testing.assert_array_equal(frames[0], single.render())
+    with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array'"):
+        gym.make_vec("orbit_env/PaperGEO-v0", num_envs=2, render_mode="human")
