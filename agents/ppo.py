@@ -29,34 +29,14 @@ __all__ = ["MODELS_DIR", "ModelLoadError", "PPOPolicy", "ScenarioMismatchError",
            "shipped_robust_policy"]
 
 MODELS_DIR = Path(__file__).with_name("models")
-#: The fingerprint of the scenario each shipped model was trained on, as registered when it was
-#: trained. Their config.yml predates ``trained_on``, so what they were trained on is derived from
-#: the registry at load time; this pin catches a registry that has changed since.
-SHIPPED_FINGERPRINTS = {
-    "orbit_env__PaperLEO-v0": "b1b4923ee657e4ccebd789080e2041bc87dfc29962d29fa76977e33f21b2137e",
-    "orbit_env__PaperGEO-v0": "637547f597628163bc0627531d97e627d34d3298e3c5f487f738c12140142026",
-}
-
-
 def _run_folder_name(env_id: str) -> str:
     return env_id.replace("/", "__")
 
 
 def read_trained_on(folder: Path, config: dict) -> TrainedOn:
-    """What the run in ``folder`` (whose read config is ``config``) was trained on.
-
-    Recorded in config.yml by ``train.py``; derived from the registry for older runs, and for a
-    shipped model checked against :data:`SHIPPED_FINGERPRINTS`.
-    """
-    folder = Path(folder)
-    trained_on = trained_on_from_run_config(config, str(folder / "config.yml"))
-    pinned = SHIPPED_FINGERPRINTS.get(folder.name) if folder.resolve().parent == MODELS_DIR.resolve() else None
-    if "trained_on" not in config and pinned is not None and trained_on.fingerprint != pinned:
-        raise ScenarioMismatchError(
-            f"the shipped PPO model in {folder} was trained on {trained_on.kind} {trained_on.name!r} as it was "
-            f"registered then (fingerprint {pinned[:12]}); the registered {trained_on.name!r} has changed since "
-            f"(fingerprint now {trained_on.fingerprint[:12]}): retrain the model, or restore the scenario")
-    return trained_on
+    """What the run in ``folder`` (whose read config is ``config``) was trained on: recorded in
+    config.yml by ``train.py`` (every shipped model's), derived from the registry for older runs."""
+    return trained_on_from_run_config(config, str(Path(folder) / "config.yml"))
 
 
 def read_run(folder: str | Path) -> tuple[dict, TrainedOn]:

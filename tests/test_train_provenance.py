@@ -96,7 +96,7 @@ def test_each_shipped_model_derives_what_it_was_trained_on_from_its_config(scena
     trained = shipped_policy.trained_on(scenario_id)
     assert trained.kind == "scenario" and trained.name == scenario_id
     assert trained.fingerprint == scenario_fingerprint(SCENARIOS[scenario_id])
-    assert trained.control_step == {"paper-leo": 10.0, "paper-geo": 1.0}[scenario_id]
+    assert trained.control_step == {"paper-leo": 30.0, "paper-geo": 1.0}[scenario_id]
 
 
 VARIANTS = {
@@ -280,10 +280,7 @@ def test_the_model_and_its_wrappers_must_agree(tmp_path):
 
 @pytest.mark.parametrize("scenario_id", SHIPPED)
 def test_a_shipped_model_refuses_when_its_registered_scenario_has_changed(scenario_id, monkeypatch):
-    # A config.yml that predates trained_on (paper-leo's): the fingerprint pinned when it shipped
-    # catches the change; one that records it (paper-geo's, shipped 2026-12-22) names the difference.
+    # Every shipped config.yml records what it was trained on, so the change is named.
     monkeypatch.setitem(SCENARIOS, scenario_id, SCENARIOS[scenario_id].replace(velocity_tolerance=5e-3))
-    message = (f"the registered {scenario_id!r} has changed since" if scenario_id == "paper-leo" else
-               "differs in velocity_tolerance")
-    with pytest.raises(ScenarioMismatchError, match=message):
+    with pytest.raises(ScenarioMismatchError, match="differs in velocity_tolerance"):
         shipped_policy(scenario_id)

@@ -26,7 +26,7 @@ def test_the_zoo_file_is_written_from_ppo_yml_and_current():
     assert eval(entry["policy_kwargs"], {"dict": dict}) == {"net_arch": leo["net_arch"], "log_std_init": leo["log_std_init"]}
     assert eval(entry["normalize"], {}) == {"norm_obs": True, "norm_reward": False}
     assert entry["learning_rate"] == f"lin_{leo['learning_rate']!r}"
-    assert env_kwargs_argument(leo) == ["control_step:10.0", "terminal_weight:0.1"]
+    assert env_kwargs_argument(leo) == ["control_step:30.0", "terminal_weight:0.1"]
 
 
 def test_the_zoo_trains_the_geo_recipe(tmp_path):

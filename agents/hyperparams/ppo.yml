@@ -29,21 +29,26 @@ orbit_env/PaperLEO-v0:
   # Off: the rewards are O(1) per step already, and on GEO VecNormalize's reward scaling sent
   # every variant tried 40-60 km below the target (README, "How the learning problem is shaped").
   normalize_rewards: false
-  # Potential-based shaping on the zero-effort miss: the terminal error the spacecraft would end
-  # with if it coasted from here to t_f (agents/wrappers.py).
+  # Potential-based shaping on the impulsive cost to go: minus the two-impulse Lambert delta-V from
+  # the current state to the target at t_f, over dv_ref (agents/wrappers.py lambert_potential):
+  # computed from the observation alone; a step that spends delta-V as the impulsive solution would
+  # earns ~0. (The coast potential of the recipe before 2026-12-22, shaping_towards: coast, swamps
+  # the fuel term by ~500 x at the start and taught expensive, radial first burns: docs/ppo.md.)
   shaping_weight: 1.0
-  shaping_towards: coast
+  shaping_towards: lambert
   # The errors on a log scale in tolerance units, now and (predicted) at t_f if coasting
   # (agents/features.py): over the 2,400 s coast the current errors say little about the arrival.
   error_features: true
   predicted_miss_features: true
-  # (shaping_towards: coast_lambert with action_deadzone: 0.2 reached 1.10-1.21 x the floor on seed 0
-  # but 1.55-3.88 x on seeds 1-4, no seed succeeding: docs/ppo.md, 2026-12-22.)
+  # Outputs of magnitude below 0.2 coast exactly (the coasts cost nothing, as the floor's do).
+  action_deadzone: 0.2
   log_std_init: -1.0
-  checkpoint_freq: 100000
-  # 10 s control steps: 279 decisions per episode instead of 2782 (RK4 sub-steps keep the physics).
+  checkpoint_freq: 250000
+  # 30 s control steps: 93 decisions per episode (RK4 sub-steps keep the physics); the floor on
+  # this grid is 0.340718 km/s, 0.014 % above the 1 s grid's. With 10 s steps the same recipe did
+  # not land within the tolerance (docs/ppo.md, 2026-12-22).
   env_kwargs:
-    control_step: 10.0
+    control_step: 30.0
     terminal_weight: 0.1
 
 orbit_env/PaperGEO-v0:

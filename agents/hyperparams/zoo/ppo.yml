@@ -2,7 +2,7 @@
 # rl-baselines3-zoo's format. Not carried: checkpoint_freq, vec_env, start_part_way, start_along (the zoo's own options).
 # Train: python -m rl_zoo3.train --algo ppo --env ID --gym-packages orbit_env --conf-file agents/hyperparams/zoo/ppo.yml --env-kwargs (the entry's line below)
 
-# --env-kwargs control_step:10.0 terminal_weight:0.1
+# --env-kwargs control_step:30.0 terminal_weight:0.1
 orbit_env/PaperLEO-v0:
   n_envs: 8
   n_timesteps: 3000000.0
@@ -21,9 +21,11 @@ orbit_env/PaperLEO-v0:
   - agents.wrappers.TargetDistanceShaping:
       weight: 1.0
       gamma: 1.0
-      towards: coast
+      towards: lambert
   - agents.features.ErrorFeatures:
       predicted: true
+  - agents.wrappers.DeadzoneActions:
+      deadzone: 0.2
 
 # --env-kwargs control_step:1.0 terminal_weight:0.1
 orbit_env/PaperGEO-v0:
