@@ -272,7 +272,9 @@ def test_the_compiled_aids_hand_a_coast_kepler_refuses_to_the_numpy_path():
     pytest.importorskip("numba")
     from agents.batched_wrappers import batched_training_env
 
-    aids = batched_training_env("paper-leo", load_config("orbit_env/PaperLEO-v0"), 4)
+    # The coast potential (the one the kernel computes by Kepler) with the predicted-miss features.
+    config = {**load_config("orbit_env/PaperLEO-v0"), "shaping_towards": "coast"}
+    aids = batched_training_env("paper-leo", config, 4)
     observations = aids.reset()
     env = aids.batched
     # Copy 1 on a parabola (e = 1 to round-off): Kepler's equation is refused there, RK4 coasts it.

@@ -281,7 +281,7 @@ def test_the_floor_aids_are_validated(tmp_path, capsys):
         assert f"{name} needs a single scenario or a finite training set, and orbit_env/RandomLEO-v0 is the family" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="start_along 'reference' enters between its grid times"):
         check_config({**config, "vec_env": "batched", "action_mode": "floor_residual", "start_part_way": 0.5,
-                      "start_along": "reference"}, "test")
+                      "start_along": "reference", "action_deadzone": 0.0}, "test")
     from agents.wrappers import FloorResidualActions
 
     for bad in (0.0, float("nan"), 1.5, "0.1"):

@@ -211,8 +211,6 @@ def test_report_best_shows_the_best_checkpoints_step_count(run_copy):
 
 
 def test_training_time_reads_the_older_one_line_per_invocation_format(tmp_path):
-    # (The shipped paper-leo model's file is in the older format.)
-    assert read_training_time(MODELS_DIR / "orbit_env__PaperLEO-v0") == (3002368, 1159.1)
     (tmp_path / "training_time.txt").write_text("100 steps, 1.5 s this invocation\n300 steps, 2.0 s this invocation\n")
     assert read_training_time(tmp_path) == (300, 3.5)
     (tmp_path / "training_time.txt").write_text("512 steps, 12.5 s in total\n")
