@@ -53,6 +53,15 @@ MODEL_METHOD_PREFIX = "model:"
 MODEL_METHOD = "agents.ppo:RunPolicies"
 
 
+def missing_extras(name: str) -> dict[str, list[str]]:
+    """For the method ``name``: each extra its entry point names (``ppo = "agents.ppo:... [rl]"``)
+    whose requirements are not all installed, with the missing ones (:func:`orbit_env.cli.missing_extras`)."""
+    from orbit_env.cli import missing_extras as of_entry
+
+    entry = next((e for e in entry_points(group=ENTRY_POINT_GROUP) if e.name == name), None)
+    return of_entry(entry) if entry is not None else {}
+
+
 def available_methods() -> dict[str, str]:
     """Built-in methods plus those other installed packages register as entry points."""
     methods = dict(METHODS)
@@ -495,6 +504,16 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--method {name!r}: a trained model is given as --model PATH")
         if name not in available_methods():
             parser.error(f"--method: unknown method {name!r}; known: {list(available_methods())}")
+    lacking = {name: missing_extras(name) for name in methods}
+    for name, missing in lacking.items():
+        if missing and args.method:  # asked for by name: it cannot run here
+            extra, projects = next(iter(missing.items()))
+            parser.error(f"--method {name}: needs the {extra!r} extra ({', '.join(projects)} not installed): "
+                         f"pip install 'orbit-env[{extra}]'")
+        if missing:  # the default list: the rest runs, this one is left out and said so
+            extra = next(iter(missing))
+            print(f"orbit-env evaluate: leaving out {name} (needs pip install 'orbit-env[{extra}]')", file=sys.stderr)
+    methods = [name for name in methods if not lacking[name]]
     for path in args.model or []:
         # Absolute, so a worker (a Ray task, another node's process) finds the same files.
         name = MODEL_METHOD_PREFIX + str(Path(path).resolve())

@@ -49,6 +49,37 @@ def provenance(argv: list[str] | None = None) -> dict:
             "command": " ".join(sys.argv if argv is None else argv)}
 
 
+def _installed(distribution: str) -> bool:
+    """Whether the distribution ``distribution`` (a requirement's project name) is installed."""
+    from importlib.metadata import distribution as find
+
+    try:
+        find(distribution)
+    except PackageNotFoundError:
+        return False
+    return True
+
+
+def missing_extras(entry) -> dict[str, list[str]]:
+    """Each extra the entry point ``entry`` names (an entry point ``NAME = "MODULE:FUNCTION [rl]"``) whose
+    requirements are not all installed, with the missing projects; {} when nothing is missing."""
+    import re
+    from importlib.metadata import requires
+
+    try:
+        requirements = requires("orbit-env") or []
+    except PackageNotFoundError:
+        return {}
+    missing: dict[str, list[str]] = {}
+    for extra in entry.extras:
+        for requirement in requirements:
+            if re.search(rf"extra\s*==\s*['\"]{re.escape(extra)}['\"]", requirement):
+                project = re.match(r"[A-Za-z0-9._-]+", requirement).group(0)
+                if not _installed(project):
+                    missing.setdefault(extra, []).append(project)
+    return missing
+
+
 def package_version() -> str:
     """The installed orbit-env's version (``"unknown"`` when run from a tree that is not installed)."""
     try:
@@ -96,6 +127,12 @@ def main(argv: list[str] | None = None) -> int:
     if argv[0] == "--version":
         parser.parse_args(argv[:1])  # prints the version and exits 0
     args = parser.parse_args(argv[:1])
+    missing = missing_extras(available[args.command])
+    if missing:
+        extra, projects = next(iter(missing.items()))
+        print(f"orbit-env {args.command}: needs the {extra!r} extra ({', '.join(projects)} not installed): "
+              f"pip install 'orbit-env[{extra}]'", file=sys.stderr)
+        return 2
     try:
         function = available[args.command].load()
     except ImportError as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bisect
+import importlib.util
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -214,6 +215,9 @@ def _decoded_entries(o, length: float, speed: float, time: float, horizon: float
     return state, error, t, t + o[11] * horizon
 
 
+_HAS_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
+
+
 class OrbitTransferEnv(gym.Env):
     """Planar thrust-bounded orbital transfer after Lee & Cochran (1997).
 
@@ -312,7 +316,9 @@ class OrbitTransferEnv(gym.Env):
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+    # "human" (a matplotlib window) only where matplotlib is installed (the plots extra): a core-only
+    # install offers what it can draw, so Gymnasium's check_env, which opens every listed mode, passes.
+    metadata = {"render_modes": (["human"] if _HAS_MATPLOTLIB else []) + ["rgb_array"], "render_fps": 30}
 
     def __init__(
         self,

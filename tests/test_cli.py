@@ -53,3 +53,34 @@ def test_a_results_file_says_what_made_it(tmp_path):
     stamp = json.loads(out.read_text())["generated_by"]
     assert stamp["package"] == "orbit-env" and stamp["version"]
     assert stamp["commit"] is None or len(stamp["commit"].split("+")[0]) == 40
+
+
+def test_a_command_or_method_that_needs_a_missing_extra_exits_2_naming_it(monkeypatch, capsys):
+    import pytest
+
+    import orbit_env.cli as cli
+    from baselines.evaluate import main as evaluate_main
+
+    monkeypatch.setattr(cli, "_installed", lambda project: project not in ("pyyaml", "torch"))
+    assert cli.main(["train", "--help"]) == 2
+    assert "pip install 'orbit-env[rl]'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        evaluate_main(["--scenario", "paper-geo", "--method", "ppo"])
+    assert info.value.code == 2 and "--method ppo: needs the 'rl' extra" in capsys.readouterr().err
+    # The default list leaves such methods out, says so, and runs the rest.
+    assert evaluate_main(["--scenario", "paper-geo", "--protocol", "strict"]) == 0
+    captured = capsys.readouterr()
+    assert "leaving out ppo (needs pip install 'orbit-env[rl]')" in captured.err
+    assert "\nppo " not in captured.out and "impulsive" in captured.out
+
+
+def test_a_core_only_install_passes_check_env():
+    """Without matplotlib (the plots extra) the env lists only what it can draw."""
+    probe = ("import sys; sys.modules['matplotlib'] = None\n"
+             "import gymnasium as gym, orbit_env\n"
+             "from gymnasium.utils.env_checker import check_env\n"
+             "env = gym.make('orbit_env/PaperLEO-v0').unwrapped\n"
+             "assert env.metadata['render_modes'] == ['rgb_array'], env.metadata\n"
+             "check_env(env)\nprint('ok')")
+    result = _run("-c", probe)
+    assert result.returncode == 0 and result.stdout.strip().endswith("ok"), result.stderr[-2000:]
