@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import json
 import os
 import sys
@@ -536,6 +537,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--perturb flies one protocol: --protocol strict (default) or paper")
     _check_output_file(parser, "--json", args.json)
     _check_output_dir(parser, "--plots", args.plots)
+    if args.plots and importlib.util.find_spec("matplotlib") is None:
+        parser.error("--plots needs matplotlib, which is not installed: pip install 'orbit-env[plots]'")
     try:
         workers = Workers(args.workers, args.ray_address)
     except ParallelError as exc:

@@ -84,3 +84,12 @@ def test_a_core_only_install_passes_check_env():
              "check_env(env)\nprint('ok')")
     result = _run("-c", probe)
     assert result.returncode == 0 and result.stdout.strip().endswith("ok"), result.stderr[-2000:]
+
+
+def test_plots_without_matplotlib_exit_2_naming_the_extra():
+    probe = ("import sys; sys.modules['matplotlib'] = None\n"
+             "from baselines.evaluate import main\n"
+             "main(['--scenario', 'paper-geo', '--method', 'impulsive', '--plots', 'figs'])")
+    result = _run("-c", probe)
+    assert result.returncode == 2 and "pip install 'orbit-env[plots]'" in result.stderr
+    assert "Traceback" not in result.stderr
