@@ -41,6 +41,8 @@ STATISTICS_NAME = "vecnormalize.npz"
 PICKLED_STATISTICS_NAME = "vecnormalize.pkl"
 #: Archive entries read: the JSON ``data`` (plain numbers only) and the tensors.
 _DATA_LIMIT_BYTES = 1 << 20
+#: The largest statistics file read, uncompressed (a few hundred bytes here).
+_STATISTICS_LIMIT_BYTES = 1 << 20
 _ARRAYS = ("obs_mean", "obs_var", "obs_count", "ret_mean", "ret_var", "ret_count")
 _SCALARS = ("clip_obs", "clip_reward", "gamma", "epsilon")
 _FLAGS = ("norm_obs", "norm_reward")
@@ -97,16 +99,28 @@ def read_statistics(path: str | Path, venv=None):
     if not path.is_file():
         raise ModelLoadError(f"no normalization statistics at {path}")
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with zipfile.ZipFile(path) as archive:  # an .npz is a zip: its sizes are checked before unpacking
+            infos = archive.infolist()
+        if sum(info.file_size for info in infos) > _STATISTICS_LIMIT_BYTES:
+            raise ModelLoadError(f"the normalization statistics {path} unpack to more than "
+                                 f"{_STATISTICS_LIMIT_BYTES} bytes")
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ModelLoadError(f"the normalization statistics {path} are not an .npz archive of named arrays")
+        with loaded as data:
             values = {name: np.array(data[name]) for name in (*_ARRAYS, *_SCALARS, *_FLAGS)}
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        if isinstance(exc, ModelLoadError):
+            raise
         raise ModelLoadError(f"cannot read the normalization statistics {path}: {type(exc).__name__}: {exc}") from None
     mean, var = values["obs_mean"], values["obs_var"]
     numbers = [values[name] for name in (*_ARRAYS, *_SCALARS)]
-    if (mean.ndim != 1 or var.shape != mean.shape or any(values[n].shape != () for n in (*_SCALARS, *_FLAGS, "obs_count",
+    if (mean.ndim != 1 or not 1 <= mean.size <= 4096 or var.shape != mean.shape
+            or any(values[n].dtype != np.bool_ for n in _FLAGS) or any(values[n].shape != () for n in (*_SCALARS, *_FLAGS, "obs_count",
                                                                                             "ret_mean", "ret_var", "ret_count"))
             or not all(np.issubdtype(v.dtype, np.floating) and np.isfinite(v).all() for v in numbers)
-            or (var < 0).any() or values["ret_var"] < 0 or not values["epsilon"] > 0 or not values["clip_obs"] > 0):
+            or (var < 0).any() or values["ret_var"] < 0 or not values["epsilon"] > 0 or not values["clip_obs"] > 0
+            or not values["clip_reward"] > 0 or not 0.0 <= values["gamma"] <= 1.0):
         raise ModelLoadError(f"the normalization statistics {path} are malformed: expected finite float arrays "
                              f"{_ARRAYS} (obs_mean and obs_var of one shape (n,), variances >= 0) and scalars "
                              f"{_SCALARS + _FLAGS}")
@@ -131,8 +145,14 @@ def read_statistics(path: str | Path, venv=None):
     return statistics
 
 
-#: What an SB3 model archive must hold to be loadable.
+#: What an SB3 model archive must hold to be loadable, and all it may hold (SB3's own entries).
 _MODEL_ARCHIVE_ENTRIES = ("data", "policy.pth")
+_ALLOWED_ENTRIES = ("data", "policy.pth", "policy.optimizer.pth", "pytorch_variables.pth",
+                    "_stable_baselines3_version", "system_info.txt")
+#: The largest entry and archive read, uncompressed (a 64x64 policy with its optimizer is ~0.2 MB;
+#: a zip bomb stops here before anything is unpacked).
+_ENTRY_LIMIT_BYTES = 64 << 20
+_ARCHIVE_LIMIT_BYTES = 128 << 20
 
 
 def check_model_archive(path: Path) -> None:
@@ -144,9 +164,22 @@ def check_model_archive(path: Path) -> None:
         raise ModelLoadError(f"no model file at {path}")
     try:
         with zipfile.ZipFile(path) as archive:
-            names = set(archive.namelist())
+            infos = archive.infolist()
+            names = {info.filename for info in infos}
+            unknown = sorted(names - set(_ALLOWED_ENTRIES))
+            missing = [name for name in _MODEL_ARCHIVE_ENTRIES if name not in names]
+            if missing:
+                raise ModelLoadError(f"cannot load the PPO model {path}: the archive lacks {missing} (truncated or "
+                                     "not saved by stable-baselines3)")
+            if unknown:
+                raise ModelLoadError(f"cannot load the PPO model {path}: the archive holds entries SB3 does not "
+                                     f"write ({unknown[:5]}); allowed: {list(_ALLOWED_ENTRIES)}")
+            biggest = max((info.file_size for info in infos), default=0)
+            if biggest > _ENTRY_LIMIT_BYTES or sum(info.file_size for info in infos) > _ARCHIVE_LIMIT_BYTES:
+                raise ModelLoadError(f"cannot load the PPO model {path}: its entries unpack to more than "
+                                     f"{_ENTRY_LIMIT_BYTES >> 20} MiB each or {_ARCHIVE_LIMIT_BYTES >> 20} MiB in all")
             damaged = archive.testzip()
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+    except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError) as exc:
         raise ModelLoadError(f"cannot load the PPO model {path}: not a complete zip archive ({exc}); "
                              "was it truncated? Use a checkpoint of the run or retrain") from exc
     missing = [name for name in _MODEL_ARCHIVE_ENTRIES if name not in names]
@@ -166,8 +199,9 @@ def _archive_data(path: Path) -> dict[str, Any]:
                 raise ModelLoadError(f"the PPO model {path}: its data entry is {info.file_size} bytes "
                                      f"(at most {_DATA_LIMIT_BYTES} are read)")
             data = json.loads(archive.read(info).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise ModelLoadError(f"the PPO model {path}: its data entry is not JSON ({type(exc).__name__})") from None
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # (JSONDecodeError is a ValueError)
+        raise ModelLoadError(f"the PPO model {path}: its data entry is not JSON that can be read "
+                             f"({type(exc).__name__})") from None
     if not isinstance(data, dict):
         raise ModelLoadError(f"the PPO model {path}: its data entry is not a JSON object")
     return data
@@ -251,14 +285,19 @@ def read_model(path: str | Path, config: dict[str, Any], venv=None, *, tensorboa
     if venv is None:
         venv = _Spaces(_space_shape(data, "observation_space", path), _space_shape(data, "action_space", path)).env
         config = {**config, "n_steps": 64, "batch_size": 64}  # a model built to act collects no rollouts
-    model = build_ppo(config, venv, tensorboard_log=tensorboard_log)
     try:
+        model = build_ppo(config, venv, tensorboard_log=tensorboard_log)
         model.set_parameters(str(path), exact_match=True, device="cpu")
     except pickle.UnpicklingError as exc:  # torch's weights_only unpickler met something other than tensors
         raise ModelLoadError(f"cannot load the PPO model {path}: its tensor files hold something other than "
                              f"tensors, which is refused: {exc}") from None
-    except (RuntimeError, ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise ModelLoadError(f"cannot load the PPO model {path}: {type(exc).__name__}: {exc}") from None
+    except (RuntimeError, ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile, TypeError,
+            AttributeError, IndexError) as exc:  # tensors or optimizer state that do not fit the network
+        raise ModelLoadError(f"cannot load the PPO model {path}: {type(exc).__name__}: {str(exc)[:300]}") from None
+    import torch
+
+    if not all(bool(torch.isfinite(tensor).all()) for tensor in model.policy.state_dict().values()):
+        raise ModelLoadError(f"cannot load the PPO model {path}: its network holds NaN or infinite weights")
     for name in _COUNTERS:
         value = data.get(name)
         if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**62:

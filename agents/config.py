@@ -23,6 +23,13 @@ class ConfigError(ValueError):
     """A config file or override that cannot be used; the message says which key and why."""
 
 
+def _shown(value: Any) -> str:
+    """``repr(value)`` for a message, short, and safe for an integer of thousands of digits."""
+    from orbit_env.errors import describe
+
+    return describe(value).rsplit(" (", 1)[0]
+
+
 def _number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
@@ -236,7 +243,7 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
     out = dict(config)
     for key, value in config.items():
         if key not in rules:
-            raise ConfigError(f"{where}: unknown key {key!r}; allowed: {sorted(rules)}")
+            raise ConfigError(f"{where}: unknown key {_shown(key)}; allowed: {sorted(rules)}")
         rule = rules[key]
         if not rule.test(value):
             hint = ""
@@ -245,10 +252,10 @@ def check_config(config: Any, where: str) -> dict[str, Any]:
                         f"unless it has a decimal point and a signed exponent; write it as {_yaml11_number(value)})")
             elif rule.numeric and isinstance(value, bool):
                 hint = " (a boolean)"
-            raise ConfigError(f"{where}: {key} must be {rule.allowed}, got {value!r}{hint}")
+            raise ConfigError(f"{where}: {key} must be {rule.allowed}, got {_shown(value)}{hint}")
     if "n_timesteps" in out:
         out["n_timesteps"] = int(out["n_timesteps"])
-    if int(out.get("n_steps", 1)) * int(out.get("n_envs", 1)) > MAX_ROLLOUT:
+    if int(out.get("n_steps", DEFAULTS["n_steps"])) * int(out.get("n_envs", DEFAULTS["n_envs"])) > MAX_ROLLOUT:
         raise ConfigError(f"{where}: n_steps * n_envs (the rollout buffer) must be at most {MAX_ROLLOUT}, got "
                           f"{out.get('n_steps')} * {out.get('n_envs', 1)}")
     if out.get("predicted_miss_features") and not out.get("error_features"):

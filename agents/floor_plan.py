@@ -8,6 +8,7 @@ does not solve the floor again.
 from __future__ import annotations
 
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -53,8 +54,8 @@ def preload_plan(folder: str | Path, scenario: Scenario) -> bool:
                 return False  # another scenario's plan (e.g. a variant flown): solve this one
             plan = FloorPlan.build(scenario, data["times"], data["states"], data["thrust"], float(data["delta_v"]),
                                    data["step_jacobian"], data["step_control_jacobian"])
-    except (OSError, KeyError, ValueError):
-        return False  # unreadable: solve instead
+    except (OSError, KeyError, ValueError, TypeError, IndexError, EOFError, zipfile.BadZipFile):
+        return False  # unreadable or malformed: solve instead
     _PLANS[scenario] = plan
     return True
 

@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import shlex
 import signal
@@ -446,10 +447,15 @@ def latest_checkpoint(run_dir: Path) -> dict | None:
         return None
     try:
         manifest = json.loads(path.read_text())
-        int(manifest["num_timesteps"])
-        str(manifest["model"])
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ConfigError(f"corrupt checkpoint manifest {path}: {exc}") from exc
+        steps, model, statistics = manifest["num_timesteps"], manifest["model"], manifest.get("vecnormalize")
+        wall = manifest.get("wall_time_s", 0.0)
+        if not (isinstance(steps, int) and 0 <= steps <= MAX_TIMESTEPS and isinstance(model, str)
+                and (statistics is None or isinstance(statistics, str))
+                and isinstance(wall, (int, float)) and math.isfinite(wall) and wall >= 0):
+            raise ValueError("num_timesteps must be a whole number in range, model and vecnormalize file names, "
+                             "wall_time_s a finite number >= 0")
+    except (ValueError, KeyError, TypeError, OverflowError, AttributeError) as exc:
+        raise ConfigError(f"corrupt checkpoint manifest {path}: {str(exc)[:200]}") from None
     return manifest
 
 
@@ -505,9 +511,14 @@ def check_log_dir(path: str) -> None:
     target = Path(path)
     if not str(path).strip():
         raise ConfigError("--log-dir: the path is empty")
-    if target.exists() and not target.is_dir():
-        raise ConfigError(f"--log-dir {path!r}: exists and is not a folder")
-    existing = next((p for p in (target, *target.parents) if p.exists()), Path("."))
+    try:
+        if target.is_symlink() and not target.exists():
+            raise ConfigError(f"--log-dir {path!r}: a link to nothing (or a loop)")
+        if target.exists() and not target.is_dir():
+            raise ConfigError(f"--log-dir {path!r}: exists and is not a folder")
+        existing = next((p for p in (target, *target.parents) if p.exists()), Path("."))
+    except OSError as exc:  # a name too long, a loop
+        raise ConfigError(f"--log-dir {path[:100]!r}: {exc.strerror or exc}") from None
     if not existing.is_dir():
         raise ConfigError(f"--log-dir {path!r}: {str(existing)!r} is a file, so no folder can be made under it")
     if not os.access(existing, os.W_OK | os.X_OK) or str(existing.resolve()).startswith(("/proc", "/sys")):

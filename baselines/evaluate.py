@@ -67,7 +67,7 @@ def available_methods() -> dict[str, str]:
     """Built-in methods plus those other installed packages register as entry points."""
     methods = dict(METHODS)
     for entry in entry_points(group=ENTRY_POINT_GROUP):
-        methods.setdefault(entry.name, entry.value)
+        methods.setdefault(entry.name, f"{entry.module}:{entry.attr}")  # (the value without its [extras])
     return methods
 
 

@@ -43,6 +43,7 @@ import numpy as np
 from baselines.base import ReferenceController, nearest_step_index
 from orbit_env.units import CanonicalUnits
 from orbit_env import SCENARIOS, Scenario, ScenarioFamily
+from orbit_env.errors import describe
 from orbit_env.scenarios import SPLITS
 from orbit_env.dynamics import rk4_zoh, substeps_for
 
@@ -617,9 +618,9 @@ def _solve_options(*, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = 
     if unknown:
         raise FuelOptimalError(f"unknown option(s) {sorted(unknown)}; allowed: tol, max_iter, verbose, progress")
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (0.0 < tol < 1.0):
-        raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {tol!r}")
+        raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {describe(tol)}")
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= 10**6:
-        raise FuelOptimalError(f"max_iter must be a whole number in [1, 1000000], got {max_iter!r}")
+        raise FuelOptimalError(f"max_iter must be a whole number in [1, 1000000], got {describe(max_iter)}")
     if not isinstance(verbose, bool):
         raise FuelOptimalError(f"verbose must be True or False, got {verbose!r}")
     if progress is not None and not isinstance(progress, bool):

@@ -139,7 +139,8 @@ def integer(value: object, name: str, *, low: int | None = None, high: int | Non
     except TypeError:
         raise OrbitEnvInputError(f"{name} must be an integer; got {describe(value)}") from None
     if (low is not None and number < low) or (high is not None and number > high):
-        raise OrbitEnvInputError(f"{name} must be {_range_text(low, high, True, True)}; got {number!r}")
+        raise OrbitEnvInputError(f"{name} must be {_range_text(low, high, True, True)}; got "
+                                 f"{describe(number).rsplit(' (', 1)[0]}")
     return number
 
 

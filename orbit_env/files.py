@@ -133,13 +133,20 @@ def write_text_atomically(path: str | os.PathLike, text: str, option: str, error
     """Write ``text`` to ``path`` (checked by :func:`check_output_file`; a symlink written through)
     by a temporary file renamed over it; returns the file written. The file system's refusal
     raises ``error``, leaving ``path`` as it was."""
+    import tempfile
+
     target = check_output_file(path, option, error)
-    tmp = target.with_name(f".{target.name}.tmp")
+    tmp = None
     try:
-        with open(tmp, "w", encoding="utf-8") as fh:
+        # A new temporary name each time (never a planted link), the target's permissions kept.
+        handle, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        with os.fdopen(handle, "w", encoding="utf-8") as fh:
             fh.write(text)
+        if target.exists():
+            os.chmod(tmp, stat.S_IMODE(os.stat(target).st_mode))
         os.replace(tmp, target)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
         raise error(f"cannot write {option} {os.fspath(path)!r}: {exc.strerror or exc}") from None
     return target

@@ -799,9 +799,9 @@ def scenarios_from_document(document, source: str = "<document>") -> list[Scenar
 
 def _scenario_from_entry(entry: dict, where: str) -> Scenario:
     allowed = set(SCENARIO_FILE_REQUIRED) | set(SCENARIO_FILE_OPTIONAL)
-    unknown = sorted(set(entry) - allowed, key=str)
+    unknown = sorted(set(entry) - allowed, key=_repr_or_kind)
     if unknown:
-        raise ScenarioFileError(f"{where}: unknown key {unknown[0]!r}; allowed: {sorted(allowed)}")
+        raise ScenarioFileError(f"{where}: unknown key {_short(unknown[0])}; allowed: {sorted(allowed)}")
     missing = [key for key in SCENARIO_FILE_REQUIRED if key not in entry]
     if missing:
         raise ScenarioFileError(f"{where}: missing key {missing[0]!r} (required: {list(SCENARIO_FILE_REQUIRED)})")

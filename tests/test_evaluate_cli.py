@@ -241,20 +241,29 @@ def test_the_floor_refuses_a_grid_too_large_to_solve():
 
 
 def test_a_full_disk_is_one_line_and_exit_1_not_a_traceback(tmp_path, monkeypatch, capsys):
-    import builtins
     import errno
+    import os
 
-    real_open = builtins.open
+    real_fdopen = os.fdopen
     out = tmp_path / "r.json"
 
-    def full_disk(file, mode="r", *args, **kwargs):
-        if str(file).endswith(".r.json.tmp") and "w" in mode:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return real_open(file, mode, *args, **kwargs)
+    class FullDisk:
+        def __init__(self, handle):
+            self.file = real_fdopen(handle, "w")
 
-    monkeypatch.setattr(builtins, "open", full_disk)
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.file.close()
+
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fdopen", lambda handle, mode="r", *a, **k: FullDisk(handle) if "w" in mode
+                        else real_fdopen(handle, mode, *a, **k))
     code = main(["--scenario", "paper-geo", "--protocol", "strict", "--method", "impulsive", "--json", str(out)])
     assert code == 1
     err = capsys.readouterr().err
     assert "No space left on device" in err and "nothing was written" in err
-    assert not out.exists() and not (tmp_path / ".r.json.tmp").exists()
+    assert list(tmp_path.iterdir()) == []  # neither the file nor a temporary one
