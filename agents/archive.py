@@ -307,8 +307,15 @@ def read_model(path: str | Path, config: dict[str, Any], venv=None, *, tensorboa
 
 def _convert_file(pickled: Path) -> Path:
     """Write the ``.npz`` twin of one trusted ``vecnormalize.pkl`` (unpickled here, by request)."""
-    with open(pickled, "rb") as fh:
-        statistics = pickle.load(fh)  # noqa: S301  (only on the user's explicit `convert` of a trusted folder)
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    try:
+        with open(pickled, "rb") as fh:
+            statistics = pickle.load(fh)  # noqa: S301  (only on the user's explicit `convert` of a trusted folder)
+    except Exception as exc:  # noqa: BLE001  (whatever a broken pickle raises, said in one line)
+        raise ModelLoadError(f"cannot convert {pickled}: {type(exc).__name__}: {str(exc)[:200]}") from None
+    if not isinstance(statistics, VecNormalize):
+        raise ModelLoadError(f"cannot convert {pickled}: it holds a {type(statistics).__name__}, not SB3's VecNormalize")
     target = pickled.with_name(pickled.name[: -len(".pkl")] + ".npz")
     save_statistics(statistics, target)
     return target

@@ -162,7 +162,7 @@ def _rules() -> dict[str, Rule]:
                                 "exactly)", lambda v: _finite(v) and 0.0 <= v < 0.5),
         "residual_deadzone": Rule("a number in [0, 0.5) (the floor_residual outputs within it of zero fly the base "
                                   "exactly)", lambda v: _finite(v) and 0.0 <= v < 0.5),
-        "train_members": Rule("an integer >= 1 (a family's episodes drawn from its first N training members), or "
+        "train_members": Rule("an integer in [1, 100000] (a family's episodes drawn from its first N training members), or "
                               "null (a new member every episode)", lambda v: v is None or (_integer(v) and 1 <= v <= 100_000),
                               numeric=False),
         "vec_env": _choice(*VEC_ENVS),
@@ -345,8 +345,8 @@ def read_run_config(folder: str | Path) -> dict[str, Any]:
     env_id, seed = document.get("env_id"), document.get("seed")
     if not isinstance(env_id, str):
         raise ConfigError(f"{path}: env_id must be a Gymnasium id (a string), got {env_id!r}")
-    if not _integer(seed):
-        raise ConfigError(f"{path}: seed must be an integer, got {seed!r}")
+    if not (_integer(seed) and 0 <= seed <= 2**32 - 1):
+        raise ConfigError(f"{path}: seed must be an integer in [0, 4294967295], got {_shown(seed)}")
     if "trained_on" in document and not isinstance(document["trained_on"], dict):
         raise ConfigError(f"{path}: trained_on must be a mapping, got {document['trained_on']!r}")
     hyperparams = check_config({k: v for k, v in document.items() if k not in RUN_KEYS}, str(path))

@@ -43,6 +43,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import shlex
 import signal
 import sys
@@ -490,10 +491,9 @@ def _int_in(low: int, high: int):
     def parse(text: str) -> int:
         if len(text) > 30:
             raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text[:30]!r}...")
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text!r}") from None
+        if not re.fullmatch(r"[+-]?[0-9]+", text):  # ASCII digits only (int() also takes '1_0' and '٣')
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text!r}")
+        value = int(text)
         if not low <= value <= high:
             raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {value}")
         return value

@@ -112,6 +112,8 @@ def check_output_file(path: str | os.PathLike, option: str, error: type[ValueErr
     text = os.fspath(path)
     if not str(text).strip():
         raise error(f"{option}: the path is empty")
+    if str(text).endswith(("/", os.sep)):
+        raise error(f"{option} {text!r}: ends in a separator, so names a folder; give a file path")
     target = Path(os.path.realpath(text))
     try:
         info = os.stat(target)

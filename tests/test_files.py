@@ -190,3 +190,18 @@ def test_loading_zero_copies_is_a_clear_error():
 
     with pytest.raises(ModelLoadError, match=r"n_envs must be an integer in \[1, 1024\], got 0"):
         agents.load("paper-geo", n_envs=0)
+
+
+def test_a_json_path_ending_in_a_separator_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="ends in a separator"):
+        check_output_file(str(tmp_path / "newdir") + "/", "--json")
+    assert not (tmp_path / "newdir").exists()
+
+
+@pytest.mark.parametrize("text", ["1_0", "\u0663", " 3"])
+def test_train_integer_options_take_ascii_digits_only(tmp_path, text, capsys):
+    from agents.train import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["--env", "orbit_env/PaperGEO-v0", "--log-dir", str(tmp_path / "r"), "--seed", text])
+    assert info.value.code == 2 and "expected an integer in [0, 4294967295]" in capsys.readouterr().err

@@ -174,3 +174,14 @@ def test_malformed_statistics_are_a_clear_error(tmp_path, content):
         path.write_bytes(content)
     with pytest.raises(ModelLoadError, match="normalization statistics"):
         read_statistics(path)
+
+
+def test_converting_something_else_is_a_clear_error(tmp_path):
+    from agents.archive import convert_folder
+
+    (tmp_path / "vecnormalize.pkl").write_bytes(pickle.dumps({"not": "statistics"}))
+    with pytest.raises(ModelLoadError, match="holds a dict, not SB3's VecNormalize"):
+        convert_folder(tmp_path)
+    (tmp_path / "vecnormalize.pkl").write_bytes(b"garbage")
+    with pytest.raises(ModelLoadError, match="cannot convert"):
+        convert_folder(tmp_path)

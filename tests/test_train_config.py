@@ -158,7 +158,7 @@ def test_a_malformed_run_config_is_a_clear_error(run_copy):
 
 @pytest.mark.parametrize("edit, message", [
     (("env_kwargs:\n  control_step: 1.0\n  terminal_weight: 0.1\n", "env_kwargs: 5\n"), "env_kwargs must be a mapping"),
-    (("seed: 0\n", "seed: zero\n"), "seed must be an integer, got 'zero'"),
+    (("seed: 0\n", "seed: zero\n"), "seed must be an integer in [0, 4294967295], got 'zero'"),
     (("n_envs: 8\n", "n_envs: 0\n"), "n_envs must be an integer in [1, 4096], got 0"),
     (("n_timesteps: 1000000\n", "n_timesteps: 1e6\n"), "this is the string '1e6'"),
 ])
