@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pickle
 import zipfile
 from pathlib import Path
@@ -80,10 +79,11 @@ def save_statistics(vec_normalize, path: str | Path) -> None:
               "ret_mean": ret.mean, "ret_var": ret.var, "ret_count": ret.count,
               **{name: float(getattr(vec_normalize, name)) for name in _SCALARS},
               **{name: bool(getattr(vec_normalize, name)) for name in _FLAGS}}
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **{k: np.asarray(v, dtype=np.bool_ if k in _FLAGS else np.float64) for k, v in arrays.items()})
-    os.replace(tmp, path)
+    from orbit_env.files import write_atomically
+
+    write_atomically(path, lambda fh: np.savez(fh, **{k: np.asarray(v, dtype=np.bool_ if k in _FLAGS else np.float64)
+                                                      for k, v in arrays.items()}), "the normalization statistics",
+                     ModelLoadError)
 
 
 def read_statistics(path: str | Path, venv=None):
@@ -182,11 +182,9 @@ def check_model_archive(path: Path) -> None:
     except (zipfile.BadZipFile, OSError, EOFError, NotImplementedError, RuntimeError) as exc:
         raise ModelLoadError(f"cannot load the PPO model {path}: not a complete zip archive ({exc}); "
                              "was it truncated? Use a checkpoint of the run or retrain") from exc
-    missing = [name for name in _MODEL_ARCHIVE_ENTRIES if name not in names]
-    if missing or damaged:
-        what = f"lacks {missing}" if missing else f"has a damaged entry {damaged!r}"
-        raise ModelLoadError(f"cannot load the PPO model {path}: the archive {what} (truncated or not saved by "
-                             "stable-baselines3)")
+    if damaged:
+        raise ModelLoadError(f"cannot load the PPO model {path}: the archive has a damaged entry {damaged!r} "
+                             "(truncated or not saved by stable-baselines3)")
 
 
 def _archive_data(path: Path) -> dict[str, Any]:
@@ -216,24 +214,22 @@ def _space_shape(data: dict, key: str, path: Path) -> tuple[int, ...]:
     return (shape[0],)
 
 
-class _Spaces:
+def _spaces_only_env(observation_shape: tuple[int, ...], action_shape: tuple[int, ...]):
     """An environment that only has spaces: what a PPO built to act (not to train) needs."""
+    import gymnasium as gym
 
-    def __init__(self, observation_shape: tuple[int, ...], action_shape: tuple[int, ...]):
-        import gymnasium as gym
+    class SpacesOnly(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=observation_shape, dtype=np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, shape=action_shape, dtype=np.float32)
 
-        class SpacesOnly(gym.Env):
-            observation_space = gym.spaces.Box(-np.inf, np.inf, shape=observation_shape, dtype=np.float32)
-            action_space = gym.spaces.Box(-1.0, 1.0, shape=action_shape, dtype=np.float32)
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return np.zeros(observation_shape, dtype=np.float32), {}
 
-            def reset(self, *, seed=None, options=None):
-                super().reset(seed=seed)
-                return np.zeros(observation_shape, dtype=np.float32), {}
+        def step(self, action):
+            return np.zeros(observation_shape, dtype=np.float32), 0.0, True, False, {}
 
-            def step(self, action):
-                return np.zeros(observation_shape, dtype=np.float32), 0.0, True, False, {}
-
-        self.env = SpacesOnly()
+    return SpacesOnly()
 
 
 def learning_rate(config: dict[str, Any]):
@@ -255,7 +251,6 @@ def build_ppo(config: dict[str, Any], venv, *, seed: int | None = None, tensorbo
     """A new PPO on ``venv`` with the config's algorithm settings, network and learning rate (the
     one place a PPO is built from a run's config: training, resuming and loading)."""
     from stable_baselines3 import PPO
-
 
     ppo_keys = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda",
                 "clip_range", "ent_coef", "vf_coef", "max_grad_norm", "use_sde", "sde_sample_freq")
@@ -283,7 +278,7 @@ def read_model(path: str | Path, config: dict[str, Any], venv=None, *, tensorboa
     path = Path(path)
     data = _archive_data(path)
     if venv is None:
-        venv = _Spaces(_space_shape(data, "observation_space", path), _space_shape(data, "action_space", path)).env
+        venv = _spaces_only_env(_space_shape(data, "observation_space", path), _space_shape(data, "action_space", path))
         config = {**config, "n_steps": 64, "batch_size": 64}  # a model built to act collects no rollouts
     try:
         model = build_ppo(config, venv, tensorboard_log=tensorboard_log)

@@ -70,6 +70,8 @@ MAX_TIMESTEPS = 10**10
 MAX_ENVS = 4096
 MAX_ROLLOUT = 2**22
 MAX_LAYERS, MAX_WIDTH = 16, 4096
+#: Seeds NumPy, torch and Gymnasium all take (SB3 seeds torch with it: 32 bits).
+MAX_SEED = 2**32 - 1
 
 
 def _in_range(low: float, high: float) -> Rule:
@@ -345,8 +347,8 @@ def read_run_config(folder: str | Path) -> dict[str, Any]:
     env_id, seed = document.get("env_id"), document.get("seed")
     if not isinstance(env_id, str):
         raise ConfigError(f"{path}: env_id must be a Gymnasium id (a string), got {env_id!r}")
-    if not (_integer(seed) and 0 <= seed <= 2**32 - 1):
-        raise ConfigError(f"{path}: seed must be an integer in [0, 4294967295], got {_shown(seed)}")
+    if not (_integer(seed) and 0 <= seed <= MAX_SEED):
+        raise ConfigError(f"{path}: seed must be an integer in [0, {MAX_SEED}], got {_shown(seed)}")
     if "trained_on" in document and not isinstance(document["trained_on"], dict):
         raise ConfigError(f"{path}: trained_on must be a mapping, got {document['trained_on']!r}")
     hyperparams = check_config({k: v for k, v in document.items() if k not in RUN_KEYS}, str(path))

@@ -43,7 +43,6 @@ import contextlib
 import json
 import math
 import os
-import re
 import shlex
 import signal
 import sys
@@ -53,9 +52,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.config import DEFAULTS, MAX_ENVS, MAX_TIMESTEPS, ConfigError, apply_overrides, check_config, hyperparameters, load_config, read_run_config
-from agents.archive import STATISTICS_NAME, statistics_path_for
+from agents.config import DEFAULTS, MAX_ENVS, MAX_SEED, MAX_TIMESTEPS, ConfigError, apply_overrides, check_config, hyperparameters, load_config, read_run_config
+from agents.archive import STATISTICS_NAME, save_statistics, statistics_path_for
 from agents.errors import ModelLoadError
+from orbit_env.cli import int_in_range
 
 CHECKPOINT_MANIFEST = "latest.json"
 TRAINING_TIME = "training_time.txt"
@@ -93,12 +93,6 @@ def _atomic_save_model(model, path: Path) -> None:
     tmp = path.with_name(f".{path.stem}.tmp.zip")
     model.save(tmp)
     os.replace(tmp, path)
-
-
-def _atomic_save_normalization(vec_normalize, path: Path) -> None:
-    from agents.archive import save_statistics
-
-    save_statistics(vec_normalize, path)  # atomic: a temporary file renamed
 
 
 def _scenario_of(env_id: str, env_kwargs: dict[str, Any]):
@@ -305,7 +299,7 @@ def record_evaluation(run_dir: Path, model, task: EvaluationTask, vec_normalize,
         best_dir.mkdir(parents=True, exist_ok=True)
         _atomic_save_model(model, best_dir / "model.zip")
         if vec_normalize is not None:
-            _atomic_save_normalization(vec_normalize, best_dir / STATISTICS_NAME)
+            save_statistics(vec_normalize, best_dir / STATISTICS_NAME)
         _atomic_write_text(best_file, json.dumps(result, indent=1))
     return result
 
@@ -431,7 +425,7 @@ def save_checkpoint(model, run_dir: Path, vec_normalize, wall_time_s: float | No
     manifest: dict[str, Any] = {"num_timesteps": steps, "model": model_path.name, "vecnormalize": None}
     if vec_normalize is not None:
         norm_path = statistics_path_for(model_path)
-        _atomic_save_normalization(vec_normalize, norm_path)
+        save_statistics(vec_normalize, norm_path)
         manifest["vecnormalize"] = norm_path.name
     if wall_time_s is not None:
         manifest["wall_time_s"] = round(float(wall_time_s), 3)
@@ -487,24 +481,6 @@ def read_training_time(run_dir: Path) -> tuple[int, float]:
 
 # -- the command line ------------------------------------------------------------------------------
 
-def _int_in(low: int, high: int):
-    def parse(text: str) -> int:
-        if len(text) > 30:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text[:30]!r}...")
-        if not re.fullmatch(r"[+-]?[0-9]+", text):  # ASCII digits only (int() also takes '1_0' and '٣')
-            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {text!r}")
-        value = int(text)
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high}], got {value}")
-        return value
-
-    return parse
-
-
-#: Seeds NumPy, torch and Gymnasium all take (SB3 seeds torch with it: 32 bits).
-MAX_SEED = 2**32 - 1
-
-
 def check_log_dir(path: str) -> None:
     """Raise :class:`ConfigError` unless ``path`` is a folder that exists or can be made here: its
     nearest existing ancestor a writable folder (not a file, not /proc or another read-only place)."""
@@ -534,11 +510,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--env", metavar="ID",
                         help="Gymnasium id, e.g. orbit_env/PaperLEO-v0 or orbit_env/PaperGEO-v0 (required, "
                              "except with --resume, which takes the run's)")
-    parser.add_argument("--timesteps", type=_int_in(1, MAX_TIMESTEPS),
+    parser.add_argument("--timesteps", type=int_in_range(1, MAX_TIMESTEPS),
                         help="total environment steps to train for (default: the YAML's n_timesteps)")
-    parser.add_argument("--seed", type=_int_in(0, MAX_SEED),
+    parser.add_argument("--seed", type=int_in_range(0, MAX_SEED),
                         help="random seed of the envs and the policy (default 0; --resume keeps the run's)")
-    parser.add_argument("--n-envs", type=_int_in(1, MAX_ENVS), help="number of environment copies (default: the YAML's n_envs)")
+    parser.add_argument("--n-envs", type=int_in_range(1, MAX_ENVS), help="number of environment copies (default: the YAML's n_envs)")
     parser.add_argument("--log-dir", required=True, metavar="DIR",
                         help="the run folder: config, command, checkpoints, model, statistics, TensorBoard logs")
     parser.add_argument("--resume", action="store_true",
@@ -548,9 +524,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", metavar="YAML", help="hyperparameter file (default agents/hyperparams/ppo.yml)")
     parser.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE",
                         help="overrides of the YAML entry, e.g. learning_rate=1e-4 n_steps=256")
-    parser.add_argument("--checkpoint-freq", type=_int_in(1, MAX_TIMESTEPS),
+    parser.add_argument("--checkpoint-freq", type=int_in_range(1, MAX_TIMESTEPS),
                         help="steps between checkpoints (default: the YAML's checkpoint_freq)")
-    parser.add_argument("--torch-threads", type=_int_in(1, 256), default=1,
+    parser.add_argument("--torch-threads", type=int_in_range(1, 256), default=1,
                         help="torch CPU threads (default 1: small MLPs train faster with one on 2 cores)")
     parser.add_argument("--no-progress-bar", action="store_true", help="do not show the progress bar")
     parser.add_argument("--trained-agent", metavar="PATH",
@@ -567,7 +543,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--sweep", nargs="+", default=None, metavar="KEY=V1,V2",
                        help="a grid over hyperparameters, e.g. learning_rate=1e-4,3e-4 n_envs=256,512: every "
                             "combination x every seed, in DIR/<key>-<value>_.../seed<k>/")
-    sweep.add_argument("--cpus-per-trial", type=_int_in(1, 256), default=1,
+    sweep.add_argument("--cpus-per-trial", type=int_in_range(1, 256), default=1,
                        help="CPUs Ray reserves for each trial (default 1; with --torch-threads 1, one trial per core)")
     sweep.add_argument("--ray-address", metavar="ADDRESS",
                        help="run the trials on the Ray cluster at ADDRESS (default: RAY_ADDRESS if set, else a "
@@ -885,7 +861,7 @@ def run_training(plan: RunPlan) -> Path:
         record_evaluation(run_dir, model, task, vec_normalize, wall_time_s=seconds)
         _atomic_save_model(model, run_dir / "model.zip")
         if vec_normalize is not None:
-            _atomic_save_normalization(vec_normalize, run_dir / STATISTICS_NAME)
+            save_statistics(vec_normalize, run_dir / STATISTICS_NAME)
     print(f"trained {plan.env_id} to {model.num_timesteps} steps in {seconds:.1f} s in total; run folder {run_dir}")
     return run_dir
 

@@ -29,6 +29,7 @@ from baselines.base import PROTOCOLS
 from baselines.harness import EpisodeResult, run_episode
 from baselines.paper import PRINTED_DELTA_V
 from baselines.parallel import SERIAL, ParallelError, Workers
+from orbit_env.cli import check_output_argument, int_in_range, write_results_json
 from orbit_env import SCENARIOS, Scenario, ScenarioFamily, get_scenario
 from orbit_env.perturbations import PRESETS, PerturbedOrbitTransferEnv
 from orbit_env.scenarios import SPLITS, ScenarioFileError, load_scenario_file
@@ -403,19 +404,6 @@ def results_json(results: dict) -> dict:
     return next(iter(per_protocol.values())) if len(per_protocol) == 1 else per_protocol
 
 
-def _check_output_file(parser: argparse.ArgumentParser, option: str, path: str | None) -> None:
-    """Exit 2 before any work when ``path`` cannot be written as a regular file
-    (:func:`orbit_env.files.check_output_file`: a device, FIFO or directory refused, a link followed)."""
-    from orbit_env.files import check_output_file
-
-    if path is None:
-        return
-    try:
-        check_output_file(path, option)
-    except ValueError as exc:
-        parser.error(str(exc))
-
-
 def _check_output_dir(parser: argparse.ArgumentParser, option: str, path: str | None) -> None:
     """Exit 2 before any work when ``path`` cannot be used as an output folder."""
     if path is None:
@@ -435,20 +423,6 @@ def _check_output_dir(parser: argparse.ArgumentParser, option: str, path: str | 
 MAX_EPISODES = 10_000
 #: Largest seed (NumPy's SeedSequence takes any, Gymnasium's reset 64 bits: the smaller).
 MAX_SEED = 2**63 - 1
-
-
-def _whole_number(minimum: int, maximum: int):
-    """An argparse type: a whole number in [``minimum``, ``maximum``]."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text) if len(text) <= 30 else None
-        except ValueError:
-            value = None
-        if value is None or not minimum <= value <= maximum:
-            shown = text if len(text) <= 30 else text[:30] + "..."
-            raise argparse.ArgumentTypeError(f"expected a whole number in [{minimum}, {maximum}], got {shown!r}")
-        return value
-    return parse
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -473,9 +447,9 @@ def main(argv: list[str] | None = None) -> int:
                         help=f"fly every method under model error and disturbances (one of {sorted(PRESETS)}; "
                              "see docs/perturbations.md): --episodes independent draws per scenario, or one "
                              "draw per member with --family; success is strict (at t_f)")
-    parser.add_argument("--episodes", type=_whole_number(1, MAX_EPISODES), default=100,
+    parser.add_argument("--episodes", type=int_in_range(1, MAX_EPISODES, "a whole number"), default=100,
                         help="with --family: how many members; with --perturb: how many draws (default 100)")
-    parser.add_argument("--seed", type=_whole_number(0, MAX_SEED), default=0,
+    parser.add_argument("--seed", type=int_in_range(0, MAX_SEED, "a whole number"), default=0,
                         help="with --family: the first member's index; with --perturb: the draws' root "
                              "seed (default 0)")
     parser.add_argument("--protocol", choices=[*PROTOCOLS, "both"], default=None,
@@ -491,7 +465,7 @@ def main(argv: list[str] | None = None) -> int:
                              "needs the rl extra)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
     parser.add_argument("--plots", metavar="DIR", help="also write figures as PNGs into DIR")
-    parser.add_argument("--workers", type=_whole_number(1, 1024), default=1, metavar="N",
+    parser.add_argument("--workers", type=int_in_range(1, 1024, "a whole number"), default=1, metavar="N",
                         help="fly the episodes (family members with their floors, Monte-Carlo draws, methods) "
                              "as Ray tasks on N local CPUs (default 1: serially, no Ray); the results equal "
                              "the serial run's, in the same order. Needs the scale extra")
@@ -535,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--episodes and --seed go with --family or --perturb")
     if args.perturb and args.protocol == "both":
         parser.error("--perturb flies one protocol: --protocol strict (default) or paper")
-    _check_output_file(parser, "--json", args.json)
+    check_output_argument(parser, "--json", args.json)
     _check_output_dir(parser, "--plots", args.plots)
     if args.plots and importlib.util.find_spec("matplotlib") is None:
         parser.error("--plots needs matplotlib, which is not installed: pip install 'orbit-env[plots]'")
@@ -648,12 +622,8 @@ def _write_json(path: str, document: dict) -> None:
         OutputError: when the file system refuses (the temporary file is removed, ``path`` is
             left as it was).
     """
-    from orbit_env.cli import provenance
-    from orbit_env.files import write_text_atomically
-
-    document = {**document, "generated_by": provenance()}
     try:
-        write_text_atomically(path, json.dumps(document, indent=2, default=float), "--json")
+        write_results_json(path, document)
     except ValueError as exc:
         raise OutputError(str(exc)) from None
     print(f"wrote {path}")

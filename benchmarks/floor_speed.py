@@ -17,7 +17,6 @@ relative difference. The README quotes the figures with the machine that made th
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -27,6 +26,7 @@ from pathlib import Path
 
 from orbit_env import SCENARIOS, Scenario, circular_state
 from orbit_env.constants import G0, MU_EARTH
+from orbit_env.cli import check_output_argument, write_results_json
 
 
 def cases() -> dict[str, Scenario]:
@@ -86,13 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--independent", action="store_true",
                         help="also solve each case by the independent N-burn shooting (tests/independent_min_fuel.py)")
     args = parser.parse_args(argv)
-    if args.json:
-        from orbit_env.files import check_output_file
-
-        try:  # before the solves
-            check_output_file(args.json, "--json")
-        except ValueError as exc:
-            parser.error(str(exc))
+    check_output_argument(parser, "--json", args.json)  # before the solves
     results = []
     for name in args.case or list(table):
         row = run_case(name, table[name], args.progress, args.independent)
@@ -106,9 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         report = {"machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                               "python": platform.python_version(), "load_average": os.getloadavg()},
                   "results": results}
-        from orbit_env.files import write_text_atomically
-
-        write_text_atomically(args.json, json.dumps(report, indent=2), "--json")
+        write_results_json(args.json, report)
     return 0
 
 

@@ -45,6 +45,7 @@ import orbit_env
 from orbit_env import ENV_IDS, SCENARIOS, ObservationScale, OrbitTransferEnv, Scenario, encode_observation, get_scenario
 from orbit_env.constants import R_EARTH
 from orbit_env.dynamics import limit_thrust, state_derivative
+from orbit_env.cli import check_output_argument, write_results_json
 
 #: Batch sizes of the batched-environment section.
 BATCH_SIZES = (1, 64, 1024, 4096)
@@ -525,13 +526,7 @@ def main(argv: list[str] | None = None) -> int:
     # NaN fails every comparison: test for the accepted range, not against the rejected one.
     if not (math.isfinite(seconds) and seconds > 0) or repeats < 1:
         parser.error(f"--seconds must be a finite number > 0 (got {seconds!r}) and --repeats >= 1 (got {repeats!r})")
-    if args.json:
-        from orbit_env.files import check_output_file
-
-        try:  # before any work: a path that cannot be written fails now, not after the timings
-            check_output_file(args.json, "--json")
-        except ValueError as exc:
-            parser.error(str(exc))
+    check_output_argument(parser, "--json", args.json)  # before any work, not after the timings
     sizes = QUICK_BATCH_SIZES if quick else BATCH_SIZES
 
     report: dict[str, Any] = {"machine": machine(), "settings": {
@@ -585,13 +580,8 @@ def main(argv: list[str] | None = None) -> int:
                 + (f", environment {r['env_share']:.1%} of learn()" if "env_share" in r else ""))
 
     if args.json:
-        from orbit_env.files import write_text_atomically
-
         try:
-            from orbit_env.cli import provenance
-
-            write_text_atomically(args.json, json.dumps({**report, "generated_by": provenance()}, indent=2,
-                                                        default=float), "--json")
+            write_results_json(args.json, report)
         except ValueError as exc:
             print(f"orbit-env benchmark: error: {exc}", file=sys.stderr)
             return 1

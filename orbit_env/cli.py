@@ -49,6 +49,47 @@ def provenance(argv: list[str] | None = None) -> dict:
             "command": " ".join(sys.argv if argv is None else argv)}
 
 
+def int_in_range(low: int, high: int, noun: str = "an integer"):
+    """An argparse type: an integer of ASCII digits in [``low``, ``high``] (``int()`` alone also takes
+    '1_0', '٣' and 400-digit strings); ``noun`` names it in the message ("a whole number", ...)."""
+    import re
+
+    def parse(text: str) -> int:
+        if len(text) > 30 or not re.fullmatch(r"[+-]?[0-9]+", text):
+            shown = text if len(text) <= 30 else text[:30] + "..."
+            raise argparse.ArgumentTypeError(f"expected {noun} in [{low}, {high}], got {shown!r}")
+        value = int(text)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected {noun} in [{low}, {high}], got {value}")
+        return value
+
+    return parse
+
+
+def check_output_argument(parser: argparse.ArgumentParser, option: str, path: str | None) -> None:
+    """Exit 2 (``parser.error``) before any work when ``path`` cannot be written as a regular file
+    (:func:`orbit_env.files.check_output_file`: a device, FIFO or directory refused, a link followed)."""
+    from orbit_env.files import check_output_file
+
+    if path is None:
+        return
+    try:
+        check_output_file(path, option)
+    except ValueError as exc:
+        parser.error(str(exc))
+
+
+def write_results_json(path: str, document: dict, option: str = "--json") -> None:
+    """Write a results file: ``document`` stamped with :func:`provenance` (``generated_by``), as JSON,
+    atomically (:func:`orbit_env.files.write_text_atomically`; its refusal is a FileError)."""
+    import json
+
+    from orbit_env.files import write_text_atomically
+
+    write_text_atomically(path, json.dumps({**document, "generated_by": provenance()}, indent=2, default=float),
+                          option)
+
+
 def _installed(distribution: str) -> bool:
     """Whether the distribution ``distribution`` (a requirement's project name) is installed."""
     from importlib.metadata import distribution as find

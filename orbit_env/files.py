@@ -132,9 +132,14 @@ def check_output_file(path: str | os.PathLike, option: str, error: type[ValueErr
 
 
 def write_text_atomically(path: str | os.PathLike, text: str, option: str, error: type[ValueError] = FileError) -> Path:
-    """Write ``text`` to ``path`` (checked by :func:`check_output_file`; a symlink written through)
-    by a temporary file renamed over it; returns the file written. The file system's refusal
-    raises ``error``, leaving ``path`` as it was."""
+    """Write ``text`` to ``path`` as UTF-8 by :func:`write_atomically`; returns the file written."""
+    return write_atomically(path, lambda fh: fh.write(text.encode("utf-8")), option, error)
+
+
+def write_atomically(path: str | os.PathLike, write, option: str, error: type[ValueError] = FileError) -> Path:
+    """Write ``path`` (checked by :func:`check_output_file`; a symlink written through) by
+    ``write(handle)`` into a temporary binary file beside it, renamed over it; returns the file
+    written. The file system's refusal raises ``error``, leaving ``path`` as it was."""
     import tempfile
 
     target = check_output_file(path, option, error)
@@ -142,8 +147,8 @@ def write_text_atomically(path: str | os.PathLike, text: str, option: str, error
     try:
         # A new temporary name each time (never a planted link), the target's permissions kept.
         handle, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        with os.fdopen(handle, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(handle, "wb") as fh:
+            write(fh)
         if target.exists():
             os.chmod(tmp, stat.S_IMODE(os.stat(target).st_mode))
         os.replace(tmp, target)
