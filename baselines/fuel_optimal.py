@@ -1011,6 +1011,13 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
         primer, magnitude, bad_off, bad_on = _violators(tx, states, throttle, angle, lam, fixed_off, fixed_on)
         if not (bad_off.any() or bad_on.any()):
             break
+        along = primer[:, 0] * np.cos(angle) + primer[:, 1] * np.sin(angle)
+        worst = max(float(np.max(magnitude[bad_off] - 1.0, initial=0.0)), float(np.max(1.0 - along[bad_on], initial=0.0)))
+        if len(rounds) == MAX_POLISH_ROUNDS and worst <= NECESSARY_CONDITION_TOLERANCE:
+            # Many revolutions make the optimum nearly degenerate (|p| within 1e-6 of 1 over whole
+            # arcs, burns movable between revolutions): the last violators are inside the
+            # acceptance tolerance of the necessary-condition check that follows, which judges them.
+            break
         # Freed steps restart along their primer, away from the bound they were held on, and stay
         # free: fixing them again as soon as they touch a bound makes the switching structure
         # oscillate by a step or two per round instead of settling.

@@ -73,7 +73,8 @@ from orbit_env import errors
 from orbit_env.array_forms import njit_chain
 from orbit_env.constants import MU_EARTH
 
-__all__ = ["BRANCHES", "LambertBatchSolution", "LambertError", "LambertSolution", "lambert", "lambert_batch"]
+__all__ = ["BRANCHES", "MAX_REVOLUTIONS", "REVOLUTION_BRANCHES", "LambertBatchSolution", "LambertError", "LambertSolution",
+           "lambert", "lambert_batch"]
 
 #: Transfer angles closer than this times max(r1/r2, r2/r1) to 0, pi or 2 pi are rejected, rad:
 #: r1 and r2 are then collinear with the focus, the transfer plane is undefined and
@@ -151,8 +152,11 @@ class LambertSolution:
             Newton step would leave the bracket) after the seeds; 0 when a seed already meets
             rtol.
         branch: "lower" (tof at or below the minimum-energy time), "upper" (above it) or
-            "hyperbolic".
+            "hyperbolic" for a single revolution; "left" or "right" (:data:`REVOLUTION_BRANCHES`)
+            with one revolution or more.
         prograde: True for counter-clockwise motion (angular momentum along +z).
+        revolutions: whole turns the arc makes besides ``transfer_angle`` (it sweeps
+            2 pi revolutions + transfer_angle).
     """
 
     v1: np.ndarray
@@ -167,6 +171,7 @@ class LambertSolution:
     iterations: int
     branch: str
     prograde: bool
+    revolutions: int = 0
 
 
 @dataclass(frozen=True)
@@ -605,6 +610,170 @@ def _compiled_rows():
 
 
 # --------------------------------------------------------------------------------------------
+# Many revolutions, and the half revolution in the plane: Izzo's variable (plain Python)
+# --------------------------------------------------------------------------------------------
+
+#: ``LambertSolution.branch`` of a solution with one revolution or more: on which side of the
+#: minimum of Izzo's time curve T(x) it lies (:func:`_izzo_time`; "left": x below the minimum's,
+#: "right": above). Every time of flight above the least one has one solution on each.
+REVOLUTION_BRANCHES = ("left", "right")
+#: Most whole revolutions a Lambert arc may make (MAX_ABS_ANGLE / 2 pi is ~16,000).
+MAX_REVOLUTIONS = 100_000
+
+
+def _izzo_time(x: float, lam: float, revolutions: int) -> float:
+    """Izzo's non-dimensional time of flight T = sqrt(2 mu / s^3) t at the variable ``x``.
+
+    Lagrange's equation (the module docstring) in D. Izzo, "Revisiting Lambert's problem", Celestial
+    Mechanics and Dynamical Astronomy 121 (2015), Eqs. (6)-(9): x^2 = 1 - a_m / a with a_m = s/2
+    (x = 0 the minimum-energy ellipse, |x| < 1 ellipses, x = 1 the parabola, x > 1 hyperbolas) and
+    lam = sqrt(r1 r2) cos(theta/2) / s in (-1, 1). With cos(alpha/2) = x, sin(beta/2) = lam sqrt(1 - x^2),
+
+        T = [2 pi M + (alpha - sin alpha) - (beta - sin beta)] / (2 (1 - x^2)^(3/2)),
+
+    and the same with sinh, cosh for x > 1 (M = 0 only). Decreasing in x for M = 0; for M >= 1 it
+    tends to infinity at x = -1 and x = 1 with one minimum between.
+    """
+    if x == 1.0:
+        return 2.0 / 3.0 * (1.0 - lam**3)
+    one_minus_x2 = (1.0 - x) * (1.0 + x)
+    if x < 1.0:
+        alpha = 2.0 * math.acos(x)
+        beta = 2.0 * math.asin(lam * math.sqrt(one_minus_x2))
+        return (_TWO_PI * revolutions + _x_minus_sin(alpha) - _x_minus_sin(beta)) / (2.0 * one_minus_x2**1.5)
+    alpha = 2.0 * math.acosh(x)
+    beta = 2.0 * math.asinh(lam * math.sqrt(-one_minus_x2))
+    return (_sinh_minus_x(alpha) - _sinh_minus_x(beta)) / (2.0 * (-one_minus_x2) ** 1.5)
+
+
+def _izzo_time_slope_numerator(x: float, lam: float, revolutions: int) -> float:
+    """(1 - x^2) dT/dx = 3 T x - 2 + 2 lam^3 x / y (Izzo 2015, Eq. 22), y = sqrt(1 - lam^2 (1 - x^2)):
+    its sign is the slope's on (-1, 1), zero at the minimum time of M >= 1 revolutions."""
+    y = math.sqrt(1.0 - lam * lam * (1.0 - x) * (1.0 + x))
+    return 3.0 * _izzo_time(x, lam, revolutions) * x - 2.0 + 2.0 * lam**3 * x / y
+
+
+def _izzo_root(function, low: float, high: float, max_iterations: int) -> tuple[float, int]:
+    """The root of ``function`` between ``low`` and ``high`` (of opposite signs): Brent's method to
+    the last bits of x; (root, iterations)."""
+    from scipy.optimize import brentq
+
+    root, result = brentq(function, low, high, xtol=1e-300, rtol=4.0 * _EPS, maxiter=max_iterations,
+                          full_output=True, disp=False)
+    if not result.converged:
+        raise LambertError(f"Lambert solve (Izzo's variable) did not converge in {max_iterations} iterations "
+                           f"(x in [{low!r}, {high!r}])")
+    return float(root), int(result.iterations)
+
+
+def _izzo_end(target: float, lam: float, revolutions: int, side: float) -> float:
+    """An x on the open end of (-1, 1) at ``side`` (-1 or +1) where T(x) exceeds ``target``."""
+    gap = 1e-2
+    while gap > 1e-300:
+        x = side * (1.0 - gap)
+        if _izzo_time(x, lam, revolutions) > target:
+            return x
+        gap *= 1e-2
+    raise LambertError(f"no arc: the time of flight is beyond what {revolutions} revolutions can represent")
+
+
+def _izzo_solve_x(target: float, lam: float, revolutions: int, branch: str | None,
+                  max_iterations: int) -> tuple[float, int, float]:
+    """Izzo's x with T(x) = ``target``: (x, iterations, T_min), T_min the least T of
+    ``revolutions`` (0 for M = 0, none being)."""
+    if revolutions == 0:
+        low = _izzo_end(target, lam, 0, -1.0)
+        high = 1.0
+        while _izzo_time(high, lam, 0) > target:
+            high = 2.0 * high
+            if high > 1e150:
+                raise LambertError("no single-revolution arc is fast enough (the time of flight is too short)")
+        root, iterations = _izzo_root(lambda x: _izzo_time(x, lam, 0) - target, low, high, max_iterations)
+        return root, iterations, 0.0
+    # The minimum time first: the slope's numerator is negative near x = -1 and positive near 1.
+    left_end = _izzo_end(1.0 / _EPS, lam, revolutions, -1.0)
+    right_end = _izzo_end(1.0 / _EPS, lam, revolutions, 1.0)
+    x_min, first = _izzo_root(lambda x: _izzo_time_slope_numerator(x, lam, revolutions), left_end, right_end,
+                              max_iterations)
+    time_min = _izzo_time(x_min, lam, revolutions)
+    if not target > time_min:
+        raise _ShortOfRevolutions(time_min)
+    if branch == "left":
+        low, high = _izzo_end(target, lam, revolutions, -1.0), x_min
+    else:
+        low, high = x_min, _izzo_end(target, lam, revolutions, 1.0)
+    root, iterations = _izzo_root(lambda x: _izzo_time(x, lam, revolutions) - target, low, high, max_iterations)
+    return root, first + iterations, time_min
+
+
+class _ShortOfRevolutions(Exception):
+    """The time of flight is at or below the least time of the asked revolutions (non-dimensional)."""
+
+    def __init__(self, time_min: float):
+        super().__init__(time_min)
+        self.time_min = time_min
+
+
+def _solve_izzo(x1: float, y1: float, x2: float, y2: float, tof: float, mu: float, prograde: bool,
+                revolutions: int, branch: str | None, max_iterations: int) -> "LambertSolution":
+    """The planar Lambert arc sweeping ``revolutions`` whole turns plus the transfer angle, by Izzo's
+    variable (no f and g: the velocities' radial and transverse parts, Izzo 2015 Eqs. (12)-(13),
+    defined in the plane at theta = pi as well)."""
+    radius1, radius2 = math.hypot(x1, y1), math.hypot(x2, y2)
+    counter_clockwise = math.atan2(x1 * y2 - y1 * x2, x1 * x2 + y1 * y2) % _TWO_PI
+    transfer_angle = counter_clockwise if prograde else (_TWO_PI - counter_clockwise) % _TWO_PI
+    tolerance = COLLINEAR_ANGLE_TOLERANCE * max(radius1 / radius2, radius2 / radius1)
+    if not min(transfer_angle, _TWO_PI - transfer_angle) >= tolerance:
+        raise LambertError(
+            f"r1 = {[x1, y1]} km and r2 = {[x2, y2]} km are collinear with the focus on one ray (transfer angle "
+            f"{transfer_angle!r} rad, within {tolerance:.3g} rad of a whole number of turns): no conic arc joins "
+            "them in the direction of motion but a rectilinear one")
+    chord = math.hypot(x2 - x1, y2 - y1)
+    s = 0.5 * (radius1 + radius2 + chord)
+    # lam = sqrt(1 - c/s) with the sign of cos(theta/2), from s (s - c) = r1 r2 cos^2(theta/2).
+    lam = math.sqrt(radius1 * radius2) * math.cos(0.5 * transfer_angle) / s
+    target = math.sqrt(2.0 * mu / s**3) * tof
+    try:
+        x, iterations, _ = _izzo_solve_x(target, lam, revolutions, branch, max_iterations)
+    except _ShortOfRevolutions as short:
+        t_min = short.time_min / math.sqrt(2.0 * mu / s**3)
+        raise LambertError(
+            f"tof = {tof!r} s is at or below the shortest {revolutions}-revolution arc between r1 and r2 "
+            f"({t_min:.6g} s): ask fewer revolutions or a longer time") from None
+    y = math.sqrt(1.0 - lam * lam * (1.0 - x) * (1.0 + x))
+    gamma = math.sqrt(0.5 * mu * s)
+    rho = (radius1 - radius2) / chord
+    # sigma = sqrt(1 - rho^2) = 2 sqrt(r1 r2) sin(theta/2) / c, with no cancellation near rho = +-1.
+    sigma = 2.0 * math.sqrt(radius1 * radius2) * math.sin(0.5 * transfer_angle) / chord
+    radial1 = gamma * ((lam * y - x) - rho * (lam * y + x)) / radius1
+    radial2 = -gamma * ((lam * y - x) + rho * (lam * y + x)) / radius2
+    transverse1 = gamma * sigma * (y + lam * x) / radius1
+    transverse2 = gamma * sigma * (y + lam * x) / radius2
+    turn = 1.0 if prograde else -1.0
+
+    def velocity(px: float, py: float, radius: float, radial: float, transverse: float) -> np.ndarray:
+        ux, uy = px / radius, py / radius
+        return np.array((radial * ux - turn * transverse * uy, radial * uy + turn * transverse * ux))
+
+    v1 = velocity(x1, y1, radius1, radial1, transverse1)
+    v2 = velocity(x2, y2, radius2, radial2, transverse2)
+    a = 0.5 * s / ((1.0 - x) * (1.0 + x)) if x != 1.0 else math.inf
+    p = (radius1 * transverse1) ** 2 / mu
+    e_cos, e_sin = p / radius1 - 1.0, math.sqrt(p / mu) * radial1
+    if revolutions:
+        branch_name = branch
+    else:
+        branch_name = "hyperbolic" if x >= 1.0 else ("lower" if x >= 0.0 else "upper")
+    solution = LambertSolution(
+        v1=v1, v2=v2, a=a, e=math.hypot(e_cos, e_sin), p=p, nu1=math.atan2(e_sin, e_cos),
+        nu2=math.atan2(e_sin, e_cos) + transfer_angle, transfer_angle=transfer_angle, tof=tof,
+        iterations=iterations, branch=branch_name, prograde=prograde, revolutions=revolutions)
+    if not (np.isfinite(v1).all() and np.isfinite(v2).all() and math.isfinite(p) and p > 0.0):
+        raise LambertError(f"non-finite or degenerate arc for r1 = {[x1, y1]} km, r2 = {[x2, y2]} km, tof = {tof!r} s")
+    return solution
+
+
+# --------------------------------------------------------------------------------------------
 # Input validation: one set of rules, for one problem or n
 # --------------------------------------------------------------------------------------------
 
@@ -793,10 +962,17 @@ def lambert(
     mu: float = MU_EARTH,
     *,
     prograde: bool = True,
+    revolutions: int = 0,
+    branch: str | None = None,
     rtol: float = 1e-13,
     max_iterations: int = 100,
 ) -> LambertSolution:
-    """Solve the planar single-revolution Lambert problem.
+    """Solve the planar Lambert problem: the coasting arc from r1 to r2 in tof.
+
+    A single revolution (``revolutions=0``) by the paper's Lagrange form; with whole revolutions
+    besides the transfer angle, or at a transfer angle of exactly pi (where the 3-D f-g formulation
+    is singular but the planar transfer is well defined), by Izzo's variable, which gives the
+    velocities' radial and transverse parts directly (:func:`_solve_izzo`).
 
     Args:
         r1: initial position, km, Cartesian, shape (2,).
@@ -805,7 +981,12 @@ def lambert(
         mu: gravitational parameter, km^3/s^2, > 0.
         prograde: True for counter-clockwise motion (angular momentum +z); False for clockwise,
             in which case the transfer angle is measured clockwise.
-        rtol: relative tolerance on the time of flight at which Newton stops (0 < rtol < 1).
+        revolutions: whole turns swept besides the transfer angle, an integer in
+            [0, MAX_REVOLUTIONS].
+        branch: with ``revolutions >= 1``, which of the two arcs: "left" or "right"
+            (:data:`REVOLUTION_BRANCHES`); must be None for a single revolution.
+        rtol: relative tolerance on the time of flight at which Newton stops (0 < rtol < 1);
+            the Izzo path solves to the last bits of its variable.
         max_iterations: most Newton-Raphson steps (>= 1).
 
     Returns:
@@ -813,7 +994,8 @@ def lambert(
 
     Raises:
         LambertError: bad inputs (tof, mu, rtol not positive finite; a position not a finite,
-            nonzero (2,) vector; r1, r2 collinear with the focus), no convergence within
+            nonzero (2,) vector; r1, r2 on one ray from the focus; a bad revolutions or branch),
+            a tof at or below the shortest arc of the asked revolutions, no convergence within
             max_iterations, or a non-finite result.
     """
     x1, y1 = _as_position(r1, "r1")
@@ -821,8 +1003,22 @@ def lambert(
     tof = _as_positive_finite(tof, "tof", "s")
     mu, rtol, max_iterations = _solver_options(mu, rtol, max_iterations)
     prograde = _as_prograde(prograde)
+    try:
+        revolutions = errors.integer(revolutions, "revolutions", low=0, high=MAX_REVOLUTIONS)
+    except errors.OrbitEnvInputError as error:
+        raise LambertError(str(error)) from None
+    if revolutions and (not isinstance(branch, str) or branch not in REVOLUTION_BRANCHES):
+        raise LambertError(f"branch must be one of {REVOLUTION_BRANCHES} with revolutions = {revolutions}; "
+                           f"got {errors.describe(branch)}")
+    if not revolutions and branch is not None:
+        raise LambertError(f"branch must be None for a single revolution (revolutions = 0); got {errors.describe(branch)}")
+    if revolutions:
+        return _solve_izzo(x1, y1, x2, y2, tof, mu, prograde, revolutions, branch, max_iterations)
     # One problem: plain Python (Numba's call overhead and first compilation would cost more).
     row = _solve_arc_in_python(x1, y1, x2, y2, tof, mu, prograde, rtol, max_iterations)
+    if row[0] == _COLLINEAR and abs(row[13] - math.pi) < 0.5 * math.pi:
+        # Within the f-g tolerance of theta = pi: in the plane the arc is well defined.
+        return _solve_izzo(x1, y1, x2, y2, tof, mu, prograde, 0, None, max_iterations)
     if row[0] != _SOLVED:
         raise _failure(int(row[0]), np.zeros(1, dtype=int), np.array([row[13]]), np.array([row[14]]),
                        f"r1 = {[x1, y1]} km, r2 = {[x2, y2]} km, tof = {tof!r} s, mu = {mu!r} km^3/s^2",

@@ -4,7 +4,8 @@ The paper's controllers track a two-body orbit: the Lambert orbit that joins the
 positions in t_f (Example 1), or the target orbit itself (Example 2, the apogee kick). After t_f the
 desired trajectory is the final orbit. Both are coasting arcs, so the reference is piecewise Kepler:
 no numerical differentiation anywhere. The impulsive burns that put a spacecraft on each arc are
-the comparison point "LO" of the paper's Table 3.
+the comparison point "LO" of the paper's Table 3. A target angle more than a turn ahead of the
+start asks for a Lambert arc of that many whole revolutions (:func:`lambert_revolutions`).
 
 Units: km, s, rad, km/s, rad/s, km/s^2, rad/s^2.
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 from orbit_env.dynamics import equations_of_motion
 from orbit_env.kepler import cartesian_to_polar, kepler_propagate, polar_to_cartesian
-from orbit_env.lambert import LambertSolution, lambert
+from orbit_env.lambert import REVOLUTION_BRANCHES, LambertError, LambertSolution, lambert
 
 if TYPE_CHECKING:
     from orbit_env.scenarios import Scenario
@@ -79,6 +80,44 @@ def coasting_acceleration(states: np.ndarray, mu: float) -> np.ndarray:
     return np.stack([r_ddot, theta_ddot], axis=-1)
 
 
+def lambert_revolutions(initial_state, target_state) -> int:
+    """Whole revolutions a transfer from polar ``initial_state`` to ``target_state`` sweeps besides
+    its transfer angle: floor(swept / 2 pi), swept = (theta_f - theta_0) in the direction of motion,
+    rad. The target's angle means what it says: theta_f = theta_0 + 2.5 turns is a transfer of two
+    revolutions and a half. An angle behind the start (swept <= 0) is read modulo 2 pi, as a polar
+    angle (0 revolutions)."""
+    swept = (float(target_state[1]) - float(initial_state[1])) * math.copysign(1.0, float(initial_state[3]))
+    return max(0, math.floor(swept / (2.0 * math.pi)))
+
+
+def cheapest_lambert_arc(r1, r2, tof: float, mu: float, *, prograde: bool, revolutions: int, v_start, v_end
+                         ) -> LambertSolution:
+    """The Lambert arc of ``revolutions`` whole turns from r1 to r2 in ``tof`` s whose two impulses
+    from ``v_start`` and onto ``v_end`` (Cartesian, km/s) cost least: the single arc for 0
+    revolutions, else the cheaper of the "left" and "right" branches (``solution.branch`` records
+    which).
+
+    Raises:
+        orbit_env.lambert.LambertError: no arc (tof at or below the shortest arc of that many
+            revolutions: the message says that time).
+    """
+    if revolutions == 0:
+        return lambert(r1, r2, tof, mu, prograde=prograde)
+    arcs, errors = [], []
+    for branch in REVOLUTION_BRANCHES:
+        try:
+            arcs.append(lambert(r1, r2, tof, mu, prograde=prograde, revolutions=revolutions, branch=branch))
+        except LambertError as error:
+            errors.append(error)
+    if not arcs:
+        raise errors[0]
+
+    def cost(arc: LambertSolution) -> float:
+        return float(np.linalg.norm(arc.v1 - v_start) + np.linalg.norm(v_end - arc.v2))
+
+    return min(arcs, key=cost)
+
+
 def reference_for_scenario(scenario: "Scenario") -> ReferenceTrajectory:
     """The desired trajectory of ``scenario``: its reference arc on [0, t_f], the final orbit after.
 
@@ -93,11 +132,13 @@ def reference_for_scenario(scenario: "Scenario") -> ReferenceTrajectory:
     if scenario.reference == "lambert":
         r1, _ = polar_to_cartesian(x0)
         r2, vf = polar_to_cartesian(xf)
-        solution = lambert(r1, r2, scenario.t_f, mu, prograde=x0[3] > 0.0)
+        revolutions = lambert_revolutions(x0, xf)
+        solution = cheapest_lambert_arc(r1, r2, scenario.t_f, mu, prograde=x0[3] > 0.0, revolutions=revolutions,
+                                        v_start=v0, v_end=vf)
         arc_start = cartesian_to_polar(r1, solution.v1, theta_near=x0[1])
-        # The Lambert arc sweeps less than one revolution; the final orbit continues from where
-        # it ends, so theta_d stays continuous even when the target's theta is given modulo 2 pi.
-        theta_end = x0[1] + math.copysign(solution.transfer_angle, x0[3])
+        # The final orbit continues from where the arc ends: theta_d is continuous and ends on the
+        # target's own angle (revolutions included).
+        theta_end = x0[1] + math.copysign(solution.transfer_angle + 2.0 * math.pi * solution.revolutions, x0[3])
         final_start = np.array([xf[0], theta_end, xf[2], xf[3]])
         return ReferenceTrajectory(
             arc_starts=(0.0, scenario.t_f),

@@ -422,15 +422,21 @@ def test_regression_wrong_types_raise_the_family():
         BatchedOrbitTransferEnv("paper-leo", True)
 
 
-def test_regression_lambert_near_collinear_large_radius_ratio_is_refused():
-    # |theta - pi| = 1e-10 rad with r2/r1 = 1e6: v2 came back 11 % off (checked against a
-    # 60-digit universal-variable solution); the tolerance now scales with the radius ratio.
+def test_regression_lambert_near_collinear_large_radius_ratio_is_refused_by_f_and_g():
+    # |theta - pi| = 1e-10 rad with r2/r1 = 1e6: v2 came back 11 % off from the f-g velocities
+    # (checked against a 60-digit universal-variable solution); their tolerance scales with the
+    # radius ratio. The batch (f and g only) refuses; the single solve takes the planar
+    # half-revolution path instead, whose arc must land on r2.
+    from orbit_env.kepler import cartesian_to_polar, kepler_propagate, polar_to_cartesian
+
     angle = math.pi - 1.01e-10
     r1, r2 = np.array([7000.0, 0.0]), 7e9 * np.array([math.cos(angle), math.sin(angle)])
     with pytest.raises(LambertError, match="collinear"):
-        lambert(r1, r2, 1e12)
-    with pytest.raises(LambertError, match="collinear"):
         lambert_batch(r1[None], r2[None], 1e12)
+    solution = lambert(r1, r2, 1e12)
+    arrival, velocity = polar_to_cartesian(kepler_propagate(cartesian_to_polar(r1, solution.v1), 1e12))
+    assert np.linalg.norm(arrival - r2) < 1e-6 * np.linalg.norm(r2)
+    assert np.linalg.norm(velocity - solution.v2) < 1e-6 * np.linalg.norm(solution.v2)
     # At r1 = r2 the tolerance is the unscaled 1e-10 rad, as before.
     lambert(r1, 7000.0 * np.array([math.cos(math.pi - 1e-9), math.sin(math.pi - 1e-9)]), 1500.0)
 

@@ -399,17 +399,32 @@ def test_bad_position_raises(bad_position: object, which: str) -> None:
     [
         (np.array([9000.0, 0.0]), True),  # angle 0
         (np.array([9000.0, 0.0]), False),
-        (np.array([-9000.0, 0.0]), True),  # angle pi
-        (np.array([-9000.0, 0.0]), False),
         (9000.0 * np.array([math.cos(1e-11), math.sin(1e-11)]), True),  # within tolerance of 0
-        (9000.0 * np.array([math.cos(math.pi - 1e-11), math.sin(math.pi - 1e-11)]), True),
         (9000.0 * np.array([math.cos(1e-11), -math.sin(1e-11)]), True),  # 2 pi - 1e-11
     ],
-    ids=["0-pro", "0-retro", "pi-pro", "pi-retro", "near-0", "near-pi", "near-2pi"],
+    ids=["0-pro", "0-retro", "near-0", "near-2pi"],
 )
-def test_collinear_positions_raise(r2: np.ndarray, prograde: bool) -> None:
+def test_collinear_positions_on_one_ray_raise(r2: np.ndarray, prograde: bool) -> None:
     with pytest.raises(LambertError, match="collinear"):
         lambert(GOOD_R1, r2, GOOD_TOF, prograde=prograde)
+
+
+@pytest.mark.parametrize(
+    ("r2", "prograde"),
+    [
+        (np.array([-9000.0, 0.0]), True),  # angle pi
+        (np.array([-9000.0, 0.0]), False),
+        (9000.0 * np.array([math.cos(math.pi - 1e-11), math.sin(math.pi - 1e-11)]), True),
+    ],
+    ids=["pi-pro", "pi-retro", "near-pi"],
+)
+def test_half_revolution_is_solved_in_the_plane(r2: np.ndarray, prograde: bool) -> None:
+    # Collinear on opposite rays: the 3-D transfer plane is undefined, the planar arc is not
+    # (Izzo's variable, tests/test_lambert_revolutions.py); it must reach r2 when propagated.
+    solution = lambert(GOOD_R1, r2, GOOD_TOF, prograde=prograde)
+    position, velocity = _propagate(GOOD_R1, solution.v1, np.array([GOOD_TOF]), 1e-12, 1e-9)
+    assert np.linalg.norm(position[0] - r2) < 1e-3
+    assert np.linalg.norm(velocity[0] - solution.v2) < 1e-6
 
 
 def test_just_outside_collinear_tolerance_is_finite() -> None:

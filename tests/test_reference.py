@@ -54,3 +54,51 @@ def test_impulsive_delta_v_of_the_final_orbit_reference():
     r = geo.initial_state[0]
     expected = r * (geo.target_state[3] - geo.initial_state[3])  # a purely tangential burn
     assert geo.reference_trajectory.impulsive_delta_v == pytest.approx(expected, rel=1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# Many revolutions: theta_f means what it says (tests/many_revolutions.py)
+# --------------------------------------------------------------------------------------------
+
+from many_revolutions import REPRODUCERS, REVOLUTIONS  # noqa: E402
+
+from orbit_env.lambert import REVOLUTION_BRANCHES, lambert  # noqa: E402
+from orbit_env.reference import lambert_revolutions  # noqa: E402
+from orbit_env.scenarios import hohmann_delta_v  # noqa: E402
+
+
+@pytest.mark.parametrize("make", REPRODUCERS, ids=lambda make: make.__name__)
+def test_reference_honours_the_target_angle_with_its_revolutions(make):
+    scenario = make()
+    ref = scenario.reference_trajectory
+    assert ref.lambert_solution.revolutions == REVOLUTIONS[scenario.name]
+    end = ref.state(scenario.t_f)
+    # The angle itself, turns included (not moved onto one revolution), and the position.
+    assert end[1] == pytest.approx(scenario.target_state[1], abs=1e-9)
+    assert np.array_equal(scenario.unwrapped_target(), np.array(scenario.target_state))
+    p_end, _ = polar_to_cartesian(end)
+    p_target, _ = polar_to_cartesian(np.array(scenario.target_state))
+    assert np.linalg.norm(p_end - p_target) < END_POINT_KM
+    # Two impulses cannot beat Hohmann between two circles.
+    assert ref.impulsive_delta_v >= hohmann_delta_v(scenario.initial_state[0], scenario.target_state[0]) * (1 - 1e-12)
+
+
+@pytest.mark.parametrize("make", [make for make in REPRODUCERS if REVOLUTIONS[make().name]], ids=lambda m: m.__name__)
+def test_reference_takes_the_cheaper_branch_of_many_revolutions(make):
+    scenario = make()
+    r1, v0 = polar_to_cartesian(np.array(scenario.initial_state))
+    r2, vf = polar_to_cartesian(np.array(scenario.target_state))
+    costs = {}
+    for branch in REVOLUTION_BRANCHES:
+        arc = lambert(r1, r2, scenario.t_f, revolutions=REVOLUTIONS[scenario.name], branch=branch)
+        costs[branch] = np.linalg.norm(arc.v1 - v0) + np.linalg.norm(vf - arc.v2)
+    chosen = scenario.reference_trajectory
+    assert chosen.lambert_solution.branch == min(costs, key=costs.get)
+    assert chosen.impulsive_delta_v == pytest.approx(min(costs.values()), rel=1e-12)
+
+
+@pytest.mark.parametrize(("theta_0", "theta_f", "theta_dot", "expected"), [
+    (0.0, 2.9496, 1.0, 0), (0.0, 15.558, 1.0, 2), (0.0, 2 * np.pi + 0.3, 1.0, 1), (1.0, 0.5, 1.0, 0),
+    (0.0, -15.558, -1.0, 2), (0.0, 0.5, -1.0, 0)])
+def test_revolutions_are_counted_in_the_direction_of_motion(theta_0, theta_f, theta_dot, expected):
+    assert lambert_revolutions((7000.0, theta_0, 0.0, theta_dot), (7400.0, theta_f, 0.0, theta_dot)) == expected

@@ -50,8 +50,8 @@ def test_paper_scenarios_are_the_papers():
         (dict(reference="spline"), "reference"),
         (dict(mu=-1.0), "mu"),
         (dict(initial_state=(7000.0, 0.0, 0.0, 0.0)), "rectilinear"),
-        # Lambert has no solution for a transfer angle of exactly pi (the plane is undefined).
-        (dict(target_state=circular_state(7500.0, math.pi)), "collinear"),
+        # A whole turn between two radii: no conic joins points on one ray from the focus.
+        (dict(target_state=circular_state(7500.0, 2.0 * math.pi)), "collinear"),
         (dict(reference="final_orbit"), "equal initial and target radii"),
     ],
 )
