@@ -27,6 +27,7 @@ scenario's fields match the cached ones exactly. Regenerate them with
 from __future__ import annotations
 
 import argparse
+import contextvars
 import dataclasses
 import functools
 import hashlib
@@ -67,7 +68,11 @@ PRIMER_TOLERANCE = 1e-8
 #: A freed step restarts this far inside its bound, along its primer.
 FREED_THROTTLE = 0.1
 #: Polish rounds (each frees the steps that violate the necessary conditions).
-MAX_POLISH_ROUNDS = 8
+MAX_POLISH_ROUNDS = 12
+#: From this polish round on, the steps within a window around each violator are freed with it;
+#: the window's half width doubles each round, up to MAX_WIDENING steps.
+WIDEN_AFTER_ROUNDS = 3
+MAX_WIDENING = 64
 #: Grids of up to this many steps are solved directly, from both starts; longer ones coarse to fine.
 DIRECT_STEPS = 1000
 #: Grids of up to this many steps are solved from both starts even when the first succeeds (the
@@ -89,6 +94,13 @@ MAX_STEPS = 20_000
 #: primer's side of 1 on every step, and the burn directions along the primer.
 NECESSARY_CONDITION_TOLERANCE = 1e-6
 DIRECTION_TOLERANCE_RAD = 1e-6
+#: IPOPT statuses that mean it stopped before any verdict (time or iterations spent).
+_UNDECIDED_STATUSES = {"Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_Iterations_Exceeded"}
+#: The default wall-time limit of one solve, s (``time_limit``): the longest solve measured here,
+#: 2.5 revolutions on 1,506 steps, takes ~4 minutes on this project's 2-core machine (docs/floor.md).
+DEFAULT_TIME_LIMIT_S = 1800.0
+#: When the current solve must end (time.perf_counter() seconds), or None: set by solve_fuel_optimal.
+_DEADLINE: contextvars.ContextVar = contextvars.ContextVar("fuel_optimal_deadline", default=None)
 #: IPOPT statuses that mean the constraints could not be met.
 _INFEASIBLE_STATUSES = {
     "Infeasible_Problem_Detected",
@@ -99,6 +111,17 @@ _INFEASIBLE_STATUSES = {
 
 class FuelOptimalError(ValueError):
     """The minimum-fuel problem could not be solved (solver failure or a result that misses)."""
+
+
+class FuelOptimalUndecidedError(FuelOptimalError):
+    """The solve ran out of its time limit (or IPOPT out of iterations deciding feasibility) with
+    neither a floor nor a proof that none exists: no verdict on the request.
+
+    Attributes:
+        seconds: wall time spent, s.
+    """
+
+    seconds = None
 
 
 class FuelOptimalInfeasibleError(FuelOptimalError):
@@ -602,8 +625,34 @@ def _ipopt_options(tol: float, max_iter: int, verbose: bool) -> dict:
 
 
 def _stage_failed(tx: "_Transcription", stage: str, status: str) -> "FuelOptimalError":
-    """The error for an IPOPT stage that returned ``status`` without success."""
+    """The error for an IPOPT stage that returned ``status`` without success (out of time or
+    iterations: :class:`FuelOptimalUndecidedError`)."""
+    if status in _UNDECIDED_STATUSES:
+        return _undecided(tx.scenario, f"IPOPT, {stage}, returned {status}")
     return FuelOptimalError(f"fuel-optimal solver failed for {tx.scenario.name!r}: IPOPT, {stage}, returned {status}")
+
+
+def _undecided(scenario: Scenario, why: str) -> FuelOptimalUndecidedError:
+    deadline = _DEADLINE.get()
+    spent = None if deadline is None else time.perf_counter() - deadline[0]
+    limit = "" if deadline is None else f" (time_limit {deadline[1] - deadline[0]:g} s, {spent:.1f} s spent)"
+    error = FuelOptimalUndecidedError(
+        f"no verdict on {scenario.name!r}{limit}: {why}; neither a floor nor a proof of infeasibility was "
+        "found (a longer time_limit, or a request further from the edge of feasibility)")
+    error.seconds = spent
+    return error
+
+
+def _check_deadline(scenario: Scenario) -> None:
+    """Raise FuelOptimalUndecidedError once the solve's time limit has passed."""
+    deadline = _DEADLINE.get()
+    if deadline is not None and time.perf_counter() > deadline[1]:
+        raise _undecided(scenario, "the time limit passed")
+
+
+def _remaining_seconds() -> float | None:
+    deadline = _DEADLINE.get()
+    return None if deadline is None else max(1.0, deadline[1] - time.perf_counter())
 
 
 def _stage_stats(solver, seconds: float) -> dict:
@@ -613,10 +662,14 @@ def _stage_stats(solver, seconds: float) -> dict:
 
 
 def _solve_options(*, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = False,
-                   progress: bool | None = None, **unknown) -> None:
+                   progress: bool | None = None, time_limit: float = DEFAULT_TIME_LIMIT_S, **unknown) -> None:
     """Raise :class:`FuelOptimalError` unless these are options :func:`solve_fuel_optimal` takes."""
     if unknown:
-        raise FuelOptimalError(f"unknown option(s) {sorted(unknown)}; allowed: tol, max_iter, verbose, progress")
+        raise FuelOptimalError(f"unknown option(s) {sorted(unknown)}; allowed: tol, max_iter, verbose, progress, "
+                               "time_limit")
+    if (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float)) or not math.isfinite(time_limit)
+            or not 0.0 < time_limit <= 1e6):
+        raise FuelOptimalError(f"time_limit must be a number of seconds in (0, 1e6], got {describe(time_limit)}")
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (0.0 < tol < 1.0):
         raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {describe(tol)}")
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= 10**6:
@@ -629,7 +682,7 @@ def _solve_options(*, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = 
 
 def solve_fuel_optimal(
     scenario: Scenario, *, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = False,
-    progress: bool | None = None,
+    progress: bool | None = None, time_limit: float = DEFAULT_TIME_LIMIT_S,
 ) -> FuelOptimalSolution:
     """Solve the thrust-bounded minimum-fuel problem of ``scenario`` from scratch.
 
@@ -651,6 +704,8 @@ def solve_fuel_optimal(
         verbose: print IPOPT's iteration logs.
         progress: print one line per stage to standard error: always (True), never (False), or
             (None, the default) once the solve has taken longer than PROGRESS_AFTER_S.
+        time_limit: wall time the whole solve may take, s (default DEFAULT_TIME_LIMIT_S); each
+            IPOPT call gets what is left of it.
 
     Returns:
         The solution, with its states flown through the environment's integrator and the figures
@@ -660,11 +715,13 @@ def solve_fuel_optimal(
         FuelOptimalInfeasibleError: when no control within the bound meets the final conditions
             (the minimum-energy stage is infeasible); the message and ``least_miss`` carry the
             smallest terminal miss the bound can reach.
+        FuelOptimalUndecidedError: when the time limit passes (or IPOPT runs out of iterations)
+            before either verdict.
         FuelOptimalError: when IPOPT fails otherwise, the result violates the necessary
             conditions beyond their tolerances, or the flown result misses the success criterion.
     """
     scenario = _one_scenario(scenario)
-    _solve_options(tol=tol, max_iter=max_iter, verbose=verbose, progress=progress)
+    _solve_options(tol=tol, max_iter=max_iter, verbose=verbose, progress=progress, time_limit=time_limit)
     n_steps = scenario.grid_to_final_time().size - 1
     if n_steps > MAX_STEPS:
         raise FuelOptimalError(
@@ -674,7 +731,11 @@ def solve_fuel_optimal(
         )
     started = time.perf_counter()
     log = _progress_printer(scenario, started, progress)
-    solved = _solve(scenario, _ipopt_options(tol, max_iter, verbose), log)
+    token = _DEADLINE.set((started, started + float(time_limit)))
+    try:
+        solved = _solve(scenario, _ipopt_options(tol, max_iter, verbose), log)
+    finally:
+        _DEADLINE.reset(token)
     tx = solved.tx
     throttle = np.clip(solved.throttle, 0.0, 1.0)
     primer = tx.primer(solved.states, _polar_thrust(throttle, solved.angle), solved.lam)
@@ -728,6 +789,8 @@ def _solve(scenario: Scenario, options: dict, log) -> _Solved:
         return _solve_direct(tx, options, log)
     try:
         return _solve_refined(tx, options, log)
+    except FuelOptimalUndecidedError:
+        raise
     except FuelOptimalError as exc:
         # An infeasible coarse grid does not make the fine one infeasible (it has more freedom),
         # and a failed refinement is no verdict either: the direct solve decides.
@@ -760,6 +823,8 @@ def _solve_direct(tx: "_Transcription", options: dict, log) -> _Solved:
                 states, a, lam = _smoothing_stage(tx, options, start_stages, *energy)
             states, throttle, angle, lam, max_defect = _polish_stage(tx, options, start_stages, states, a, lam)
             conditions = _check_necessary_conditions(tx, states, throttle, angle, lam)
+        except FuelOptimalUndecidedError:
+            raise
         except FuelOptimalError as exc:
             failures[start] = str(exc)
             log(f"{tx.n} steps: {start} start failed ({exc})")
@@ -875,8 +940,11 @@ def _polar_controls(a: np.ndarray) -> np.ndarray:
 
 def _solver(tx: "_Transcription", name: str, options: dict, *, polar: bool, cost, bounded: bool):
     """An IPOPT solver of one stage's NLP, with the transcription's own derivatives."""
+    _check_deadline(tx.scenario)
     problem, derivatives = tx.nlp(polar=polar, cost=cost, bounded=bounded)
-    return tx.ca.nlpsol(name, "ipopt", problem, dict(options, **derivatives))
+    remaining = _remaining_seconds()
+    limit = {} if remaining is None else {"ipopt.max_wall_time": remaining}
+    return tx.ca.nlpsol(name, "ipopt", problem, dict(options, **derivatives, **limit))
 
 
 def _energy_stage(tx: "_Transcription", options: dict, stages: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -986,6 +1054,7 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
         fixed_on &= ~window
     rounds = []
     for _ in range(MAX_POLISH_ROUNDS):
+        _check_deadline(tx.scenario)
         s0 = np.where(fixed_off, 0.0, np.where(fixed_on, 1.0, throttle))
         # A coasting step's angle does not enter the problem: fix it too (its Hessian is zero).
         lbx, ubx = tx.variable_bounds(np.stack([np.where(fixed_on, 1.0, 0.0), np.where(fixed_off, angle, -np.inf)], axis=-1),
@@ -1025,8 +1094,14 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
         angle[freed] = np.arctan2(primer[freed, 1], primer[freed, 0])
         throttle[bad_off] = FREED_THROTTLE
         throttle[bad_on] = 1.0 - FREED_THROTTLE
-        fixed_off &= ~bad_off
-        fixed_on &= ~bad_on
+        if len(rounds) >= WIDEN_AFTER_ROUNDS:
+            # Switches that keep moving a step or two per round (many revolutions: the primer
+            # within 1e-5 of 1 over whole arcs) get room: the steps around each violator are
+            # freed too, from where they are, the window doubling each round.
+            width = min(2 ** (len(rounds) - WIDEN_AFTER_ROUNDS + 1), MAX_WIDENING)
+            freed = np.convolve(freed.astype(float), np.ones(2 * width + 1), mode="same") > 0.5
+        fixed_off &= ~freed
+        fixed_on &= ~freed
     else:
         raise FuelOptimalError(
             f"fuel-optimal polish for {tx.scenario.name!r} did not settle on a switching structure "
