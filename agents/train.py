@@ -84,15 +84,15 @@ class TrainingInterrupted(KeyboardInterrupt):
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from orbit_env.files import write_text_atomically
+
+    write_text_atomically(path, text, path.name)
 
 
 def _atomic_save_model(model, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, path)
+    from orbit_env.files import write_atomically
+
+    write_atomically(path, model.save, path.name)
 
 
 def _scenario_of(env_id: str, env_kwargs: dict[str, Any]):

@@ -33,6 +33,7 @@ import functools
 import hashlib
 import json
 import math
+import numbers
 import re
 import sys
 import time
@@ -667,12 +668,14 @@ def _solve_options(*, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = 
     if unknown:
         raise FuelOptimalError(f"unknown option(s) {sorted(unknown)}; allowed: tol, max_iter, verbose, progress, "
                                "time_limit")
-    if (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float)) or not math.isfinite(time_limit)
+    if (isinstance(time_limit, (bool, np.bool_)) or not isinstance(time_limit, numbers.Real) or not math.isfinite(time_limit)
             or not 0.0 < time_limit <= 1e6):
         raise FuelOptimalError(f"time_limit must be a number of seconds in (0, 1e6], got {describe(time_limit)}")
-    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (0.0 < tol < 1.0):
+    # Python or NumPy numbers alike (np.float32 tolerances, np.int64 iteration counts).
+    if isinstance(tol, (bool, np.bool_)) or not isinstance(tol, (numbers.Real)) or not (0.0 < tol < 1.0):
         raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {describe(tol)}")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or not 1 <= max_iter <= 10**6:
+    if (isinstance(max_iter, (bool, np.bool_)) or not isinstance(max_iter, numbers.Integral)
+            or not 1 <= max_iter <= 10**6):
         raise FuelOptimalError(f"max_iter must be a whole number in [1, 1000000], got {describe(max_iter)}")
     if not isinstance(verbose, bool):
         raise FuelOptimalError(f"verbose must be True or False, got {verbose!r}")
@@ -733,7 +736,7 @@ def solve_fuel_optimal(
     log = _progress_printer(scenario, started, progress)
     token = _DEADLINE.set((started, started + float(time_limit)))
     try:
-        solved = _solve(scenario, _ipopt_options(tol, max_iter, verbose), log)
+        solved = _solve(scenario, _ipopt_options(float(tol), int(max_iter), verbose), log)
     finally:
         _DEADLINE.reset(token)
     tx = solved.tx
@@ -1198,7 +1201,9 @@ def _infeasible_error(tx: "_Transcription", options: dict, status: str) -> "Fuel
              (final[2] - xf[2]) / vel_tol, r_f * (final[3] - xf[3]) / vel_tol]
     miss = sum(term**2 for term, keep in zip(terms, scenario.enforced) if keep)
     problem, _ = tx.nlp(polar=False, cost=_energy_cost, bounded=True, objective=miss * 1e-6)
-    solver = ca.nlpsol("fuel_optimal_least_miss", "ipopt", problem, dict(options, **{"ipopt.tol": 1e-8}))
+    remaining = _remaining_seconds()
+    limit = {} if remaining is None else {"ipopt.max_wall_time": remaining}
+    solver = ca.nlpsol("fuel_optimal_least_miss", "ipopt", problem, dict(options, **{"ipopt.tol": 1e-8}, **limit))
     lbx, ubx = tx.variable_bounds(-1.0, 1.0, final=False)
     lbg, ubg = tx.constraint_bounds(bounded=True)
     result = solver(x0=tx.pack(tx.initial_states(), np.zeros((tx.n, 2))), p=0.0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
@@ -1262,11 +1267,12 @@ def save_solution(solution: FuelOptimalSolution, path: Path | None = None) -> Pa
     if solution.primer is None:
         raise FuelOptimalError(f"the solution of {solution.scenario.name!r} has no primer (read from a family's "
                                "cache): solve it (solve_fuel_optimal) to save it as a scenario's own")
+    from orbit_env.files import write_atomically
+
     path = Path(path) if path is not None else cache_path(solution.scenario)
     path.parent.mkdir(parents=True, exist_ok=True)
     fields = {f.name: getattr(solution.scenario, f.name) for f in dataclasses.fields(solution.scenario)}
-    with open(path, "wb") as fh:
-        np.savez_compressed(
+    write_atomically(path, lambda fh: np.savez_compressed(
             fh,
             key=np.array(scenario_key(solution.scenario)),
             scenario=np.array(json.dumps(fields)),
@@ -1275,7 +1281,7 @@ def save_solution(solution: FuelOptimalSolution, path: Path | None = None) -> Pa
             throttle=solution.throttle,
             angle=solution.angle,
             primer=solution.primer,
-        )
+        ), "the floor's cache file", FuelOptimalError)
     return path
 
 

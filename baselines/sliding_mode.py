@@ -764,6 +764,11 @@ def plan_finite_burns(
     parameters = parameters or derived_parameters(scenario)
     if hold is None:
         hold = HOLD_TIME_CONSTANTS / min(parameters.lambda_r, parameters.lambda_theta)
+        if not hold < scenario.t_f:
+            raise BurnsDoNotFitError(
+                f"{scenario.name!r}: t_f = {scenario.t_f:g} s leaves no time for the burns before the "
+                f"{hold:g} s settling hold ({HOLD_TIME_CONSTANTS:g} time constants of the slowest sliding "
+                "surface) that sliding_mode_strict needs; the request is too short for this method")
     if not 0.0 <= hold < scenario.t_f:
         raise ValueError(f"hold must be in [0, t_f) = [0, {scenario.t_f:g}) s, got {hold!r}")
     planner = _BurnPlanner(scenario, thrust_fraction, hold)

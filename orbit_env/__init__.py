@@ -60,7 +60,7 @@ ENV_IDS: dict[str, str] = {
 
 _ENTRY_POINT = "orbit_env.perturbations:orbit_transfer_env"
 #: ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` builds the batched env.
-_VECTOR_ENTRY_POINT = "orbit_env.vector:BatchedOrbitTransferEnv"
+_VECTOR_ENTRY_POINT = "orbit_env.vector:make_vector_env"
 if "orbit_env/OrbitTransfer-v0" not in registry:
     register(id="orbit_env/OrbitTransfer-v0", entry_point=_ENTRY_POINT, vector_entry_point=_VECTOR_ENTRY_POINT)
     for _scenario_id, _env_id in ENV_IDS.items():

@@ -151,6 +151,10 @@ def write_atomically(path: str | os.PathLike, write, option: str, error: type[Va
             write(fh)
         if target.exists():
             os.chmod(tmp, stat.S_IMODE(os.stat(target).st_mode))
+        else:  # mkstemp's 0600, widened to what a plain open() would give under the umask
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, target)
     except OSError as exc:
         if tmp is not None:

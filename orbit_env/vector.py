@@ -5,8 +5,11 @@ follow the single environment exactly: the same RK4 zero-order-hold physics with
 sub-steps (its own ``rk4_zoh`` code, run on arrays), the same observation formula, bounds, time
 grid, rewards and end reasons. On the same scenario and actions it reproduces the single
 environment's states, observations and rewards bit for bit. Finished copies are reset in the same
-step (Gymnasium's "same-step" autoreset, SB3's convention), the observation they ended with kept in
-``info["final_obs"]``.
+step by default (Gymnasium's "same-step" autoreset, SB3's convention), the observation they ended
+with kept in ``info["final_obs"]``; with ``autoreset_mode="next_step"`` (Gymnasium's default, what
+its vector wrappers need, and what ``gym.make_vec`` builds) a finished copy returns its final
+observation and is reset at the next step, which ignores its action (reward 0), as
+``SyncVectorEnv`` does.
 
 Two backends do the per-copy physics (thrust limit, RK4, delta-V): plain NumPy, always there, and
 an optional Numba kernel compiled from the same Python source, used when Numba is installed
@@ -19,6 +22,7 @@ Units: km, s, rad, km/s, rad/s, km/s^2, as in the single environment.
 from __future__ import annotations
 
 import bisect
+import copy
 import math
 from collections.abc import Callable, Sequence
 from types import SimpleNamespace
@@ -42,7 +46,30 @@ from orbit_env.perturbations import (
 from orbit_env.scenarios import (Scenario, ScenarioFamily, ScenarioLike, _polar_state, state_distance_batch,
                                  within_tolerances)
 
-__all__ = ["BACKENDS", "END_REASONS", "PERTURBED_INFO_KEYS", "BatchedOrbitTransferEnv", "EpisodeStarts", "numba_available"]
+def _autoreset_mode(mode) -> AutoresetMode:
+    """``mode`` as an AutoresetMode: one of it, or its name or value ("same_step", "NextStep", ...);
+    DISABLED is not offered (a finished copy must be reset by the env)."""
+    allowed = (AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP)
+    if isinstance(mode, AutoresetMode) and mode in allowed:
+        return mode
+    if isinstance(mode, str):
+        for candidate in allowed:
+            if mode in (candidate.value, candidate.name, candidate.name.lower()):
+                return candidate
+    raise OrbitEnvInputError(f"autoreset_mode must be one of {[m.name.lower() for m in allowed]} "
+                             f"(or gymnasium.vector.AutoresetMode.SAME_STEP / NEXT_STEP), got {errors.describe(mode)}")
+
+
+def make_vector_env(scenario: ScenarioLike | str = "paper-leo", num_envs: int = 1, *,
+                    autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, **kwargs) -> "BatchedOrbitTransferEnv":
+    """``gym.make_vec``'s vector entry point: the batched env with Gymnasium's default next-step
+    autoreset, so that Gymnasium's vector wrappers take it (``autoreset_mode="same_step"`` for SB3's
+    convention; :class:`BatchedOrbitTransferEnv` takes every keyword)."""
+    return BatchedOrbitTransferEnv(scenario, num_envs, autoreset_mode=autoreset_mode, **kwargs)
+
+
+__all__ = ["BACKENDS", "END_REASONS", "PERTURBED_INFO_KEYS", "BatchedOrbitTransferEnv", "EpisodeStarts", "make_vector_env",
+           "numba_available"]
 
 #: Where a copy's next episode begins: ``episode_starts(scenario, rng)`` returns ``(t0, state)``
 #: (s; a polar state, or None for the reference's x_d(t0)) or None for the scenario's own start.
@@ -250,8 +277,12 @@ class BatchedOrbitTransferEnv(VectorEnv):
         episode_starts: EpisodeStarts | None = None,
         perturbations: PerturbationConfig | str | None = None,
         render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
     ) -> None:
         num_envs = errors.integer(num_envs, "num_envs", low=1, high=errors.MAX_NUM_ENVS)
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        # The instance's own metadata: Gymnasium's wrappers read the mode from it.
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         if render_mode not in (None, "rgb_array"):
             raise OrbitEnvInputError(f"render_mode must be None or 'rgb_array' (one frame per copy from render()), "
                                      f"got {errors.describe(render_mode)}; for a window use OrbitTransferEnv(render_mode='human')")
@@ -302,6 +333,8 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._velocity_tolerance = np.ones(n)
         self._delta_v = np.zeros(n)
         self._thrust = np.zeros((2, n))
+        #: Next-step autoreset: the copies that finished at the last step and reset at the next.
+        self._pending = np.zeros(n, dtype=bool)
         self._started = False
         # Each copy's path this episode and its renderer, kept only when rendering.
         self._paths: list[list[np.ndarray]] = [[] for _ in range(n)]
@@ -344,6 +377,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
         self._seed(seeds, indices)
         # A failed start leaves copies half reset: step() then asks for a full reset.
         self._started = False
+        self._pending[indices] = False
         if initial_times is None:
             self._start_episodes(indices, initial_states)
         else:
@@ -365,6 +399,7 @@ class BatchedOrbitTransferEnv(VectorEnv):
             raise ResetNeeded("call reset() before step()")
         n = self.num_envs
         a = _as_actions(actions, n)
+        held = self._begin_pending_episodes()
 
         t_next = self._step_end_times()
         fused = self.backend == "numba" and self._models is None
@@ -395,17 +430,34 @@ class BatchedOrbitTransferEnv(VectorEnv):
                 self._diverged(done[~finite])
         if self._navigation_x is not None:
             self._navigate(np.arange(n))
+        if held is not None:
+            # The copies reset at this step (next-step autoreset) stay at their start: this step
+            # moved them with actions they ignore; put them back, with nothing spent and no end.
+            self._restore_held(held)
+            codes[held[0]] = _RUNNING
+            reward_fuel[held[0]] = 0.0
+            terminated = codes != _RUNNING
+            ended = terminated.any()
+            done = np.flatnonzero(terminated) if ended else _NONE
         if not fused:
             observations = self._observations()
+        elif held is not None:
+            observations[held[0]] = self._observations(held[0])
         if self._navigation_x is not None:  # a noisy solution may leave the box: clipped, as there
             observations = np.clip(observations, self.single_observation_space.low, self.single_observation_space.high)
         if fused:
             terminal_errors, success, reward_terminal = compiled_terminal
+            if held is not None:
+                reward_terminal[held[0]] = 0.0
         else:
             reward_terminal = np.zeros(n)
         if self.render_mode is not None:
             for i in range(n):
                 self._paths[i].append(self._x[:, i].copy())
+            if held is not None:
+                self._start_paths(held[0])
+        if held is not None and self._navigation_x is not None:
+            observations[held[0]] = clip_start_observations(observations[held[0]], self.single_observation_space)
         if not done.size:
             info = self._info(reward_fuel, reward_terminal)
             return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
@@ -428,6 +480,9 @@ class BatchedOrbitTransferEnv(VectorEnv):
         info["final_obs"] = observations.copy()
         for key in ("end_reason", "terminal_error", "success", "final_obs"):
             info[f"_{key}"] = terminated
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+            self._pending[done] = True  # they reset at the next step; their final observation now
+            return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
         self._start_episodes(done, None)
         self._start_perturbations(done)
         self._start_paths(done)
@@ -468,6 +523,37 @@ class BatchedOrbitTransferEnv(VectorEnv):
             self._paths[i] = [self._x[:, i].copy()]
 
     # -- internals -----------------------------------------------------------------------------
+    def _begin_pending_episodes(self):
+        """Next-step autoreset: the copies that finished at the last step begin their next episode
+        now (exactly as a same-step reset would have begun it), and their start is saved so that
+        this step leaves them there. Returns (indices, saved start) or None when no copy waits."""
+        if not self._pending.any():
+            return None
+        held = np.flatnonzero(self._pending)
+        self._pending[held] = False
+        self._start_episodes(held, None)
+        self._start_perturbations(held)
+        self._start_paths(held)
+        saved = (self._x[:, held].copy(), self._t[held].copy(), self._step_index[held].copy(),
+                 self._delta_v[held].copy(),
+                 None if self._navigation_x is None else self._navigation_x[:, held].copy(),
+                 None if self._models is None else [copy.deepcopy(self._models[i]) for i in held.tolist()])
+        return held, saved
+
+    def _restore_held(self, held) -> None:
+        """Put the copies of :meth:`_begin_pending_episodes` back at their saved start."""
+        indices, (x, t, step_index, delta_v, navigation_x, models) = held
+        self._x[:, indices] = x
+        self._t[indices] = t
+        self._step_index[indices] = step_index
+        self._delta_v[indices] = delta_v
+        self._thrust[:, indices] = 0.0
+        if navigation_x is not None:
+            self._navigation_x[:, indices] = navigation_x
+        if models is not None:
+            for i, model in zip(indices.tolist(), models):
+                self._models[i] = model
+
     def _diverged(self, copies: np.ndarray) -> None:
         """Raise for copies whose state (or terminal reward) became non-finite; the batch needs a reset."""
         self._started = False

@@ -246,7 +246,10 @@ def case_step(rng):
 def case_batched(rng):
     num_envs = [1, 2, 3, 0, -1, 2.5, "2", True, None][rng.integers(9)] if rng.uniform() < 0.3 else int(rng.integers(1, 5))
     backend = "numba" if rng.uniform() < 0.2 else ["numpy", "auto", "fortran", 3][rng.integers(4)] if rng.uniform() < 0.2 else "numpy"
-    env = BatchedOrbitTransferEnv(["paper-leo", "random-leo"][rng.integers(2)], num_envs, control_step=30.0, backend=backend)
+    mode = (["same_step", "next_step", "NextStep", "disabled", 3, None][rng.integers(6)] if rng.uniform() < 0.3
+            else ["same_step", "next_step"][rng.integers(2)])
+    env = BatchedOrbitTransferEnv(["paper-leo", "random-leo"][rng.integers(2)], num_envs, control_step=30.0, backend=backend,
+                                  autoreset_mode=mode)
     n = env.num_envs
     seed = [None, 0, 7, 1.5, "x", -2, list(range(n)), [0] * (n + 1), [0, "x"]][rng.integers(9)]
     options = None
@@ -296,6 +299,9 @@ def _lambert_arguments(rng):
         kwargs["rtol"] = hostile(rng, 1e-13)
     if rng.uniform() < 0.1:
         kwargs["max_iterations"] = [0, 1, 3, 2.5, "100", True, 10**6][rng.integers(7)]
+    if rng.uniform() < 0.2:  # many revolutions (the single solver's alone)
+        kwargs["revolutions"] = [1, 2, 5, 0, -1, 1.5, True, "2", 10**6, np.int64(3)][rng.integers(10)]
+        kwargs["branch"] = ["left", "right", None, "upper", 0][rng.integers(5)]
     return r1, r2, tof, kwargs
 
 
@@ -311,6 +317,8 @@ def case_lambert(rng):
 
 def case_lambert_batch(rng):
     r1, r2, tof, kwargs = _lambert_arguments(rng)
+    kwargs.pop("revolutions", None)  # the batch is single-revolution
+    kwargs.pop("branch", None)
     if isinstance(tof, (list, np.ndarray)):  # arrays are the batched solver's alone
         tof = float(rng.uniform(1e2, 1e5))
     try:
@@ -319,8 +327,11 @@ def case_lambert_batch(rng):
         scalar = None
     try:
         batch = lambert_batch([r1], [r2], tof, **kwargs)
-    except FAMILY:
-        if scalar is not None and not any(isinstance(v, np.ndarray) for v in (r1, r2)):
+    except FAMILY as error:
+        # Within the f-g tolerance of theta = pi the single solver takes the planar path, which the
+        # batch (f and g only) does not have: documented, not a disagreement.
+        half_revolution = scalar is not None and "collinear" in str(error) and abs(scalar.transfer_angle - math.pi) < 1e-3
+        if scalar is not None and not half_revolution and not any(isinstance(v, np.ndarray) for v in (r1, r2)):
             raise Violation("outside_space", f"lambert_batch rejected what lambert accepted: {r1}, {r2}, {tof}, {kwargs}")
         raise
     _check_arc(batch, "lambert_batch arc")

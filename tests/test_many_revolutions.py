@@ -139,3 +139,12 @@ def test_running_out_of_iterations_is_undecided_not_a_generic_failure():
 def test_a_bad_time_limit_is_refused(limit):
     with pytest.raises(FuelOptimalError, match="time_limit"):
         solve_fuel_optimal(half_revolution(), time_limit=limit)
+
+
+def test_numpy_numbers_are_options_like_python_ones():
+    import numpy as np
+
+    # The options are checked on a cache hit too (the paper's cached floor answers at once).
+    solution = fuel_optimal_solution("paper-leo", tol=np.float64(1e-10), max_iter=np.int64(3000),
+                                     time_limit=np.float32(600.0))
+    assert solution.from_cache and solution.terminal_error.success

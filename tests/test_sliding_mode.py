@@ -505,3 +505,16 @@ def test_burns_that_truly_do_not_fit_are_reported_as_such():
     windows = re.findall(r"\[(-?[\d.]+), (-?[\d.]+)\]", message.split("burns [", 1)[1])
     assert windows and all(float(a) >= 0.0 and float(b) >= float(a) for a, b in windows)
     assert "fuel_optimal" in message
+
+
+def test_a_settling_hold_longer_than_t_f_is_a_burn_plan_error_not_an_internal_message():
+    # A request far shorter than the sliding surfaces' time constants (the issue's infeasible
+    # 300 s request got "hold must be in [0, t_f)"): the method says the request is too short.
+    import dataclasses
+
+    from baselines.sliding_mode import BurnsDoNotFitError, derived_parameters, plan_finite_burns
+
+    scenario = SCENARIOS["paper-leo"]
+    slow = dataclasses.replace(derived_parameters(scenario), lambda_r=1e-4, lambda_theta=1e-4)
+    with pytest.raises(BurnsDoNotFitError, match="too short for this method"):
+        plan_finite_burns(scenario, slow)

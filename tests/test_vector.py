@@ -7,11 +7,13 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
+from gymnasium.vector import AutoresetMode
 import numpy as np
 import pytest
 
 import orbit_env  # noqa: F401  (registers the ids)
 from orbit_env import ENV_IDS, SCENARIOS, OrbitTransferEnv
+from orbit_env.errors import OrbitEnvInputError
 from orbit_env.vector import (
     END_REASONS,
     BatchedOrbitTransferEnv,
@@ -488,3 +490,66 @@ def test_make_vec_builds_the_batched_env_that_steps_as_the_sync_one(env_id):
     assert np.array_equal(step_b[0], step_s[0]) and np.allclose(step_b[1], step_s[1], rtol=0, atol=1e-12)
     batched.close()
     sync.close()
+
+
+# --------------------------------------------------------------------------------------------
+# Next-step autoreset (Gymnasium's default): gym.make_vec's env, equal to SyncVectorEnv across
+# episode ends, and Gymnasium's vector wrappers on it
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("env_id", "kwargs"), [
+    ("orbit_env/PaperGEO-v0", {"control_step": 20.0}),  # 10 steps an episode: several ends per copy
+    ("orbit_env/RandomLEO-v0", {"control_step": 300.0}),  # a new member drawn at every reset
+    ("orbit_env/PaperGEO-v0", {"control_step": 20.0, "perturbations": "realistic"}),
+])
+def test_next_step_autoreset_equals_sync_vector_env_across_episode_ends(env_id, kwargs):
+    batched = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point", **kwargs)
+    sync = gym.make_vec(env_id, num_envs=3, vectorization_mode="sync", **kwargs)
+    assert batched.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+    assert sync.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+    obs_b, _ = batched.reset(seed=11)
+    obs_s, _ = sync.reset(seed=11)
+    np.testing.assert_array_equal(obs_b, obs_s)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(40):
+        actions = rng.uniform(-1.0, 1.0, size=(3, 2)).astype(np.float32)
+        obs_b, reward_b, terminated_b, truncated_b, info_b = batched.step(actions)
+        obs_s, reward_s, terminated_s, truncated_s, _ = sync.step(actions)
+        np.testing.assert_allclose(obs_b, obs_s, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(reward_b, reward_s, rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(terminated_b, terminated_s)
+        np.testing.assert_array_equal(truncated_b, truncated_s)
+        ends += int(terminated_b.sum())
+    assert ends >= 6  # the episodes ended, and the resets after them were compared too
+    batched.close()
+    sync.close()
+
+
+def test_gymnasiums_vector_wrappers_take_the_next_step_env():
+    from gymnasium.wrappers.vector import (NormalizeObservation, NormalizeReward, RecordEpisodeStatistics,
+                                           RescaleObservation, TransformObservation)
+
+    env = gym.make_vec("orbit_env/PaperGEO-v0", num_envs=2, vectorization_mode="vector_entry_point", control_step=20.0)
+    env = RecordEpisodeStatistics(NormalizeReward(NormalizeObservation(
+        TransformObservation(env, lambda o: 2.0 * o, env.observation_space))))
+    env.reset(seed=0)
+    recorded = []
+    for _ in range(25):
+        _, _, terminated, _, info = env.step(np.zeros((2, 2), dtype=np.float32))
+        if terminated.any():
+            recorded.append(info["episode"]["l"][terminated])
+    assert len(recorded) >= 2 and all(np.all(lengths == 10) for lengths in recorded)  # 200 s / 20 s
+    rescaled = RescaleObservation(gym.make_vec("orbit_env/PaperLEO-v0", num_envs=2, control_step=60.0), -1.0, 1.0)
+    observations, _ = rescaled.reset(seed=0)
+    assert observations.shape == (2, 12) and np.all(np.abs(observations) <= 1.0)
+
+
+def test_the_same_step_mode_stays_the_constructors_default_and_a_bad_mode_is_refused():
+    assert BatchedOrbitTransferEnv("paper-geo", 2).metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
+    assert BatchedOrbitTransferEnv.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP  # the class's, untouched
+    assert BatchedOrbitTransferEnv("paper-geo", 2, autoreset_mode="next_step").autoreset_mode is AutoresetMode.NEXT_STEP
+    for bad in ("disabled", AutoresetMode.DISABLED, 1, None):
+        with pytest.raises(OrbitEnvInputError, match="autoreset_mode"):
+            BatchedOrbitTransferEnv("paper-geo", 2, autoreset_mode=bad)
