@@ -48,8 +48,11 @@ def test_the_floor_solves_the_reproducer_at_or_below_the_independent_solution(na
 
 
 # Each reproducer with the methods that must fly it at the strict protocol; the misses are listed.
-FLOWN = [(name, method) for name in ("half-rev", "phasing", "multi-rev")
-         for method in ("sliding_mode_strict", "min_energy", "fbl_lq")]
+#: The expected miss that costs 22 s to show (the burn plan's thrust continuation runs down before
+#: it fails) runs with -m slow; it stays listed in EXPECTED_MISSES either way.
+SLOW_TO_MISS = {("multi-rev", "sliding_mode_strict")}
+FLOWN = [pytest.param(name, method, marks=[pytest.mark.slow] if (name, method) in SLOW_TO_MISS else [])
+         for name in ("half-rev", "phasing", "multi-rev") for method in ("sliding_mode_strict", "min_energy", "fbl_lq")]
 EXPECTED_MISSES = {
     ("phasing", "fbl_lq"): "the time-varying LQ on the one-revolution phasing arc lands 11 km off (measured 2026-12-23)",
     ("multi-rev", "fbl_lq"): "at 0.01 g over 2.5 revolutions the LQ tracking saturates and falls behind the "

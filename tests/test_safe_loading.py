@@ -93,7 +93,8 @@ def test_agents_load_does_not_run_the_payload(poisoned_data, marker):
 def test_evaluate_model_does_not_run_the_payload(poisoned_data, marker, capsys):
     from baselines.evaluate import main as evaluate_main
 
-    assert evaluate_main(["--scenario", "paper-geo", "--model", str(poisoned_data)]) == 0
+    # One method beside the model: the loading is what is tested, not the methods' flights.
+    assert evaluate_main(["--scenario", "paper-geo", "--method", "impulsive", "--model", str(poisoned_data)]) == 0
     assert "model:" in capsys.readouterr().out
 
 
