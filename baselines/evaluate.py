@@ -5,9 +5,10 @@ For each scenario and protocol, each method is built for the scenario it flies u
 (:func:`baselines.harness.run_episode`) and reported: our delta-V, the paper's printed delta-V and
 the relative difference, the terminal errors and ``success``.
 
-Methods join by being listed in :data:`METHODS` ("module:attribute" of a class or factory called
-as ``factory(scenario)``). Other packages add methods through the ``orbit_env.methods`` entry-point
-group (that is how ``agents`` contributes ``ppo`` without ``baselines`` importing it).
+Methods join by being listed in :data:`baselines.methods.METHODS` ("module:attribute" of a class or
+factory called as ``factory(scenario)``). Other packages add methods through the
+``orbit_env.methods`` entry-point group (that is how ``agents`` contributes ``ppo`` without
+``baselines`` importing it).
 """
 
 from __future__ import annotations
@@ -20,13 +21,13 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
 from pathlib import Path
 
 import numpy as np
 
 from baselines.base import PROTOCOLS
 from baselines.harness import EpisodeResult, run_episode
+from baselines.methods import MODEL_METHOD_PREFIX, available_methods, load_method, method_column_width, missing_extras
 from baselines.paper import PRINTED_DELTA_V
 from baselines.parallel import SERIAL, ParallelError, Workers
 from orbit_env.cli import check_output_argument, int_in_range, write_results_json
@@ -34,54 +35,9 @@ from orbit_env import SCENARIOS, Scenario, ScenarioFamily, get_scenario
 from orbit_env.perturbations import PRESETS, PerturbedOrbitTransferEnv
 from orbit_env.scenarios import SPLITS, ScenarioFileError, load_scenario_file
 
-#: Built-in methods, in report order: name -> "module:attribute".
-METHODS: dict[str, str] = {
-    "impulsive": "baselines.impulsive:ImpulsiveLambert",
-    "min_energy": "baselines.min_energy:MinimumEnergyController",
-    "fbl_lq": "baselines.fbl_lq:FeedbackLinearizationLQ",
-    "sliding_mode": "baselines.sliding_mode:SlidingModeController",
-    "sliding_mode_strict": "baselines.sliding_mode:StrictSlidingModeController",
-    "fuel_optimal": "baselines.fuel_optimal:FuelOptimalController",
-    "floor_tracking": "baselines.floor_plan:FloorTrackingController",
-    "floor_tracking_kf": "baselines.floor_kalman:FloorKalmanController",
-}
 #: The registered single scenarios (the paper's two); the families are evaluated with --family.
 PAPER_SCENARIOS = [name for name, s in SCENARIOS.items() if isinstance(s, Scenario)]
 FAMILIES = [name for name, s in SCENARIOS.items() if isinstance(s, ScenarioFamily)]
-ENTRY_POINT_GROUP = "orbit_env.methods"
-#: Methods named ``model:PATH`` (``--model PATH``) fly a trained model's file: this factory, imported
-#: only when one is asked for (the learning stack stays out of the baselines).
-MODEL_METHOD_PREFIX = "model:"
-MODEL_METHOD = "agents.ppo:RunPolicies"
-
-
-def missing_extras(name: str) -> dict[str, list[str]]:
-    """For the method ``name``: each extra its entry point names (``ppo = "agents.ppo:... [rl]"``)
-    whose requirements are not all installed, with the missing ones (:func:`orbit_env.cli.missing_extras`)."""
-    from orbit_env.cli import missing_extras as of_entry
-
-    entry = next((e for e in entry_points(group=ENTRY_POINT_GROUP) if e.name == name), None)
-    return of_entry(entry) if entry is not None else {}
-
-
-def available_methods() -> dict[str, str]:
-    """Built-in methods plus those other installed packages register as entry points."""
-    methods = dict(METHODS)
-    for entry in entry_points(group=ENTRY_POINT_GROUP):
-        methods.setdefault(entry.name, f"{entry.module}:{entry.attr}")  # (the value without its [extras])
-    return methods
-
-
-def load_method(name: str):
-    """The class or factory registered as ``name`` (``model:PATH``: the model file's, see MODEL_METHOD)."""
-    if isinstance(name, str) and name.startswith(MODEL_METHOD_PREFIX):
-        module_name, attribute = MODEL_METHOD.split(":")
-        return getattr(importlib.import_module(module_name), attribute)(name[len(MODEL_METHOD_PREFIX):])
-    methods = available_methods()
-    if name not in methods:
-        raise ValueError(f"unknown method {name!r}; known: {list(methods)}")
-    module_name, attribute = methods[name].split(":")
-    return getattr(importlib.import_module(module_name), attribute)
 
 
 @dataclass
@@ -350,12 +306,6 @@ def format_family_table(evaluation: FamilyEvaluation) -> str:
                          if r[evaluation.methods.index(name)].error)
             lines.append(f"{'':{width}s}   {s['errors']} not run, e.g. {first[:150]}")
     return "\n".join(lines)
-
-
-def method_column_width(names, minimum: int = 20) -> int:
-    """Width of a table's method column: the longest name, at least ``minimum`` (a user's
-    ``model:/path/to/run`` is often longer than any built-in method's)."""
-    return max([minimum, *(len(str(name)) for name in names)])
 
 
 def _fmt(value, spec: str, missing: str = "-") -> str:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from baselines.evaluate import load_method, method_column_width
+from baselines.methods import load_method, method_column_width
 from baselines.harness import run_episode
 from baselines.parallel import SERIAL, Workers
 from orbit_env import Scenario, errors, get_scenario

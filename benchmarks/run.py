@@ -288,7 +288,7 @@ def bench_lambert(batch: int, seconds: float, repeats: int, baseline: float) -> 
 def bench_controllers(scenario_ids, baseline, control_steps: dict[str, float] | None = None) -> list[dict[str, Any]]:
     """One episode of each method that loads, on each scenario (its strict-protocol scenario)."""
     try:
-        from baselines.evaluate import available_methods, load_method
+        from baselines.methods import available_methods, load_method
         from baselines.harness import run_episode
     except ImportError as error:
         return [{"skipped": f"baselines not importable: {error}"}]

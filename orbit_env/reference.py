@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
@@ -22,8 +22,17 @@ from orbit_env.dynamics import equations_of_motion
 from orbit_env.kepler import cartesian_to_polar, kepler_propagate, polar_to_cartesian
 from orbit_env.lambert import REVOLUTION_BRANCHES, LambertError, LambertSolution, lambert
 
-if TYPE_CHECKING:
-    from orbit_env.scenarios import Scenario
+
+class TransferRequest(Protocol):
+    """What a reference is built from (a :class:`~orbit_env.scenarios.Scenario` is one): the end
+    states, the transfer time, mu and the kind of reference. Declared here so that the reference
+    needs nothing of the scenario module, which builds its reference from this one."""
+
+    initial_state: tuple[float, float, float, float]
+    target_state: tuple[float, float, float, float]
+    t_f: float
+    mu: float
+    reference: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,7 +127,7 @@ def cheapest_lambert_arc(r1, r2, tof: float, mu: float, *, prograde: bool, revol
     return min(arcs, key=cost)
 
 
-def reference_for_scenario(scenario: "Scenario") -> ReferenceTrajectory:
+def reference_for_scenario(scenario: TransferRequest) -> ReferenceTrajectory:
     """The desired trajectory of ``scenario``: its reference arc on [0, t_f], the final orbit after.
 
     Raises:

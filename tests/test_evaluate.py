@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from baselines.evaluate import available_methods, evaluate, load_method, main, results_json
+from baselines.evaluate import evaluate, main, results_json
+from baselines.methods import available_methods, load_method
 from baselines.harness import run_episode
 from baselines.impulsive import ImpulsiveLambert
 from orbit_env import SCENARIOS, OrbitTransferEnv

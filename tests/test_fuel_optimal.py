@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from baselines.evaluate import METHODS, load_method
+from baselines.methods import METHODS, load_method
 from baselines.fuel_optimal import (
     FuelOptimalController,
     FuelOptimalError,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from baselines.evaluate import load_method
+from baselines.methods import load_method
 from baselines.fuel_optimal import (FuelOptimalError, FuelOptimalInfeasibleError, FuelOptimalUndecidedError,
                                     fuel_optimal_solution, load_solution, solve_fuel_optimal)
 from baselines.harness import run_episode

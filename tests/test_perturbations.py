@@ -356,7 +356,7 @@ def test_check_env(preset):
 ])
 def test_reference_controllers_run_through_the_harness(method, scenario_id, perturbations):
     """The one harness flies a perturbed environment through its ``env`` argument."""
-    from baselines.evaluate import load_method
+    from baselines.methods import load_method
 
     scenario = get_scenario(scenario_id)
     env = PerturbedOrbitTransferEnv(scenario, perturbations=perturbations)

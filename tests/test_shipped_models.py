@@ -78,7 +78,7 @@ def test_the_shipped_ppo_models_fly_with_the_floor_solver_unavailable():
 def test_a_zeroed_network_flies_its_base_on_the_policys_grid(factory, base, name):
     # The "network zeroed" row: the same features, normalization and action mapping, the model's
     # output replaced by zeros, which must be the base method flown on the policy's grid to the bit.
-    from baselines.evaluate import load_method
+    from baselines.methods import load_method
 
     scenario = factory.scenario_for_protocol(SCENARIOS[name], "strict")
     assert scenario.control_step != SCENARIOS[name].control_step  # the policies' grids are coarser
