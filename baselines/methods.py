@@ -19,6 +19,7 @@ METHODS: dict[str, str] = {
     "fuel_optimal": "baselines.fuel_optimal:FuelOptimalController",
     "floor_tracking": "baselines.floor_plan:FloorTrackingController",
     "floor_tracking_kf": "baselines.floor_kalman:FloorKalmanController",
+    "q_law": "baselines.q_law:QLawController",
 }
 ENTRY_POINT_GROUP = "orbit_env.methods"
 #: Methods named ``model:PATH`` (``--model PATH``) fly a trained model's file: this factory, imported

@@ -36,6 +36,11 @@ def half_revolution() -> Scenario:
     return _scenarios()["half-rev"]
 
 
+def spiral_raise() -> Scenario:
+    """The 2.5-revolution raise with the polar angle free (orbit to orbit), 0.01 g, 10 s grid."""
+    return _scenarios()["spiral-raise"]
+
+
 #: The independent solutions' delta-V, km/s (the issue's measurements, flown through OrbitTransferEnv).
 INDEPENDENT_DELTA_V = {"multi-rev": 0.206749, "phasing": 0.252659, "half-rev": 0.116202}
 #: Whole revolutions each asks for besides its transfer angle.

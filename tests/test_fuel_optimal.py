@@ -278,6 +278,13 @@ EXPECTED_MISSES = {
     ("paper-leo", "sliding_mode"): "the paper's impulsive reference cannot be followed by t_f (13 km)",
     ("small-leo", "sliding_mode"): "the paper's impulsive reference cannot be followed by t_f",
     ("small-leo-theta-free", "sliding_mode"): "the paper's impulsive reference cannot be followed by t_f",
+    # The Q-law is a many-revolution low-thrust law that does not phase; in under a revolution at
+    # 0.1-1 g it does not arrive by t_f (measured 2026-12-23: 1.0 km on paper-geo, 62-67 km in
+    # radius on the LEO cases).
+    ("paper-geo", "q_law"): "the 200 s apogee kick ends 1.0 km below the circle",
+    ("paper-leo", "q_law"): "the angle is enforced and the law does not phase; 67 km low in radius",
+    ("small-leo", "q_law"): "the angle is enforced and the law does not phase; 62 km low in radius",
+    ("small-leo-theta-free", "q_law"): "under a revolution at 0.1 g it does not arrive: 62 km low in radius",
 }
 
 

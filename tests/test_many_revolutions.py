@@ -13,6 +13,7 @@ import functools
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from baselines.methods import load_method
@@ -20,7 +21,7 @@ from baselines.fuel_optimal import (FuelOptimalError, FuelOptimalInfeasibleError
                                     fuel_optimal_solution, load_solution, solve_fuel_optimal)
 from baselines.harness import run_episode
 from independent_min_fuel import fly_zoh
-from many_revolutions import INDEPENDENT_DELTA_V, half_revolution, multi_revolution, phasing
+from many_revolutions import INDEPENDENT_DELTA_V, half_revolution, multi_revolution, phasing, spiral_raise
 from orbit_env.scenarios import hohmann_delta_v
 
 #: What a 10 s zero-order-hold grid may cost over continuous burns, relative: the grid's cost is
@@ -151,3 +152,39 @@ def test_numpy_numbers_are_options_like_python_ones():
     solution = fuel_optimal_solution("paper-leo", tol=np.float64(1e-10), max_iter=np.int64(3000),
                                      time_limit=np.float32(600.0))
     assert solution.from_cache and solution.terminal_error.success
+
+
+# -- the Q-law (baselines/q_law.py) ------------------------------------------------------------------
+
+
+def test_the_q_law_flies_the_angle_free_raise_within_the_bound_and_above_hohmann():
+    from baselines.q_law import QLawController
+
+    scenario = spiral_raise()
+    episode = run_episode(QLawController(scenario), scenario, method="q_law")
+    assert episode.success, episode.terminal_error
+    # Finite thrust never beats Hohmann between two circles (any time, any phasing).
+    assert episode.delta_v_t_f_km_s >= hohmann_delta_v(scenario.initial_state[0], scenario.target_state[0])
+    thrust = np.linalg.norm(np.asarray(episode.thrusts), axis=-1)
+    assert np.all(thrust <= scenario.thrust_limit * (1.0 + 1e-12))
+    # Measured 0.381 km/s (1.84 x Hohmann, docs/floor.md); a regression past 2 x is a bug here.
+    assert episode.delta_v_t_f_km_s <= 2.0 * hohmann_delta_v(scenario.initial_state[0], scenario.target_state[0])
+
+
+def test_the_q_law_does_not_phase_so_an_enforced_angle_is_missed():
+    # Listed, not hidden: the law transfers orbit to orbit; the 2.5-revolution rendezvous arrives
+    # on the orbit (radius within a kilometre) but thousands of kilometres from the point.
+    from baselines.q_law import QLawController
+
+    scenario = multi_revolution()
+    episode = run_episode(QLawController(scenario), scenario, method="q_law")
+    assert not episode.success
+    assert abs(episode.terminal_error["r_km"]) < scenario.position_tolerance
+
+
+def test_the_q_law_refuses_a_target_off_a_bound_orbit():
+    from baselines.q_law import QLawController, QLawError
+
+    escaping = spiral_raise().replace(target_state=(7400.0, 15.558, 0.0, 0.0016))  # r theta_dot above escape
+    with pytest.raises(QLawError, match="not on a bound orbit"):
+        QLawController(escaping)

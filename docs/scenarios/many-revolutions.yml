@@ -29,3 +29,12 @@ scenarios:
     thrust_limit_g: 0.05
     control_step: 10.0
     max_integration_step: 10.0
+  - name: spiral-raise
+    description: "the 2.5-revolution raise with the polar angle free (orbit to orbit), 0.01 g"
+    initial_state: [7000.0, 0.0, 0.0, 0.001078007612872506]
+    target_state: [7400.0, 15.558, 0.0, 0.0009917936154971079]
+    enforced: [r, r_dot, theta_dot]
+    t_f: 15055.0
+    thrust_limit_g: 0.01
+    control_step: 10.0
+    max_integration_step: 10.0
