@@ -4,11 +4,13 @@
 its ``best/`` model where there is one, deterministically through the evaluation harness on the
 scenario it was trained for, and prints a Markdown table (ΔV, ÷ floor, terminal errors, success,
 steps, wall time) with the mean and spread over the runs: the README's seed tables come from it.
+With ``--plots DIR`` it also draws the runs' learning curves on held-out starts (:mod:`agents.curves`).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import statistics
 from pathlib import Path
@@ -101,16 +103,42 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agents.report", description=__doc__.split("\n\n")[0])
     parser.add_argument("folders", nargs="+", type=Path, help="train.py run folders (--log-dir)")
     parser.add_argument("--best", action="store_true", help="score each run's best/ model instead of its final one")
+    parser.add_argument("--plots", type=Path, metavar="DIR",
+                        help="also write learning curves over the runs (held-out success and ΔV ÷ floor against "
+                             "steps and wall clock, mean, IQM and 95%% bootstrap interval) into DIR; each run needs "
+                             "its heldout.csv (python -m agents.heldout RUN)")
     args = parser.parse_args(argv)
     from agents.config import ConfigError
+    from agents.curves import CurvesError
     from agents.errors import ModelLoadError
 
+    if args.plots is not None and importlib.util.find_spec("matplotlib") is None:
+        parser.error("--plots needs matplotlib (pip install 'orbit-env[plots]')")
     try:
         rows = summarize(args.folders, best=args.best)
-    except (ConfigError, ModelLoadError) as exc:
+        print(markdown(rows))
+        if args.plots is not None:
+            for path in learning_curves(args.folders, args.plots):
+                print(f"wrote {path}")
+    except (ConfigError, ModelLoadError, CurvesError) as exc:
         parser.exit(2, f"{parser.prog}: error: {exc}\n")
-    print(markdown(rows))
     return 0
+
+
+def learning_curves(folders: list[Path], plots: Path) -> list[Path]:
+    """The curves of :mod:`agents.curves` for run folders of one registered scenario."""
+    from agents.config import read_run_config
+    from agents.curves import CurvesError, plot, read_run_curve
+    from baselines.evaluate import fuel_optimal_floor
+
+    env_ids = {read_run_config(folder)["env_id"] for folder in folders}
+    if len(env_ids) != 1:
+        raise CurvesError(f"curves over runs of one task; these trained on {sorted(env_ids)}")
+    scenario_id = _scenario_id(env_ids.pop())
+    if isinstance(SCENARIOS[scenario_id], ScenarioFamily):
+        raise CurvesError(f"{scenario_id} is a family: curves over its members are not made yet (a single scenario's runs)")
+    floor = fuel_optimal_floor(SCENARIOS[scenario_id])
+    return plot([read_run_curve(folder) for folder in folders], floor, scenario_id, plots)
 
 
 if __name__ == "__main__":
