@@ -637,6 +637,8 @@ def _izzo_time(x: float, lam: float, revolutions: int) -> float:
     if x == 1.0:
         return 2.0 / 3.0 * (1.0 - lam**3)
     one_minus_x2 = (1.0 - x) * (1.0 + x)
+    if one_minus_x2 <= 0.0 and x < 1.0:  # x = -1: the time of flight is unbounded there
+        return math.inf
     if x < 1.0:
         alpha = 2.0 * math.acos(x)
         beta = 2.0 * math.asin(lam * math.sqrt(one_minus_x2))
@@ -669,7 +671,7 @@ def _izzo_root(function, low: float, high: float, max_iterations: int) -> tuple[
 def _izzo_end(target: float, lam: float, revolutions: int, side: float) -> float:
     """An x on the open end of (-1, 1) at ``side`` (-1 or +1) where T(x) exceeds ``target``."""
     gap = 1e-2
-    while gap > 1e-300:
+    while gap > 1e-15:  # below, 1 - gap rounds to 1 and x would sit on the end itself
         x = side * (1.0 - gap)
         if _izzo_time(x, lam, revolutions) > target:
             return x

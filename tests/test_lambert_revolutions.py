@@ -151,3 +151,15 @@ def test_whole_turns_with_two_radii_are_refused_clearly():
 def test_bad_revolutions_or_branch_get_a_clear_error(keywords, message):
     with pytest.raises(LambertError, match=message):
         lambert(np.array([7000.0, 0.0]), np.array([0.0, 7400.0]), 20000.0, **keywords)
+
+
+@pytest.mark.parametrize("tof", [1e9, 1e13, 1e16])
+def test_regression_very_long_half_revolutions_answer_or_refuse_in_the_family(tof):
+    # The fuzzer's cases 5263 and 7495 (2026-12-23): near theta = pi with a long time of flight the
+    # search for Izzo's x ran to x = -1 exactly and divided by zero.
+    r1, r2 = np.array([7000.0, 0.0]), 7e6 * np.array([math.cos(math.pi - 1e-12), math.sin(math.pi - 1e-12)])
+    try:
+        arc = lambert(r1, r2, tof)
+    except LambertError:
+        return
+    assert np.isfinite(arc.v1).all() and np.isfinite(arc.v2).all()
