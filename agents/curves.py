@@ -119,10 +119,9 @@ def aggregate(curves: list[RunCurve], floor_km_s: float, seed: int = 0) -> dict[
 def plot(curves: list[RunCurve], floor_km_s: float, task: str, folder: Path) -> list[Path]:
     """Write ``folder/<task>-curves-steps.png`` and ``-wall.png``: success and delta-V / floor, each
     run thin, the mean bold with its 95 % interval shaded, the IQM dashed. Returns the paths."""
-    import matplotlib
+    from baselines.plots import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     stats = aggregate(curves, floor_km_s)
     folder = Path(folder)
@@ -146,9 +145,5 @@ def plot(curves: list[RunCurve], floor_km_s: float, task: str, folder: Path) -> 
         bottom.set_xlabel(label)
         top.set_title(f"{task}: {len(curves)} runs, each checkpoint on {int(curves[0].episodes[0])} held-out starts")
         top.legend(loc="lower right", fontsize=8)
-        figure.tight_layout()
-        path = folder / f"{task}-curves-{axis_name}.png"
-        figure.savefig(path, dpi=110)
-        plt.close(figure)
-        written.append(path)
+        written.append(save_figure(plt, figure, folder / f"{task}-curves-{axis_name}.png"))
     return written

@@ -17,7 +17,8 @@ PAPER_FIGURES = {
 }
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (files, no window), or ImportError naming the extra."""
     try:
         import matplotlib
 
@@ -34,7 +35,7 @@ def _step_times(episode) -> np.ndarray:
 
 def write_figures(results: dict, directory: str) -> list[Path]:
     """Write PNGs for every (protocol, scenario) in ``results``; returns their paths."""
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -69,7 +70,7 @@ def _thrust_figure(plt, out, scenario_id, protocol, rows, paper_ref):
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"{scenario_id}, {protocol} protocol: thrust acceleration (cf. paper {paper_ref})")
-    return _save(plt, fig, out / f"{scenario_id}-{protocol}-thrust.png")
+    return save_figure(plt, fig, out / f"{scenario_id}-{protocol}-thrust.png")
 
 
 def _state_figure(plt, out, scenario_id, protocol, rows, paper_ref):
@@ -88,7 +89,7 @@ def _state_figure(plt, out, scenario_id, protocol, rows, paper_ref):
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"{scenario_id}, {protocol} protocol: r, θ̇, ṙ against the reference (cf. paper {paper_ref})")
-    return _save(plt, fig, out / f"{scenario_id}-{protocol}-states.png")
+    return save_figure(plt, fig, out / f"{scenario_id}-{protocol}-states.png")
 
 
 def _sliding_figure(plt, out, scenario_id, protocol, rows, paper_ref):
@@ -104,12 +105,12 @@ def _sliding_figure(plt, out, scenario_id, protocol, rows, paper_ref):
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(f"{scenario_id}, {protocol} protocol: sliding variables (cf. paper {paper_ref})")
-    return _save(plt, fig, out / f"{scenario_id}-{protocol}-sliding.png")
+    return save_figure(plt, fig, out / f"{scenario_id}-{protocol}-sliding.png")
 
 
 def write_family_histogram(evaluation, directory: str) -> Path:
     """A histogram of delta-V / floor per method over a family evaluation's successful episodes."""
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(8, 5))
@@ -135,10 +136,11 @@ def write_family_histogram(evaluation, directory: str) -> Path:
     ax.grid(alpha=0.3)
     ax.set_title(f"{evaluation.family}, {evaluation.split} split, {len(evaluation.rows)} members, "
                  f"{evaluation.protocol} protocol")
-    return _save(plt, fig, out / f"{evaluation.family}-{evaluation.split}-ratio.png")
+    return save_figure(plt, fig, out / f"{evaluation.family}-{evaluation.split}-ratio.png")
 
 
-def _save(plt, fig, path: Path) -> Path:
+def save_figure(plt, fig, path: Path) -> Path:
+    """Lay ``fig`` out, write it to ``path`` (PNG, 110 dpi) and close it; returns the path."""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -151,7 +153,7 @@ def write_perturbed_spread(by_scenario: dict, methods: list[str], preset: str, d
     tolerances) dashed. Returns the PNGs' paths (``<scenario>-perturbed-<preset>.png``)."""
     from orbit_env import get_scenario
 
-    plt = _pyplot()
+    plt = pyplot()
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -176,9 +178,5 @@ def write_perturbed_spread(by_scenario: dict, methods: list[str], preset: str, d
         ax.set_ylabel("terminal velocity error, m/s")
         ax.set_title(f"{scenario_id} under '{preset}': the final state of every draw\n(success inside the dashed box)", fontsize=10)
         ax.legend(fontsize=7, loc="upper left")
-        fig.tight_layout()
-        path = out / f"{scenario_id}-perturbed-{preset}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(plt, fig, out / f"{scenario_id}-perturbed-{preset}.png"))
     return paths
