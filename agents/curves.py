@@ -9,7 +9,8 @@ the edge of the statistical precipice", NeurIPS 2021), with a 95 % bootstrap int
 is shown divided by the nominal scenario's floor. Wall clock per checkpoint is the run's training
 time (``training_time.txt``) shared out in proportion to steps, the runs' own clocks.
 
-    python -m agents.report RUN... --plots DIR     (writes DIR/<task>-curves-steps.png and -wall.png)
+    python -m agents.report RUN... --plots DIR     (the seed table, then DIR/<task>-curves-{steps,wall}.png)
+    python -m agents.curves RUN... --plots DIR     (the figures alone, from the score files)
 """
 
 from __future__ import annotations
@@ -147,3 +148,30 @@ def plot(curves: list[RunCurve], floor_km_s: float, task: str, folder: Path) -> 
         top.legend(loc="lower right", fontsize=8)
         written.append(save_figure(plt, figure, folder / f"{task}-curves-{axis_name}.png"))
     return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.curves RUN... --plots DIR``: the curves alone, from the runs' score files
+    (config.yml, heldout.csv, training_time.txt; no model is flown, so archived score files do)."""
+    import argparse
+    import importlib.util
+
+    parser = argparse.ArgumentParser(prog="python -m agents.curves", description=__doc__.split("\n\n")[0])
+    parser.add_argument("folders", nargs="+", type=Path, help="run folders of one task, each with its heldout.csv")
+    parser.add_argument("--plots", type=Path, metavar="DIR", required=True, help="where to write the PNG figures")
+    args = parser.parse_args(argv)
+    if importlib.util.find_spec("matplotlib") is None:
+        parser.error("--plots needs matplotlib (pip install 'orbit-env[plots]')")
+    from agents.config import ConfigError
+    from agents.report import learning_curves
+
+    try:
+        for path in learning_curves(args.folders, args.plots):
+            print(f"wrote {path}")
+    except (ConfigError, CurvesError) as exc:
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

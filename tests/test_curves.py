@@ -77,3 +77,14 @@ def test_the_report_command_draws_the_shipped_run_s_curve(tmp_path, capsys):
     assert main([str(SHIPPED_GEO), "--plots", str(tmp_path)]) == 0
     assert "wrote" in capsys.readouterr().out
     assert (tmp_path / "paper-geo-curves-steps.png").is_file()
+
+
+def test_the_curves_command_needs_only_the_score_files(tmp_path, capsys):
+    from agents.curves import main as curves_main
+
+    folders = [_run_folder(tmp_path, f"seed{s}", [0.0, 0.5, 1.0], s) for s in range(2)]
+    assert curves_main([*map(str, folders), "--plots", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "paper-geo-curves-wall.png").is_file()
+    with pytest.raises(SystemExit) as caught:
+        curves_main([str(tmp_path / "missing"), "--plots", str(tmp_path / "out")])
+    assert caught.value.code == 2
