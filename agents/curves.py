@@ -141,7 +141,7 @@ def plot(curves: list[RunCurve], floor_km_s: float, task: str, folder: Path) -> 
             ax.plot(x, factor * stats[f"{key}_mean"], color="C0", lw=2.0, label=f"mean of {len(curves)} runs")
             ax.plot(x, factor * stats[f"{key}_iqm"], color="C1", lw=1.2, ls="--", label="IQM")
         top.set_ylabel("held-out success (%)")
-        bottom.set_ylabel("mean ΔV ÷ nominal floor")
+        bottom.set_ylabel("mean ΔV ÷ nominal floor\n(every held-out episode, misses too)")
         bottom.axhline(1.0, color="k", lw=0.6)
         bottom.set_xlabel(label)
         top.set_title(f"{task}: {len(curves)} runs, each checkpoint on {int(curves[0].episodes[0])} held-out starts")
