@@ -651,9 +651,11 @@ def _check_deadline(scenario: Scenario) -> None:
         raise _undecided(scenario, "the time limit passed")
 
 
-def _remaining_seconds() -> float | None:
+def _wall_time_option() -> dict:
+    """IPOPT's ``max_wall_time`` set to what is left of the solve's time limit (at least 1 s), or
+    nothing outside a solve."""
     deadline = _DEADLINE.get()
-    return None if deadline is None else max(1.0, deadline[1] - time.perf_counter())
+    return {} if deadline is None else {"ipopt.max_wall_time": max(1.0, deadline[1] - time.perf_counter())}
 
 
 def _stage_stats(solver, seconds: float) -> dict:
@@ -672,7 +674,7 @@ def _solve_options(*, tol: float = 1e-10, max_iter: int = 3000, verbose: bool = 
             or not 0.0 < time_limit <= 1e6):
         raise FuelOptimalError(f"time_limit must be a number of seconds in (0, 1e6], got {describe(time_limit)}")
     # Python or NumPy numbers alike (np.float32 tolerances, np.int64 iteration counts).
-    if isinstance(tol, (bool, np.bool_)) or not isinstance(tol, (numbers.Real)) or not (0.0 < tol < 1.0):
+    if isinstance(tol, (bool, np.bool_)) or not isinstance(tol, numbers.Real) or not (0.0 < tol < 1.0):
         raise FuelOptimalError(f"tol must be a number in (0, 1) (IPOPT's tolerance), got {describe(tol)}")
     if (isinstance(max_iter, (bool, np.bool_)) or not isinstance(max_iter, numbers.Integral)
             or not 1 <= max_iter <= 10**6):
@@ -945,9 +947,7 @@ def _solver(tx: "_Transcription", name: str, options: dict, *, polar: bool, cost
     """An IPOPT solver of one stage's NLP, with the transcription's own derivatives."""
     _check_deadline(tx.scenario)
     problem, derivatives = tx.nlp(polar=polar, cost=cost, bounded=bounded)
-    remaining = _remaining_seconds()
-    limit = {} if remaining is None else {"ipopt.max_wall_time": remaining}
-    return tx.ca.nlpsol(name, "ipopt", problem, dict(options, **derivatives, **limit))
+    return tx.ca.nlpsol(name, "ipopt", problem, dict(options, **derivatives, **_wall_time_option()))
 
 
 def _energy_stage(tx: "_Transcription", options: dict, stages: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -1080,10 +1080,9 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
             fixed_on |= window & (throttle > 1.0 - SNAP)
             window = None
             continue
-        primer, magnitude, bad_off, bad_on = _violators(tx, states, throttle, angle, lam, fixed_off, fixed_on)
+        primer, magnitude, along, bad_off, bad_on = _violators(tx, states, throttle, angle, lam, fixed_off, fixed_on)
         if not (bad_off.any() or bad_on.any()):
             break
-        along = primer[:, 0] * np.cos(angle) + primer[:, 1] * np.sin(angle)
         worst = max(float(np.max(magnitude[bad_off] - 1.0, initial=0.0)), float(np.max(1.0 - along[bad_on], initial=0.0)))
         if len(rounds) == MAX_POLISH_ROUNDS and worst <= NECESSARY_CONDITION_TOLERANCE:
             # Many revolutions make the optimum nearly degenerate (|p| within 1e-6 of 1 over whole
@@ -1126,9 +1125,10 @@ def _polish_stage(tx: "_Transcription", options: dict, stages: dict, states: np.
 
 
 def _violators(tx: "_Transcription", states, throttle, angle, lam, fixed_off, fixed_on):
-    """The polish's check of one round: the primer, its magnitude, and the steps that violate the
-    discrete necessary conditions (fixed coasting steps with |p| > 1, fixed full-throttle steps
-    with p . d < 1, free steps stalled near s = 0 with |p| > 1), as boolean masks."""
+    """The polish's check of one round: the primer, its magnitude, its component along each step's
+    direction, and the steps that violate the discrete necessary conditions (fixed coasting steps
+    with |p| > 1, fixed full-throttle steps with p . d < 1, free steps stalled near s = 0 with
+    |p| > 1), as boolean masks."""
     primer = tx.primer(states, _polar_thrust(throttle, angle), lam)
     magnitude = np.hypot(primer[:, 0], primer[:, 1])
     along = primer[:, 0] * np.cos(angle) + primer[:, 1] * np.sin(angle)
@@ -1139,7 +1139,7 @@ def _violators(tx: "_Transcription", states, throttle, angle, lam, fixed_off, fi
     # A free step can stall near s = 0 the same way (its angle barely enters the problem
     # there): it is restarted along its primer like a freed one.
     bad_off |= ~(fixed_off | fixed_on) & (throttle < SNAP) & (magnitude > 1.0 + PRIMER_TOLERANCE)
-    return primer, magnitude, bad_off, bad_on
+    return primer, magnitude, along, bad_off, bad_on
 
 
 def _check_necessary_conditions(tx: "_Transcription", states: np.ndarray, throttle: np.ndarray,
@@ -1201,9 +1201,8 @@ def _infeasible_error(tx: "_Transcription", options: dict, status: str) -> "Fuel
              (final[2] - xf[2]) / vel_tol, r_f * (final[3] - xf[3]) / vel_tol]
     miss = sum(term**2 for term, keep in zip(terms, scenario.enforced) if keep)
     problem, _ = tx.nlp(polar=False, cost=_energy_cost, bounded=True, objective=miss * 1e-6)
-    remaining = _remaining_seconds()
-    limit = {} if remaining is None else {"ipopt.max_wall_time": remaining}
-    solver = ca.nlpsol("fuel_optimal_least_miss", "ipopt", problem, dict(options, **{"ipopt.tol": 1e-8}, **limit))
+    solver = ca.nlpsol("fuel_optimal_least_miss", "ipopt", problem,
+                       dict(options, **{"ipopt.tol": 1e-8}, **_wall_time_option()))
     lbx, ubx = tx.variable_bounds(-1.0, 1.0, final=False)
     lbg, ubg = tx.constraint_bounds(bounded=True)
     result = solver(x0=tx.pack(tx.initial_states(), np.zeros((tx.n, 2))), p=0.0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)

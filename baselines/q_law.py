@@ -49,6 +49,7 @@ from orbit_env import Scenario
 WEIGHT_E = 1.0
 #: True anomalies sampled on the osculating orbit for the effectivity's best point.
 EFFECTIVITY_SAMPLES = 72
+_SAMPLED_ANOMALIES = np.linspace(0.0, 2.0 * math.pi, EFFECTIVITY_SAMPLES, endpoint=False)
 #: S_a's constants (Petropoulos 2004: m = 3, n = 4, r = 2).
 SCALE_M, SCALE_N, SCALE_R = 3.0, 4.0, 2.0
 #: Relative step of the central differences of Q in a and e.
@@ -139,8 +140,7 @@ class QLawController(ReferenceController):
         size = math.hypot(d_r, d_theta)
         if size == 0.0:
             return np.zeros(2)
-        samples = np.linspace(0.0, 2.0 * math.pi, EFFECTIVITY_SAMPLES, endpoint=False)
-        best = float(np.max(np.hypot(*self._direction(q_a, q_e, a, e, samples, p, h))))
+        best = float(np.max(np.hypot(*self._direction(q_a, q_e, a, e, _SAMPLED_ANOMALIES, p, h))))
         if best > 0.0 and size / best < self.eta_cut:
             return np.zeros(2)
         direction = -np.array([d_r, d_theta]) / size
@@ -156,6 +156,5 @@ class QLawController(ReferenceController):
         a_rate = 2.0 * a * a / h * (e * math.sin(nu) * u_r + p / r * u_theta)
         e_rate = (p * math.sin(nu) * u_r + ((p + r) * math.cos(nu) + r * e) * u_theta) / h
         step = self.thrust * self.scenario.control_step
-        candidates = THROTTLES
-        quotients = [self._quotient(a + a_rate * s * step, abs(e + e_rate * s * step)) for s in candidates]
-        return float(candidates[int(np.argmin(quotients))])
+        quotients = [self._quotient(a + a_rate * s * step, abs(e + e_rate * s * step)) for s in THROTTLES]
+        return float(THROTTLES[int(np.argmin(quotients))])

@@ -146,8 +146,8 @@ def list_scenarios(argv: list[str]) -> int:
         if sol is not None:
             print(f"{'':12s} Lambert orbit: a = {sol.a:.4f} km, e = {sol.e:.6f}, "
                   f"nu1 = {math.degrees(sol.nu1):.4f} deg, nu2 = {math.degrees(sol.nu2):.4f} deg "
-                  f"({sol.revolutions} whole revolutions, " * bool(sol.revolutions)
-                  + f"({sol.branch} branch, {sol.iterations} iterations)")
+                  f"({f'{sol.revolutions} whole revolutions, ' if sol.revolutions else ''}"
+                  f"{sol.branch} branch, {sol.iterations} iterations)")
         print(f"{'':12s} impulsive delta-V: {scenario.reference_trajectory.impulsive_delta_v:.6f} km/s")
     return 0
 

@@ -721,19 +721,15 @@ def _solve_izzo(x1: float, y1: float, x2: float, y2: float, tof: float, mu: floa
     """The planar Lambert arc sweeping ``revolutions`` whole turns plus the transfer angle, by Izzo's
     variable (no f and g: the velocities' radial and transverse parts, Izzo 2015 Eqs. (12)-(13),
     defined in the plane at theta = pi as well)."""
-    radius1, radius2 = math.hypot(x1, y1), math.hypot(x2, y2)
-    counter_clockwise = math.atan2(x1 * y2 - y1 * x2, x1 * x2 + y1 * y2) % _TWO_PI
-    transfer_angle = counter_clockwise if prograde else (_TWO_PI - counter_clockwise) % _TWO_PI
-    tolerance = COLLINEAR_ANGLE_TOLERANCE * max(radius1 / radius2, radius2 / radius1)
+    (radius1, radius2, transfer_angle, tolerance, sin_half_squared, cos_half_squared, _, chord, s, _,
+     beyond_pi) = _transfer_geometry(x1, y1, x2, y2, prograde)
     if not min(transfer_angle, _TWO_PI - transfer_angle) >= tolerance:
         raise LambertError(
             f"r1 = {[x1, y1]} km and r2 = {[x2, y2]} km are collinear with the focus on one ray (transfer angle "
             f"{transfer_angle!r} rad, within {tolerance:.3g} rad of a whole number of turns): no conic arc joins "
             "them in the direction of motion but a rectilinear one")
-    chord = math.hypot(x2 - x1, y2 - y1)
-    s = 0.5 * (radius1 + radius2 + chord)
     # lam = sqrt(1 - c/s) with the sign of cos(theta/2), from s (s - c) = r1 r2 cos^2(theta/2).
-    lam = math.sqrt(radius1 * radius2) * math.cos(0.5 * transfer_angle) / s
+    lam = beyond_pi * math.sqrt(radius1 * radius2 * cos_half_squared) / s
     target = math.sqrt(2.0 * mu / s**3) * tof
     try:
         x, iterations, _ = _izzo_solve_x(target, lam, revolutions, branch, max_iterations)
@@ -746,7 +742,7 @@ def _solve_izzo(x1: float, y1: float, x2: float, y2: float, tof: float, mu: floa
     gamma = math.sqrt(0.5 * mu * s)
     rho = (radius1 - radius2) / chord
     # sigma = sqrt(1 - rho^2) = 2 sqrt(r1 r2) sin(theta/2) / c, with no cancellation near rho = +-1.
-    sigma = 2.0 * math.sqrt(radius1 * radius2) * math.sin(0.5 * transfer_angle) / chord
+    sigma = 2.0 * math.sqrt(radius1 * radius2 * sin_half_squared) / chord
     radial1 = gamma * ((lam * y - x) - rho * (lam * y + x)) / radius1
     radial2 = -gamma * ((lam * y - x) + rho * (lam * y + x)) / radius2
     transverse1 = gamma * sigma * (y + lam * x) / radius1
@@ -762,13 +758,14 @@ def _solve_izzo(x1: float, y1: float, x2: float, y2: float, tof: float, mu: floa
     a = 0.5 * s / ((1.0 - x) * (1.0 + x)) if x != 1.0 else math.inf
     p = (radius1 * transverse1) ** 2 / mu
     e_cos, e_sin = p / radius1 - 1.0, math.sqrt(p / mu) * radial1
+    nu1 = math.atan2(e_sin, e_cos)
     if revolutions:
         branch_name = branch
     else:
         branch_name = "hyperbolic" if x >= 1.0 else ("lower" if x >= 0.0 else "upper")
     solution = LambertSolution(
-        v1=v1, v2=v2, a=a, e=math.hypot(e_cos, e_sin), p=p, nu1=math.atan2(e_sin, e_cos),
-        nu2=math.atan2(e_sin, e_cos) + transfer_angle, transfer_angle=transfer_angle, tof=tof,
+        v1=v1, v2=v2, a=a, e=math.hypot(e_cos, e_sin), p=p, nu1=nu1, nu2=nu1 + transfer_angle,
+        transfer_angle=transfer_angle, tof=tof,
         iterations=iterations, branch=branch_name, prograde=prograde, revolutions=revolutions)
     if not (np.isfinite(v1).all() and np.isfinite(v2).all() and math.isfinite(p) and p > 0.0):
         raise LambertError(f"non-finite or degenerate arc for r1 = {[x1, y1]} km, r2 = {[x2, y2]} km, tof = {tof!r} s")

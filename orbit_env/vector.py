@@ -456,8 +456,6 @@ class BatchedOrbitTransferEnv(VectorEnv):
                 self._paths[i].append(self._x[:, i].copy())
             if held is not None:
                 self._start_paths(held[0])
-        if held is not None and self._navigation_x is not None:
-            observations[held[0]] = clip_start_observations(observations[held[0]], self.single_observation_space)
         if not done.size:
             info = self._info(reward_fuel, reward_terminal)
             return observations, reward_fuel + reward_terminal, terminated, np.zeros(n, dtype=bool), info
